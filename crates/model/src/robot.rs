@@ -1,0 +1,158 @@
+//! Robot description files (`config/robots/*.toml`): joint rows in standard or modified (Craig)
+//! Denavit–Hartenberg form, optional Hayati tilt for axes parallel to the previous one, joint
+//! limits. File units: mm and degrees, named in every key. See `config/README.md`.
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Which Denavit–Hartenberg convention the joint rows follow.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Convention {
+    /// Standard DH, row i: `Rz(θ_i + q_i) · Tz(d_i) · Tx(a_i) · Rx(α_i) · Ry(β_i)`.
+    StandardDh,
+    /// Modified (Craig) DH, row i lists `α_{i-1}, a_{i-1}, d_i, θ_i`:
+    /// `Rx(α_{i-1}) · Tx(a_{i-1}) · Ry(β) · Rz(θ_i + q_i) · Tz(d_i)`.
+    ModifiedDh,
+}
+
+/// One joint row as written in a robot file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointRow {
+    /// Link twist α (deg).
+    pub alpha_deg: f64,
+    /// Link length a (mm).
+    pub a_mm: f64,
+    /// Link offset d (mm).
+    pub d_mm: f64,
+    /// Joint-angle offset θ (deg), added to the joint reading.
+    pub theta_deg: f64,
+    /// Nominal Hayati tilt β about the y axis (deg); 0 unless the robot is known to be tilted.
+    #[serde(default)]
+    pub beta_deg: f64,
+    /// This row's axes are parallel (`alpha_deg = 0`): the tilt β becomes an error parameter and
+    /// the offset d is not one (along parallel axes only the sum of the offsets is identifiable).
+    #[serde(default)]
+    pub parallel: bool,
+    /// Lower joint limit (deg).
+    pub min_deg: f64,
+    /// Upper joint limit (deg).
+    pub max_deg: f64,
+}
+
+/// A robot description: name, convention, joint rows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotDescription {
+    /// Human-readable name, e.g. "UR10".
+    pub name: String,
+    /// Convention of the joint rows.
+    pub convention: Convention,
+    /// Joint rows, base to flange.
+    #[serde(rename = "joint")]
+    pub joints: Vec<JointRow>,
+}
+
+/// Why a robot description could not be read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RobotError {
+    /// The file could not be read.
+    #[error("{path}: cannot read robot file: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The TOML is malformed or a key is missing or of the wrong type.
+    #[error("{path}: {source}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message, with line and column.
+        #[source]
+        source: toml::de::Error,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("{path}: joint {joint} (`[[joint]]` #{joint}), `{field}`: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// 1-based joint row.
+        joint: usize,
+        /// The key.
+        field: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// The robot has no joints.
+    #[error("{path}: the robot has no `[[joint]]` rows")]
+    NoJoints {
+        /// The file.
+        path: PathBuf,
+    },
+}
+
+impl RobotDescription {
+    /// Reads and validates a robot file.
+    pub fn from_file(path: &Path) -> Result<Self, RobotError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io { path: path.to_owned(), source })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates robot TOML; `origin` names the source in errors.
+    pub fn from_toml_str(text: &str, origin: &Path) -> Result<Self, RobotError> {
+        let robot: RobotDescription =
+            toml::from_str(text).map_err(|source| RobotError::Parse { path: origin.to_owned(), source })?;
+        robot.validate(origin)?;
+        Ok(robot)
+    }
+
+    /// Checks every value: finite, limits ordered, parallel rows have zero twist.
+    pub fn validate(&self, origin: &Path) -> Result<(), RobotError> {
+        if self.joints.is_empty() {
+            return Err(RobotError::NoJoints { path: origin.to_owned() });
+        }
+        let invalid = |joint: usize, field: &'static str, message: String| RobotError::Invalid {
+            path: origin.to_owned(),
+            joint,
+            field,
+            message,
+        };
+        for (i, j) in self.joints.iter().enumerate() {
+            let n = i + 1;
+            for (field, v) in [
+                ("alpha_deg", j.alpha_deg),
+                ("a_mm", j.a_mm),
+                ("d_mm", j.d_mm),
+                ("theta_deg", j.theta_deg),
+                ("beta_deg", j.beta_deg),
+                ("min_deg", j.min_deg),
+                ("max_deg", j.max_deg),
+            ] {
+                if !v.is_finite() {
+                    return Err(invalid(n, field, format!("expected a finite number, found {v}")));
+                }
+            }
+            if j.min_deg >= j.max_deg {
+                return Err(invalid(n, "min_deg", format!("{} is not below max_deg = {}", j.min_deg, j.max_deg)));
+            }
+            if j.parallel && j.alpha_deg.abs() > 1e-9 {
+                return Err(invalid(
+                    n,
+                    "parallel",
+                    format!("a parallel row needs alpha_deg = 0 (its axes are parallel), found {}", j.alpha_deg),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+}
