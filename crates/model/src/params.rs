@@ -152,7 +152,8 @@ impl ParamId {
         }
     }
 
-    /// Parses a stable name such as `base.x`, `j3.d`, `j4.beta`, `marker.gamma`.
+    /// Parses a stable name such as `base.x`, `j3.d`, `j4.beta`, `marker.gamma` for a robot
+    /// with `n` joints.
     pub fn parse(name: &str, n: usize) -> Option<Self> {
         let (site, kind) = name.split_once('.')?;
         let site = match site {
@@ -180,6 +181,21 @@ impl ParamId {
         };
         let id = Self { site, kind };
         id.index(n).map(|_| id)
+    }
+}
+
+impl serde::Serialize for ParamId {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for ParamId {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        // The joint count is checked where the parameter meets a robot.
+        ParamId::parse(&name, u8::MAX as usize)
+            .ok_or_else(|| serde::de::Error::custom(format!("`{name}` is not a parameter name (base.x, j3.d, marker.gamma, ...)")))
     }
 }
 

@@ -1,0 +1,121 @@
+//! The stacked, noise-whitened residuals and Jacobian of a dataset (crate-private).
+//!
+//! Residual of pose i: `r_i = [p_meas − p_pred; log(R_meas · R_predᵀ)]`, whitened by the
+//! tracker's 1σ (`r_i / σ`, so every row is dimensionless with unit variance). The Jacobian is
+//! that of the *prediction*, `∂f/∂θ = [v; J_r⁻¹(r_rot) · ω]`, so the Gauss–Newton step solves
+//! `(Jᵀ W J) δ = Jᵀ W r`. Normal equations are accumulated block by block with faer's matmul.
+
+use faer::{Accum, Mat, Par};
+use truepose_model::pose::{pose_error, right_jacobian_inv};
+use truepose_model::{ErrorParams, Kinematics, KinematicsError, Measurement, NominalFrames, ParamJacobian, Pose, RobotDescription};
+use nalgebra::{Vector3, Vector6};
+
+/// Poses per block of the normal-equation accumulation.
+const BLOCK_POSES: usize = 256;
+
+#[derive(Clone, Copy)]
+pub(crate) struct Design<'a, const N: usize> {
+    pub robot: &'a RobotDescription,
+    pub frames: NominalFrames,
+    pub data: &'a [Measurement<N>],
+    /// 1 / σ_position (1/mm).
+    pub inv_sigma_p: f64,
+    /// 1 / σ_orientation (1/rad).
+    pub inv_sigma_r: f64,
+}
+
+impl<'a, const N: usize> Design<'a, N> {
+    pub fn model(&self, errors: &ErrorParams) -> Result<Kinematics<N>, KinematicsError> {
+        Kinematics::new(self.robot, &self.frames, errors)
+    }
+
+    /// Whitened residual of one measurement (first `dof` entries used) and its dof.
+    pub fn residual(&self, k: &Kinematics<N>, m: &Measurement<N>) -> (Vector6<f64>, usize) {
+        let pred = k.tracker_from_marker(&m.q);
+        self.whiten(&pred, m)
+    }
+
+    fn whiten(&self, pred: &Pose, m: &Measurement<N>) -> (Vector6<f64>, usize) {
+        let dp = (m.position - pred.translation.vector) * self.inv_sigma_p;
+        match &m.rotation {
+            Some(r) => {
+                let meas = Pose::from_parts(m.position.into(), *r);
+                let e = pose_error(&meas, pred);
+                let dr = Vector3::new(e[3], e[4], e[5]) * self.inv_sigma_r;
+                (Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z), 6)
+            }
+            None => (Vector6::new(dp.x, dp.y, dp.z, 0.0, 0.0, 0.0), 3),
+        }
+    }
+
+    /// Accumulates `G = Σ w_i J_iᵀ J_i` and `g = Σ w_i J_iᵀ r_i` over the columns `cols` (full-
+    /// vector indices), each column multiplied by `mult[j]`. Poses with weight 0 are skipped.
+    pub fn normal_equations(
+        &self,
+        k: &Kinematics<N>,
+        cols: &[usize],
+        mult: &[f64],
+        weights: &[f64],
+    ) -> (Mat<f64>, Mat<f64>) {
+        let nc = cols.len();
+        let mut g = Mat::<f64>::zeros(nc, nc);
+        let mut rhs = Mat::<f64>::zeros(nc, 1);
+        let mut jb = Mat::<f64>::zeros(6 * BLOCK_POSES, nc);
+        let mut rb = Mat::<f64>::zeros(6 * BLOCK_POSES, 1);
+        let mut ws = ParamJacobian::new(N);
+        let mut row = 0;
+        let flush = |row: usize, jb: &Mat<f64>, rb: &Mat<f64>, g: &mut Mat<f64>, rhs: &mut Mat<f64>| {
+            if row == 0 {
+                return;
+            }
+            let j = jb.as_ref().subrows(0, row);
+            let r = rb.as_ref().subrows(0, row);
+            faer::linalg::matmul::matmul(g.as_mut(), Accum::Add, j.transpose(), j, 1.0, Par::Seq);
+            faer::linalg::matmul::matmul(rhs.as_mut(), Accum::Add, j.transpose(), r, 1.0, Par::Seq);
+        };
+        for (m, &w) in self.data.iter().zip(weights) {
+            if w <= 0.0 {
+                continue;
+            }
+            let pred = k.jacobian_params(&m.q, &mut ws);
+            let (r, dof) = self.whiten(&pred, m);
+            let sw = w.sqrt();
+            let jr_inv = if dof == 6 {
+                right_jacobian_inv(&(Vector3::new(r[3], r[4], r[5]) / self.inv_sigma_r))
+            } else {
+                nalgebra::Matrix3::identity()
+            };
+            for (c, (&idx, &mu)) in cols.iter().zip(mult).enumerate() {
+                let col = &ws.cols[idx];
+                let s = sw * mu;
+                jb[(row, c)] = col[0] * self.inv_sigma_p * s;
+                jb[(row + 1, c)] = col[1] * self.inv_sigma_p * s;
+                jb[(row + 2, c)] = col[2] * self.inv_sigma_p * s;
+                if dof == 6 {
+                    let om = jr_inv * Vector3::new(col[3], col[4], col[5]);
+                    jb[(row + 3, c)] = om.x * self.inv_sigma_r * s;
+                    jb[(row + 4, c)] = om.y * self.inv_sigma_r * s;
+                    jb[(row + 5, c)] = om.z * self.inv_sigma_r * s;
+                }
+            }
+            for i in 0..dof {
+                rb[(row + i, 0)] = r[i] * sw;
+            }
+            row += dof;
+            if row + 6 > jb.nrows() {
+                flush(row, &jb, &rb, &mut g, &mut rhs);
+                row = 0;
+            }
+        }
+        flush(row, &jb, &rb, &mut g, &mut rhs);
+        // Only the lower triangle matters downstream, but keep G exactly symmetric.
+        for i in 0..nc {
+            for j in 0..i {
+                let v = 0.5 * (g[(i, j)] + g[(j, i)]);
+                g[(i, j)] = v;
+                g[(j, i)] = v;
+            }
+        }
+        (g, rhs)
+    }
+}

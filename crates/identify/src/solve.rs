@@ -1,0 +1,555 @@
+//! Weighted, robust Levenberg–Marquardt identification of the minimal identifiable set.
+//!
+//! Cost: `Σ_i ρ(‖r_i‖)` over poses, `r_i` the whitened 6-DOF (or 3-DOF) residual and `ρ` Huber's
+//! loss with threshold `c·k_dof` (`k_dof` the 99 % point of the χ distribution with the pose's
+//! degrees of freedom, `c ≥ 1` a robust scale from the median residual so that a mis-stated noise
+//! figure does not turn every pose into an outlier). Poses whose residual stays beyond the
+//! 1 − 10⁻⁶ point after the robust fit are outliers: named and excluded, then the fit is repeated.
+//! The 1σ of every estimate comes from `(Jᵀ W J)⁻¹` with the a priori noise (and the a posteriori
+//! variance factor is reported beside it).
+
+use crate::analysis::{self, Identifiability};
+use crate::design::Design;
+use crate::metrics::PerAxis;
+use faer::prelude::Solve;
+use faer::{Mat, Side};
+use nalgebra::{Matrix3, SVector, Vector3};
+use serde::{Deserialize, Serialize};
+use truepose_model::params::{ParamId, active_params};
+use truepose_model::{CellDescription, ErrorParams, Kinematics, KinematicsError, Measurement, NominalFrames, Pose, RobotDescription};
+
+/// √(χ²₆ 0.99), √(χ²₃ 0.99): Huber threshold per pose (in σ).
+const HUBER_K: [f64; 2] = [4.100_230_9, 3.368_214_2];
+/// √(χ²₆ 1−10⁻⁶), √(χ²₃ 1−10⁻⁶): outlier threshold per pose (in σ).
+const OUTLIER_K: [f64; 2] = [6.185_332_4, 5.537_585_2];
+/// Medians of χ²₆ and χ²₃: the robust scale compares the median residual with them.
+const CHI2_MEDIAN: [f64; 2] = [5.348_120_6, 2.365_973_9];
+/// LM stops when the largest scaled step falls below this (scaled units are ≤ 1σ each).
+const STEP_TOL: f64 = 1e-9;
+/// … or the relative cost decrease of an accepted step falls below this.
+const COST_TOL: f64 = 1e-14;
+
+fn kind(dof: usize) -> usize {
+    if dof == 6 { 0 } else { 1 }
+}
+
+/// Where the nominal `tracker_from_base` came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BaseSource {
+    /// The cell file.
+    Cell,
+    /// The first full-pose measurement: `T_M_B = T_M_R · (T_B_E(q) · T_E_R)⁻¹` (the paper's way).
+    FirstMeasurement,
+    /// A least-squares point fit (Kabsch) of all positions (position-only data).
+    PointFit,
+}
+
+/// What to identify.
+#[derive(Debug, Clone, Copy)]
+pub struct Problem<'a, const N: usize> {
+    /// The robot model (its parameter set: [`active_params`]).
+    pub robot: &'a RobotDescription,
+    /// Nominal frames and tracker noise.
+    pub cell: &'a CellDescription,
+    /// The measurements.
+    pub data: &'a [Measurement<N>],
+}
+
+/// Solver options.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Huber loss (default on).
+    pub robust: bool,
+    /// Exclude detected outliers and refit (default on).
+    pub exclude_outliers: bool,
+    /// LM iteration limit per fit (default 100).
+    pub max_iterations: usize,
+    /// Candidate parameters; the robot's own set when `None`.
+    pub parameters: Option<Vec<ParamId>>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self { robust: true, exclude_outliers: true, max_iterations: 100, parameters: None }
+    }
+}
+
+/// How the final fit ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Convergence {
+    /// The step fell below tolerance.
+    Step,
+    /// The cost stopped decreasing.
+    Cost,
+}
+
+/// A measurement flagged as an outlier.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Outlier {
+    /// 0-based index into the dataset.
+    pub index: usize,
+    /// Whitened residual norm (in σ).
+    pub norm_sigma: f64,
+    /// Position error (mm).
+    pub position_error_mm: f64,
+    /// Orientation error (deg), for full-pose measurements.
+    pub orientation_error_deg: Option<f64>,
+}
+
+/// Residual and convergence statistics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitSummary {
+    /// LM iterations over all rounds.
+    pub iterations: usize,
+    /// Robust-scale and outlier rounds.
+    pub rounds: usize,
+    /// How the last fit stopped.
+    pub convergence: Convergence,
+    /// Cost at the nominal model (Σ ρ, in σ²).
+    pub initial_cost: f64,
+    /// Cost at the solution.
+    pub final_cost: f64,
+    /// Robust scale `c` of the Huber threshold (1 when the noise figures fit the data).
+    pub robust_scale: f64,
+    /// A posteriori variance factor `Σ r² / (equations − parameters)` over inliers (≈ 1 when
+    /// the cell's noise figures are right).
+    pub variance_factor: f64,
+    /// Equations used (inliers).
+    pub equations: usize,
+    /// Measurements used (inliers).
+    pub poses_used: usize,
+    /// Outliers (excluded when the option is on).
+    pub outliers: Vec<Outlier>,
+    /// RMS position residual over inliers (mm).
+    pub rms_position_mm: f64,
+    /// RMS orientation residual over inliers (deg), full-pose data only.
+    pub rms_orientation_deg: Option<f64>,
+    /// Largest position residual over inliers (mm).
+    pub max_position_mm: f64,
+    /// Per-axis mean absolute error of the nominal model on the inliers.
+    pub before: PerAxis,
+    /// Per-axis mean absolute error of the calibrated model on the inliers.
+    pub after: PerAxis,
+}
+
+/// One estimated parameter.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// The parameter.
+    pub id: ParamId,
+    /// Estimated error (mm or rad).
+    pub value: f64,
+    /// 1σ (mm or rad), from the a priori noise.
+    pub sigma: f64,
+}
+
+/// The result of an identification.
+#[derive(Debug, Clone)]
+pub struct Identification<const N: usize> {
+    /// Nominal frames used (with the resolved nominal base).
+    pub frames: NominalFrames,
+    /// Where the nominal base came from.
+    pub base_source: BaseSource,
+    /// The full error vector: estimates, all other parameters 0.
+    pub errors: ErrorParams,
+    /// Estimated parameters with 1σ, in the order of `analysis.estimated`.
+    pub estimates: Vec<Estimate>,
+    /// Covariance of the estimates (row-major, internal units).
+    pub covariance: Vec<f64>,
+    /// Identifiability analysis.
+    pub analysis: Identifiability,
+    /// Fit statistics.
+    pub fit: FitSummary,
+}
+
+impl<const N: usize> Identification<N> {
+    /// The calibrated model.
+    pub fn model(&self, robot: &RobotDescription) -> Result<Kinematics<N>, KinematicsError> {
+        Kinematics::new(robot, &self.frames, &self.errors)
+    }
+
+    /// 1σ of a combination (or parameter) carried by `p`, if `p` was estimated.
+    pub fn sigma_of(&self, p: ParamId) -> Option<f64> {
+        self.estimates.iter().find(|e| e.id == p).map(|e| e.sigma)
+    }
+}
+
+/// Why an identification failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum IdentifyError {
+    /// No measurements.
+    #[error("the dataset has no measurements")]
+    NoData,
+    /// A measurement holds a NaN or infinity.
+    #[error("measurement {index} (0-based) holds a non-finite number")]
+    NonFinite {
+        /// 0-based index.
+        index: usize,
+    },
+    /// Too few equations for the identifiable parameters.
+    #[error(
+        "{poses} poses give {equations} equations, but the model has {identifiable} identifiable parameters: \
+         at least {needed} poses are needed (three times that is a sound calibration)"
+    )]
+    NotEnoughPoses {
+        /// Measurements given.
+        poses: usize,
+        /// Equations they give.
+        equations: usize,
+        /// Identifiable parameters of the model for this measurement kind.
+        identifiable: usize,
+        /// Minimum number of poses.
+        needed: usize,
+    },
+    /// The nominal base could not be estimated.
+    #[error("cannot estimate the nominal tracker_from_base: {0}")]
+    Base(String),
+    /// LM did not converge within the iteration limit.
+    #[error("Levenberg–Marquardt did not converge in {iterations} iterations (cost {cost:.6e})")]
+    NotConverged {
+        /// Iterations run.
+        iterations: usize,
+        /// Cost reached.
+        cost: f64,
+    },
+    /// A linear-algebra step failed.
+    #[error("linear algebra failed: {0}")]
+    Numerical(String),
+    /// The robot does not fit the model type.
+    #[error(transparent)]
+    Model(#[from] KinematicsError),
+}
+
+/// Nominal `tracker_from_base` from the data when the cell does not give one.
+fn resolve_base<const N: usize>(problem: &Problem<'_, N>) -> Result<(Pose, BaseSource), IdentifyError> {
+    if let Some(p) = problem.cell.tracker_from_base() {
+        return Ok((p, BaseSource::Cell));
+    }
+    let nominal = Kinematics::<N>::new(problem.robot, &NominalFrames::from_cell(problem.cell, Pose::identity()), &ErrorParams::zeros(N))?;
+    if let Some(m) = problem.data.iter().find(|m| m.rotation.is_some()) {
+        let meas = Pose::from_parts(m.position.into(), m.rotation.unwrap_or_else(nalgebra::Rotation3::identity));
+        return Ok((nominal.estimate_tracker_from_base(&m.q, &meas), BaseSource::FirstMeasurement));
+    }
+    // Kabsch: measured = R · predicted_in_base + t.
+    let pred: Vec<Vector3<f64>> = problem.data.iter().map(|m| nominal.tracker_from_marker(&m.q).translation.vector).collect();
+    let meas: Vec<Vector3<f64>> = problem.data.iter().map(|m| m.position).collect();
+    if pred.len() < 3 {
+        return Err(IdentifyError::Base("a point fit needs at least 3 positions".into()));
+    }
+    let n = pred.len() as f64;
+    let cp = pred.iter().sum::<Vector3<f64>>() / n;
+    let cm = meas.iter().sum::<Vector3<f64>>() / n;
+    let mut h = Matrix3::zeros();
+    for (p, m) in pred.iter().zip(&meas) {
+        h += (p - cp) * (m - cm).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Err(IdentifyError::Base("SVD of the point cross-covariance failed".into()));
+    };
+    if svd.singular_values[1] < 1e-6 * svd.singular_values[0].max(1e-300) {
+        return Err(IdentifyError::Base("the positions are (nearly) collinear".into()));
+    }
+    let mut d = Matrix3::identity();
+    if (vt.transpose() * u.transpose()).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = vt.transpose() * d * u.transpose();
+    let t = cm - r * cp;
+    Ok((Pose::from_parts(t.into(), nalgebra::Rotation3::from_matrix_unchecked(r)), BaseSource::PointFit))
+}
+
+struct Fitter<'a, const N: usize> {
+    design: Design<'a, N>,
+    cols: Vec<usize>,
+    /// 1 / column norm (scaled coordinates: x_s = D · x).
+    inv_d: Vec<f64>,
+    robust: bool,
+    max_iterations: usize,
+}
+
+struct FitOutcome {
+    x: Vec<f64>,
+    iterations: usize,
+    convergence: Convergence,
+    cost: f64,
+}
+
+impl<const N: usize> Fitter<'_, N> {
+    fn errors(&self, xs: &[f64]) -> ErrorParams {
+        let mut e = ErrorParams::zeros(N);
+        for ((&c, &v), &s) in self.cols.iter().zip(xs).zip(&self.inv_d) {
+            e.as_mut_slice()[c] = v * s;
+        }
+        e
+    }
+
+    /// Per-pose Huber weights and total cost at `model`; `mask[i]` false excludes pose i.
+    fn weights(&self, model: &Kinematics<N>, scale: f64, mask: &[bool], w: &mut Vec<f64>) -> f64 {
+        w.clear();
+        let mut cost = 0.0;
+        for (m, &keep) in self.design.data.iter().zip(mask) {
+            if !keep {
+                w.push(0.0);
+                continue;
+            }
+            let (r, dof) = self.design.residual(model, m);
+            let e = r.norm();
+            let k = scale * HUBER_K[kind(dof)];
+            if !self.robust || e <= k {
+                w.push(1.0);
+                cost += 0.5 * e * e;
+            } else {
+                w.push(k / e);
+                cost += k * e - 0.5 * k * k;
+            }
+        }
+        cost
+    }
+
+    fn lm(&self, x0: &[f64], scale: f64, mask: &[bool]) -> Result<FitOutcome, IdentifyError> {
+        let nc = self.cols.len();
+        let mut x = x0.to_vec();
+        let mut w = Vec::new();
+        let mut model = self.design.model(&self.errors(&x))?;
+        let mut cost = self.weights(&model, scale, mask, &mut w);
+        let mut lambda = 1e-6;
+        let mut w_trial = Vec::new();
+        for it in 1..=self.max_iterations {
+            let (g, rhs) = self.design.normal_equations(&model, &self.cols, &self.inv_d, &w);
+            let mut accepted = false;
+            for _ in 0..40 {
+                let damped = Mat::<f64>::from_fn(nc, nc, |i, j| if i == j { g[(i, i)] * (1.0 + lambda) + 1e-12 } else { g[(i, j)] });
+                let Ok(llt) = damped.llt(Side::Lower) else {
+                    lambda = (lambda * 10.0).max(1e-9);
+                    continue;
+                };
+                let mut step = rhs.clone();
+                llt.solve_in_place(step.as_mut());
+                let trial: Vec<f64> = (0..nc).map(|i| x[i] + step[(i, 0)]).collect();
+                let trial_model = self.design.model(&self.errors(&trial))?;
+                let trial_cost = self.weights(&trial_model, scale, mask, &mut w_trial);
+                if trial_cost.is_finite() && trial_cost <= cost {
+                    let max_step = (0..nc).map(|i| step[(i, 0)].abs()).fold(0.0, f64::max);
+                    let decrease = (cost - trial_cost) / cost.max(1e-300);
+                    x = trial;
+                    model = trial_model;
+                    cost = trial_cost;
+                    std::mem::swap(&mut w, &mut w_trial);
+                    lambda = (lambda / 3.0).max(1e-12);
+                    accepted = true;
+                    if max_step < STEP_TOL {
+                        return Ok(FitOutcome { x, iterations: it, convergence: Convergence::Step, cost });
+                    }
+                    if decrease < COST_TOL {
+                        return Ok(FitOutcome { x, iterations: it, convergence: Convergence::Cost, cost });
+                    }
+                    break;
+                }
+                lambda *= 4.0;
+                if lambda > 1e12 {
+                    break;
+                }
+            }
+            if !accepted {
+                // No step decreases the cost at any damping: a (numerical) minimum.
+                return Ok(FitOutcome { x, iterations: it, convergence: Convergence::Cost, cost });
+            }
+        }
+        Err(IdentifyError::NotConverged { iterations: self.max_iterations, cost })
+    }
+
+    /// Robust scale: √(median(e²/median χ²)) over included poses, at least 1.
+    fn robust_scale(&self, model: &Kinematics<N>, mask: &[bool]) -> f64 {
+        let mut v: Vec<f64> = self
+            .design
+            .data
+            .iter()
+            .zip(mask)
+            .filter(|(_, k)| **k)
+            .map(|(m, _)| {
+                let (r, dof) = self.design.residual(model, m);
+                r.norm_squared() / CHI2_MEDIAN[kind(dof)]
+            })
+            .collect();
+        if v.is_empty() {
+            return 1.0;
+        }
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2].sqrt().max(1.0)
+    }
+}
+
+/// Identifies the error parameters from `problem.data`.
+pub fn identify<const N: usize>(problem: &Problem<'_, N>, options: &Options) -> Result<Identification<N>, IdentifyError> {
+    if problem.data.is_empty() {
+        return Err(IdentifyError::NoData);
+    }
+    for (i, m) in problem.data.iter().enumerate() {
+        let finite = m.q.iter().all(|v| v.is_finite())
+            && m.position.iter().all(|v| v.is_finite())
+            && m.rotation.is_none_or(|r| r.matrix().iter().all(|v| v.is_finite()));
+        if !finite {
+            return Err(IdentifyError::NonFinite { index: i });
+        }
+    }
+    let (base, base_source) = resolve_base(problem)?;
+    let frames = NominalFrames::from_cell(problem.cell, base);
+    let noise = problem.cell.tracker;
+    let design = Design {
+        robot: problem.robot,
+        frames,
+        data: problem.data,
+        inv_sigma_p: 1.0 / noise.position_sigma_mm,
+        inv_sigma_r: 1.0 / noise.orientation_sigma_deg.to_radians(),
+    };
+    let candidates = options.parameters.clone().unwrap_or_else(|| active_params(problem.robot));
+    let cols_all: Vec<usize> = candidates.iter().filter_map(|p| p.index(N)).collect();
+    let full_pose = problem.data.iter().any(|m| m.rotation.is_some());
+    let equations: usize = problem.data.iter().map(|m| m.equations()).sum();
+    let identifiable = analysis::model_rank(&design, &cols_all, full_pose).map_err(IdentifyError::Numerical)?;
+    if equations <= identifiable {
+        let per = if full_pose { 6 } else { 3 };
+        return Err(IdentifyError::NotEnoughPoses {
+            poses: problem.data.len(),
+            equations,
+            identifiable,
+            needed: identifiable / per + 1,
+        });
+    }
+    let analysis = analysis::analyse(&design, &candidates).map_err(IdentifyError::Numerical)?;
+
+    // Column scaling of the estimated set at nominal.
+    let cols: Vec<usize> = analysis.estimated.iter().filter_map(|p| p.index(N)).collect();
+    let nominal = design.model(&ErrorParams::zeros(N))?;
+    let all = vec![true; problem.data.len()];
+    let (g0, _) = design.normal_equations(&nominal, &cols, &vec![1.0; cols.len()], &vec![1.0; problem.data.len()]);
+    let inv_d: Vec<f64> = (0..cols.len()).map(|j| 1.0 / g0[(j, j)].sqrt()).collect();
+    let fitter = Fitter { design, cols, inv_d, robust: options.robust, max_iterations: options.max_iterations };
+
+    let mut w = Vec::new();
+    let initial_cost = fitter.weights(&nominal, f64::INFINITY, &all, &mut w);
+    let mut mask = all.clone();
+    let mut x = vec![0.0; fitter.cols.len()];
+    let mut scale = if options.robust { fitter.robust_scale(&nominal, &mask) } else { 1.0 };
+    let (mut iterations, mut rounds) = (0, 0);
+    let mut outcome;
+    loop {
+        outcome = fitter.lm(&x, scale, &mask)?;
+        iterations += outcome.iterations;
+        rounds += 1;
+        x = outcome.x.clone();
+        if !options.robust || rounds >= 8 {
+            break;
+        }
+        let model = fitter.design.model(&fitter.errors(&x))?;
+        let new_scale = fitter.robust_scale(&model, &mask);
+        let scale_settled = (new_scale - scale).abs() <= 0.05 * scale;
+        scale = new_scale;
+        if !scale_settled {
+            continue;
+        }
+        if !options.exclude_outliers {
+            break;
+        }
+        let mut changed = false;
+        for (i, m) in problem.data.iter().enumerate() {
+            let (r, dof) = fitter.design.residual(&model, m);
+            if mask[i] && r.norm() > scale * OUTLIER_K[kind(dof)] {
+                mask[i] = false;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+        let used: usize = problem.data.iter().zip(&mask).filter(|(_, k)| **k).map(|(m, _)| m.equations()).sum();
+        if used <= fitter.cols.len() {
+            return Err(IdentifyError::NotEnoughPoses {
+                poses: mask.iter().filter(|k| **k).count(),
+                equations: used,
+                identifiable,
+                needed: identifiable / if full_pose { 6 } else { 3 } + 1,
+            });
+        }
+    }
+
+    let errors = fitter.errors(&x);
+    let model = fitter.design.model(&errors)?;
+    // Covariance from the a priori noise, over the inliers, in scaled coordinates.
+    let inlier_w: Vec<f64> = mask.iter().map(|k| if *k { 1.0 } else { 0.0 }).collect();
+    let (g, _) = fitter.design.normal_equations(&model, &fitter.cols, &fitter.inv_d, &inlier_w);
+    let nc = fitter.cols.len();
+    let llt = g.llt(Side::Lower).map_err(|e| IdentifyError::Numerical(format!("normal matrix not positive definite: {e:?}")))?;
+    let mut cov_s = Mat::<f64>::identity(nc, nc);
+    llt.solve_in_place(cov_s.as_mut());
+    let mut covariance = vec![0.0; nc * nc];
+    for i in 0..nc {
+        for j in 0..nc {
+            covariance[i * nc + j] = cov_s[(i, j)] * fitter.inv_d[i] * fitter.inv_d[j];
+        }
+    }
+    let estimates: Vec<Estimate> = analysis
+        .estimated
+        .iter()
+        .enumerate()
+        .map(|(i, &id)| Estimate { id, value: x[i] * fitter.inv_d[i], sigma: covariance[i * nc + i].sqrt() })
+        .collect();
+
+    // Statistics.
+    let inliers: Vec<Measurement<N>> = problem.data.iter().zip(&mask).filter(|(_, k)| **k).map(|(m, _)| *m).collect();
+    let used_eq: usize = inliers.iter().map(|m| m.equations()).sum();
+    let (mut ss, mut sp2, mut sr2, mut nr, mut maxp) = (0.0, 0.0, 0.0, 0usize, 0.0f64);
+    for m in &inliers {
+        let (r, dof) = fitter.design.residual(&model, m);
+        ss += r.norm_squared();
+        let p = Vector3::new(r[0], r[1], r[2]) * noise.position_sigma_mm;
+        sp2 += p.norm_squared();
+        maxp = maxp.max(p.norm());
+        if dof == 6 {
+            sr2 += (Vector3::new(r[3], r[4], r[5]) * noise.orientation_sigma_deg).norm_squared();
+            nr += 1;
+        }
+    }
+    let outliers: Vec<Outlier> = problem
+        .data
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !mask[*i])
+        .map(|(index, m)| {
+            let (r, dof) = fitter.design.residual(&model, m);
+            Outlier {
+                index,
+                norm_sigma: r.norm(),
+                position_error_mm: Vector3::new(r[0], r[1], r[2]).norm() * noise.position_sigma_mm,
+                orientation_error_deg: (dof == 6).then(|| Vector3::new(r[3], r[4], r[5]).norm() * noise.orientation_sigma_deg),
+            }
+        })
+        .collect();
+    let fit = FitSummary {
+        iterations,
+        rounds,
+        convergence: outcome.convergence,
+        initial_cost,
+        final_cost: outcome.cost,
+        robust_scale: scale,
+        variance_factor: ss / (used_eq.saturating_sub(nc)).max(1) as f64,
+        equations: used_eq,
+        poses_used: inliers.len(),
+        outliers,
+        rms_position_mm: (sp2 / inliers.len().max(1) as f64).sqrt(),
+        rms_orientation_deg: (nr > 0).then(|| (sr2 / nr as f64).sqrt()),
+        max_position_mm: maxp,
+        before: PerAxis::against_measurements(&nominal, &inliers),
+        after: PerAxis::against_measurements(&model, &inliers),
+    };
+    Ok(Identification { frames, base_source, errors, estimates, covariance, analysis, fit })
+}
+
+/// Convenience: the configurations of a dataset.
+pub fn configurations<const N: usize>(data: &[Measurement<N>]) -> Vec<SVector<f64, N>> {
+    data.iter().map(|m| m.q).collect()
+}
