@@ -43,13 +43,17 @@ impl Combination {
         self.terms.iter().all(|(_, c)| (c - 1.0).abs() < 1e-6)
     }
 
-    /// `base.x + j1.a`, or `j2.d + 0.5·j3.d` for other coefficients.
+    /// `base.x + j1.a`, or `j5.d + 3.3545·j6.alpha` where the coefficient is not 1; coefficients
+    /// in surface units (mm per mm, mm per degree, degree per mm, …).
     pub fn label(&self) -> String {
+        let f = |p: &ParamId| p.unit().to_surface(1.0);
+        let fc = f(&self.estimated_as);
         let mut s = String::new();
         for (i, (p, c)) in self.terms.iter().enumerate() {
+            let c = c * fc / f(p);
             if i > 0 {
-                s.push_str(if *c < 0.0 { " - " } else { " + " });
-            } else if *c < 0.0 {
+                s.push_str(if c < 0.0 { " - " } else { " + " });
+            } else if c < 0.0 {
                 s.push('-');
             }
             if (c.abs() - 1.0).abs() < 1e-6 {
