@@ -1,1 +1,17 @@
+//! truepose's file formats, with errors that name the file, line and column:
+//! - [`csvfile`]: measurement files (`q1_deg..q6_deg,x_mm,y_mm,z_mm,qw,qx,qy,qz`), joints files
+//!   and pose files (the output of `truepose predict`);
+//! - [`calfile`]: the calibration file (JSON, versioned, checksummed);
+//! - [`atomic`]: every output is written to a temporary file and renamed, never half-written;
+//! - [`hash`]: SHA-256 content hashes that tie a calibration to its inputs.
+//!
+//! Units at this surface: mm and degrees (or radians where a column says `_rad`).
 
+pub mod atomic;
+pub mod calfile;
+pub mod csvfile;
+pub mod hash;
+
+pub use atomic::write_atomic;
+pub use calfile::{CalFileError, CalibrationFile, ParameterRecord, ParameterStatus, SourceFile};
+pub use csvfile::{CsvError, Dataset, JointUnit, read_joints, read_measurements, write_measurements, write_poses};

@@ -1,0 +1,7 @@
+//! The `truepose` command-line tool: the commands as library functions (so that `truepose demo`
+//! and the tests run exactly what a user runs), the paper's scenario and the text reports.
+//! This is the only crate that uses `anyhow`.
+
+pub mod commands;
+pub mod report;
+pub mod scenario;

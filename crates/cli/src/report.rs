@@ -1,0 +1,165 @@
+//! Text reports: identifiability, parameter table (value ± 1σ, group sums as in the paper's
+//! Table 10), per-axis accuracy, fit summary. Units: mm and degrees.
+
+use std::fmt::Write as _;
+use truepose_identify::{FitSummary, Identifiability, Identification, PerAxis};
+use truepose_model::params::{ParamId, ParamKind, ParamSite};
+
+use crate::scenario::{Accuracy, BeforeAfter};
+
+/// The paper's symbol for a parameter: `x_MB`, `d_3`, `α_ER`, `β_4` (Hayati tilt).
+pub fn paper_symbol(p: ParamId) -> String {
+    let k = match p.kind {
+        ParamKind::X => "x",
+        ParamKind::Y => "y",
+        ParamKind::Z => "z",
+        ParamKind::Alpha => "α",
+        ParamKind::Beta => "β",
+        ParamKind::Gamma => "γ",
+        ParamKind::A => "a",
+        ParamKind::D => "d",
+        ParamKind::Theta => "θ",
+    };
+    match p.site {
+        ParamSite::Base => format!("{k}_MB"),
+        ParamSite::Joint(j) => format!("{k}_{}", j + 1),
+        ParamSite::Marker => format!("{k}_ER"),
+    }
+}
+
+/// What parameter `p` stands for: its group combination or itself.
+pub fn label(a: &Identifiability, p: ParamId) -> (String, String) {
+    match a.combination_of(p) {
+        Some(c) => (c.label(), c.terms.iter().map(|(t, _)| paper_symbol(*t)).collect::<Vec<_>>().join(" + ")),
+        None => (p.to_string(), paper_symbol(p)),
+    }
+}
+
+/// Identifiability summary.
+pub fn identifiability(a: &Identifiability) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Identifiability: rank {} of {} parameters (the model reaches {} on generic poses); condition number of the estimated set {:.1}",
+        a.rank,
+        a.candidates.len(),
+        a.model_rank,
+        a.condition_number
+    );
+    if a.rank < a.model_rank {
+        let _ = writeln!(
+            s,
+            "  WARNING: these poses identify {} fewer combinations than the model allows: spread the poses more widely",
+            a.model_rank - a.rank
+        );
+    }
+    if a.groups.is_empty() {
+        let _ = writeln!(s, "  every observable parameter is separable");
+    } else {
+        let _ = writeln!(s, "  separable only together ({} groups; the first member carries the value, the others are held at nominal):", a.groups.len());
+        for g in &a.groups {
+            for c in &g.combinations {
+                let sym: Vec<String> = c.terms.iter().map(|(t, _)| paper_symbol(*t)).collect();
+                let _ = writeln!(s, "    {:<34} ({})", c.label(), sym.join(" + "));
+            }
+        }
+    }
+    if !a.unobservable.is_empty() {
+        let names: Vec<String> = a.unobservable.iter().map(|p| p.to_string()).collect();
+        let _ = writeln!(s, "  not seen at all by these measurements (held at nominal): {}", names.join(", "));
+    }
+    s
+}
+
+/// Parameter table: identified value ± 1σ, and the injected truth when known.
+pub fn parameters(id: &Identification<6>, injected: Option<&dyn Fn(ParamId) -> f64>) -> String {
+    let mut s = String::new();
+    let head_inj = if injected.is_some() { format!("{:>10}", "injected") } else { String::new() };
+    let _ = writeln!(s, "  {:<34} {:<16} {:>4} {head_inj} {:>11} {:>9}", "parameter", "paper", "unit", "identified", "±1σ");
+    for e in &id.estimates {
+        let (name, sym) = label(&id.analysis, e.id);
+        let u = e.id.unit();
+        let inj = injected.map(|f| format!("{:>10.4}", u.to_surface(f(e.id)))).unwrap_or_default();
+        let _ = writeln!(
+            s,
+            "  {:<34} {:<16} {:>4} {inj} {:>11.4} {:>9.4}",
+            name,
+            sym,
+            u.surface_name(),
+            u.to_surface(e.value),
+            u.to_surface(e.sigma)
+        );
+    }
+    s
+}
+
+fn axes(p: &PerAxis) -> String {
+    let r = p.orientation_deg.map_or("     -      -      -".to_owned(), |r| format!("{:>6.4} {:>6.4} {:>6.4}", r[0], r[1], r[2]));
+    format!("{:>7.4} {:>7.4} {:>7.4}   {r}", p.position_mm[0], p.position_mm[1], p.position_mm[2])
+}
+
+fn pair(s: &mut String, title: &str, ba: &BeforeAfter) {
+    let _ = writeln!(s, "    {title:<14} {:<11} {}", "nominal", axes(&ba.nominal));
+    let _ = writeln!(s, "    {:<14} {:<11} {}", "", "calibrated", axes(&ba.calibrated));
+}
+
+/// The paper's evaluation index, before and after, four ways.
+pub fn accuracy(a: &Accuracy) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "Mean absolute error per axis (x y z in mm; rx ry rz in deg: rotation error about the tracker axes)");
+    let _ = writeln!(s, "    {:<14} {:<11} {:>7} {:>7} {:>7}   {:>6} {:>6} {:>6}", "against", "model", "x", "y", "z", "rx", "ry", "rz");
+    let _ = writeln!(s, "  calibration poses ({})", a.calibration_vs_truth.nominal.poses);
+    pair(&mut s, "measured", &a.calibration_vs_measured);
+    pair(&mut s, "truth", &a.calibration_vs_truth);
+    let _ = writeln!(s, "  held-out poses ({})", a.held_out_vs_truth.nominal.poses);
+    pair(&mut s, "measured", &a.held_out_vs_measured);
+    pair(&mut s, "truth", &a.held_out_vs_truth);
+    s
+}
+
+/// Fit summary; `lines` maps dataset indices to file lines for naming outliers.
+pub fn fit(f: &FitSummary, lines: Option<&[u64]>) -> String {
+    let mut s = String::new();
+    let rot = f.rms_orientation_deg.map_or(String::new(), |r| format!(", {r:.4}° RMS orientation"));
+    let _ = writeln!(
+        s,
+        "Fit: {} LM iterations in {} rounds, converged ({:?}); cost {:.4e} -> {:.4e}",
+        f.iterations, f.rounds, f.convergence, f.initial_cost, f.final_cost
+    );
+    let _ = writeln!(
+        s,
+        "  residuals over {} poses ({} equations): {:.4} mm RMS position{rot}, max {:.4} mm",
+        f.poses_used, f.equations, f.rms_position_mm, f.max_position_mm
+    );
+    let _ = writeln!(
+        s,
+        "  variance factor {:.3} (1 when the cell's noise figures are right){}",
+        f.variance_factor,
+        if f.variance_factor > 4.0 {
+            "; WARNING: residuals well above the stated noise: model inadequate or noise understated"
+        } else if f.variance_factor < 0.25 {
+            "; the stated noise looks pessimistic"
+        } else {
+            ""
+        }
+    );
+    if f.outliers.is_empty() {
+        let _ = writeln!(s, "  outliers: none");
+    } else {
+        let _ = writeln!(s, "  outliers ({}, excluded from the fit):", f.outliers.len());
+        for o in &f.outliers {
+            let at = match lines.and_then(|l| l.get(o.index)) {
+                Some(line) => format!("line {line} (data row {})", o.index + 1),
+                None => format!("measurement {}", o.index + 1),
+            };
+            let rot = o.orientation_error_deg.map_or(String::new(), |r| format!(", {r:.4}°"));
+            let _ = writeln!(s, "    {at}: {:.4} mm{rot} ({:.1}σ)", o.position_error_mm, o.norm_sigma);
+        }
+    }
+    let b = &f.before;
+    let a = &f.after;
+    let _ = writeln!(s, "  per-axis mean |error| on these poses, nominal -> calibrated:");
+    let _ = writeln!(s, "    {:<11} {}", "nominal", axes(b));
+    let _ = writeln!(s, "    {:<11} {}", "calibrated", axes(a));
+    s
+}
