@@ -11,6 +11,8 @@
 //! Offline only: this crate allocates freely and must never be a dependency of a real-time crate.
 //! Dense linear algebra is faer's (`Par::Seq`: at these sizes threads only add wake-up latency).
 
+#![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
+
 pub mod analysis;
 mod design;
 pub mod metrics;

@@ -1,6 +1,8 @@
 //! The paper's identifiability results and simulation study, and the solver's guarantees:
 //! uncertainty that matches a Monte Carlo, outliers named and excluded, bad input refused.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
 use nalgebra::{Rotation3, Vector3};
 use truepose_identify::{IdentifyError, Options, PerAxis, Problem, identify};
 use truepose_model::params::{ParamId, ParamKind};

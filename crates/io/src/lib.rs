@@ -7,6 +7,8 @@
 //!
 //! Units at this surface: mm and degrees (or radians where a column says `_rad`).
 
+#![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
+
 pub mod atomic;
 pub mod calfile;
 pub mod csvfile;

@@ -14,6 +14,8 @@
 //! **Real-time.** [`Kinematics`] is built once (allocation in `new`) and then evaluated with no
 //! allocation, no locks and bounded work; every evaluation function notes this under `# Real-time`.
 
+#![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
+
 pub mod builtin;
 pub mod cell;
 pub mod kinematics;

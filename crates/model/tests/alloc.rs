@@ -1,5 +1,7 @@
 //! Counts heap allocations around the real-time evaluation functions: there must be none.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
 use nalgebra::SVector;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};

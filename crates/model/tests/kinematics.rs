@@ -1,6 +1,8 @@
 //! Forward kinematics and analytic Jacobians against independent references: an elementary
 //! product of transforms, central finite differences, and the standard-DH table of the same robot.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
 use approx::assert_relative_eq;
 use nalgebra::{SVector, Vector6};
 use truepose_model::builtin;
@@ -38,7 +40,7 @@ fn random_q(seed: &mut u64) -> SVector<f64, 6> {
 
 fn cell_frames() -> NominalFrames {
     let mut f = NominalFrames::paper();
-    f.tracker_from_base = f.tracker_from_base * from_rot(rot_z(0.3) * rot_x(-0.1));
+    f.tracker_from_base *= from_rot(rot_z(0.3) * rot_x(-0.1));
     f.flange_from_marker = trans(12.0, -7.0, 100.0) * from_rot(rot_y(0.2));
     f.tool = (truepose_model::ToolParent::Marker, trans(0.0, 5.0, 140.0));
     f

@@ -7,6 +7,8 @@
 //! rotation about the marker origin (about axes parallel to the tracker's). Units: mm and rad
 //! inside, mm and degrees in [`NoiseModel`]'s fields as named.
 
+#![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
+
 use nalgebra::{Rotation3, SVector, Vector3};
 use rand::RngExt;
 use rand::prelude::*;

@@ -1,0 +1,265 @@
+//! End-to-end tests of the `truepose` binary: real files, real processes, exit codes.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_truepose");
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+fn robot() -> PathBuf {
+    Path::new(ROOT).join("config/robots/ur10.toml")
+}
+fn cell() -> PathBuf {
+    Path::new(ROOT).join("config/cells/paper.toml")
+}
+
+/// A fresh directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("truepose-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("run truepose")
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = run(args);
+    assert!(o.status.success(), "truepose {args:?} failed: {}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8(o.stdout).unwrap()
+}
+
+fn fails(args: &[&str]) -> String {
+    let o = run(args);
+    assert!(!o.status.success(), "truepose {args:?} should fail");
+    assert_eq!(o.status.code(), Some(1), "runtime errors exit 1");
+    String::from_utf8(o.stderr).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Simulated measurements of the virtual cell, written by the binary itself.
+fn measurements(dir: &Path) -> PathBuf {
+    let meas = dir.join("meas.csv");
+    ok(&["simulate", "paper", "--seed", "3", "--save-data", s(&meas)]);
+    meas
+}
+
+#[test]
+fn simulate_paper_prints_rank_groups_and_tables() {
+    let out = ok(&["simulate", "paper"]);
+    assert!(out.contains("rank 28 of 36"), "{out}");
+    for g in ["base.x + j1.a", "base.z + j1.d", "base.alpha + j1.alpha", "base.gamma + j1.theta", "j2.d + j3.d + j4.d", "j6.d + marker.z", "j6.theta + marker.gamma"] {
+        assert!(out.contains(g), "group {g} missing");
+    }
+    assert!(out.contains("7 groups"));
+    assert!(out.contains("Injected versus identified"));
+    assert!(out.contains("held-out poses (100)"));
+    let json: serde_json::Value = serde_json::from_str(&ok(&["simulate", "paper", "--json", "--seed", "2", "--poses", "40"])).unwrap();
+    assert_eq!(json["identifiability"]["rank"], 28);
+    assert_eq!(json["accuracy"]["held_out_vs_truth"]["calibrated"]["poses"], 100);
+    assert_eq!(json["estimates"].as_array().unwrap().len(), 28);
+    let sweep: serde_json::Value = serde_json::from_str(&ok(&["simulate", "paper", "--json", "--seeds", "5"])).unwrap();
+    assert_eq!(sweep["seeds"], 5);
+    let noiseless = ok(&["simulate", "paper", "--noise", "none"]);
+    assert!(noiseless.contains("rank 28"));
+    assert!(fails(&["simulate", "paper", "--noise", "cauchy:1,1"]).contains("--noise"));
+}
+
+#[test]
+fn calibrate_then_predict_round_trip() {
+    let dir = scratch("roundtrip");
+    let meas = measurements(&dir);
+    let cal = dir.join("cal.json");
+    let report = ok(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&meas), "--out", s(&cal)]);
+    assert!(report.contains("rank 30 of 36"), "{report}");
+    assert!(report.contains("outliers: none"));
+    // The file records its inputs with hashes, every parameter, the identifiability, a version.
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+    assert_eq!(v["format"], "truepose-calibration");
+    assert_eq!(v["format_version"], 1);
+    assert_eq!(v["robot"]["sha256"], truepose_io::hash::sha256_hex(&std::fs::read(robot()).unwrap()));
+    assert_eq!(v["cell"]["sha256"], truepose_io::hash::sha256_hex(&std::fs::read(cell()).unwrap()));
+    assert_eq!(v["dataset"]["sha256"], truepose_io::hash::sha256_hex(&std::fs::read(&meas).unwrap()));
+    assert_eq!(v["identifiability"]["rank"], 30);
+    let params = v["parameters"].as_array().unwrap();
+    assert_eq!(params.len(), 36);
+    let j3beta = params.iter().find(|p| p["name"] == "j3.beta").unwrap();
+    assert_eq!(j3beta["unit"], "deg");
+    assert_eq!(j3beta["status"], "estimated");
+    assert!(j3beta["sigma"].as_f64().unwrap() > 0.0);
+    let grouped = params.iter().find(|p| p["name"] == "j1.a").unwrap();
+    assert_eq!(grouped["status"], "grouped");
+    assert_eq!(params.iter().find(|p| p["name"] == "base.x").unwrap()["carries"], "base.x + j1.a");
+
+    // predict: the calibrated marker poses; here the measured joints, so the predictions must sit
+    // within the noise of the measurements.
+    let joints = dir.join("joints.csv");
+    let text = std::fs::read_to_string(&meas).unwrap();
+    let mut j = String::new();
+    for line in text.lines() {
+        j.push_str(&line.split(',').take(6).collect::<Vec<_>>().join(","));
+        j.push('\n');
+    }
+    std::fs::write(&joints, j).unwrap();
+    let pred = dir.join("pred.csv");
+    assert_eq!(ok(&["predict", "--calibration", s(&cal), "--joints", s(&joints), "--out", s(&pred)]), "");
+    let pred_text = std::fs::read_to_string(&pred).unwrap();
+    let mut lines = pred_text.lines();
+    assert_eq!(lines.next(), Some("x_mm,y_mm,z_mm,qw,qx,qy,qz"));
+    let meas_rows: Vec<Vec<f64>> = text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    let mut n = 0;
+    for (row, m) in lines.zip(&meas_rows) {
+        let p: Vec<f64> = row.split(',').map(|v| v.parse().unwrap()).collect();
+        assert_eq!(p.len(), 7);
+        for k in 0..3 {
+            assert!((p[k] - m[6 + k]).abs() < 0.2, "row {n} axis {k}: {} vs {}", p[k], m[6 + k]);
+        }
+        let qn: f64 = p[3..].iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!((qn - 1.0).abs() < 1e-8);
+        n += 1;
+    }
+    assert_eq!(n, 30);
+    // Without --out the CSV goes to standard output.
+    assert_eq!(ok(&["predict", "--calibration", s(&cal), "--joints", s(&joints)]), pred_text);
+}
+
+#[test]
+fn radian_joints_and_position_only_files_are_accepted() {
+    let dir = scratch("formats");
+    let meas = measurements(&dir);
+    let text = std::fs::read_to_string(&meas).unwrap();
+    // Joints in radians, orientation dropped: a 3-DOF point-marker file.
+    let mut out = String::from("q1_rad,q2_rad,q3_rad,q4_rad,q5_rad,q6_rad,x_mm,y_mm,z_mm\n");
+    for line in text.lines().skip(1) {
+        let f: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        let q: Vec<String> = f[..6].iter().map(|d| format!("{:.12}", d.to_radians())).collect();
+        out.push_str(&format!("{},{},{},{}\n", q.join(","), f[6], f[7], f[8]));
+    }
+    let pos = dir.join("points.csv");
+    std::fs::write(&pos, out).unwrap();
+    let cal = dir.join("cal.json");
+    let report = ok(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&pos), "--out", s(&cal)]);
+    assert!(report.contains("position-only"));
+    assert!(report.contains("not seen at all by these measurements (held at nominal): j6.theta, marker.alpha, marker.beta, marker.gamma"), "{report}");
+}
+
+/// Writes a variant of the measurement file and checks that calibrate refuses it clearly,
+/// exits non-zero and writes nothing.
+fn refused(dir: &Path, name: &str, contents: &str, expect: &[&str]) {
+    let bad = dir.join(name);
+    std::fs::write(&bad, contents).unwrap();
+    let out = dir.join(format!("{name}.cal.json"));
+    let err = fails(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&bad), "--out", s(&out)]);
+    for e in expect {
+        assert!(err.contains(e), "{name}: `{e}` not in: {err}");
+    }
+    assert!(!out.exists(), "{name}: an output file was written");
+    let leftovers: Vec<_> = std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp.")).collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
+fn replace_field(text: &str, line: usize, col: usize, value: &str) -> String {
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i + 1 == line {
+                let mut f: Vec<&str> = l.split(',').collect();
+                f[col] = value;
+                f.join(",")
+            } else {
+                l.to_owned()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+        + "\n"
+}
+
+#[test]
+fn bad_input_is_refused_with_file_line_and_column_and_nothing_is_written() {
+    let dir = scratch("badinput");
+    let meas = measurements(&dir);
+    let text = std::fs::read_to_string(&meas).unwrap();
+    refused(&dir, "nan.csv", &replace_field(&text, 5, 7, "NaN"), &["nan.csv", "line 5", "data row 4", "`y_mm`", "finite"]);
+    refused(&dir, "text.csv", &replace_field(&text, 9, 2, "abc"), &["text.csv", "line 9", "`q3_deg`", "expected a number, found `abc`"]);
+    let no_z: String = text
+        .lines()
+        .map(|l| {
+            let mut f: Vec<&str> = l.split(',').collect();
+            f.remove(8);
+            f.join(",")
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    refused(&dir, "missing.csv", &no_z, &["missing.csv", "line 1", "missing column `z_mm`"]);
+    refused(&dir, "quat.csv", &replace_field(&text, 3, 9, "0.3"), &["quat.csv", "line 3", "qw,qx,qy,qz", "quaternion norm"]);
+    let few: String = text.lines().take(5).collect::<Vec<_>>().join("\n");
+    refused(&dir, "few.csv", &few, &["few.csv", "4 poses give 24 equations", "30 identifiable parameters", "at least 6 poses"]);
+    refused(&dir, "short.csv", &replace_field(&text, 4, 0, "1,2"), &["short.csv", "line 4"]);
+    refused(&dir, "empty.csv", text.lines().next().unwrap(), &["empty.csv", "no data rows"]);
+    let missing = dir.join("does-not-exist.csv");
+    let out = dir.join("x.json");
+    let err = fails(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&missing), "--out", s(&out)]);
+    assert!(err.contains("does-not-exist.csv") && err.contains("No such file"), "{err}");
+    assert!(!out.exists());
+    let err = fails(&["calibrate", "--robot", s(&dir.join("nope.toml")), "--cell", s(&cell()), "--data", s(&meas), "--out", s(&out)]);
+    assert!(err.contains("nope.toml"), "{err}");
+    // A bad robot file names the file and the problem.
+    let bad_robot = dir.join("bad-robot.toml");
+    std::fs::write(&bad_robot, std::fs::read_to_string(robot()).unwrap().replacen("a_mm = -612.0", "a_mm = \"long\"", 1)).unwrap();
+    let err = fails(&["calibrate", "--robot", s(&bad_robot), "--cell", s(&cell()), "--data", s(&meas), "--out", s(&out)]);
+    assert!(err.contains("bad-robot.toml") && err.contains("line"), "{err}");
+    assert!(!out.exists());
+    // A failed run leaves an existing output untouched.
+    std::fs::write(&out, "previous").unwrap();
+    fails(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&missing), "--out", s(&out)]);
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "previous");
+}
+
+#[test]
+fn calibration_files_of_another_version_or_corrupted_are_refused() {
+    let dir = scratch("calfile");
+    let meas = measurements(&dir);
+    let cal = dir.join("cal.json");
+    ok(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&meas), "--out", s(&cal)]);
+    let joints = dir.join("joints.csv");
+    std::fs::write(&joints, "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n0,-90,90,0,90,0\n").unwrap();
+    ok(&["predict", "--calibration", s(&cal), "--joints", s(&joints)]);
+    let text = std::fs::read_to_string(&cal).unwrap();
+    let variant = |name: &str, contents: String, expect: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, contents).unwrap();
+        let err = fails(&["predict", "--calibration", s(&p), "--joints", s(&joints)]);
+        assert!(err.contains(name) && err.contains(expect), "{name}: {err}");
+    };
+    variant("v2.json", text.replacen("\"format_version\": 1", "\"format_version\": 2", 1), "format version 2 is not supported");
+    let changed = text.replacen("\"value\": ", "\"value\": 1", 1);
+    assert_ne!(changed, text);
+    variant("edited.json", changed, "checksum mismatch");
+    variant("truncated.json", text[..text.len() / 2].to_owned(), "not a valid calibration file");
+    variant("other.json", "{\"format\": \"something-else\"}".into(), "not a truepose calibration file");
+    // Bad joints file for predict.
+    std::fs::write(&joints, "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg\n0,0,0,0,0\n").unwrap();
+    let err = fails(&["predict", "--calibration", s(&cal), "--joints", s(&joints)]);
+    assert!(err.contains("missing column `q6_deg`"), "{err}");
+}
+
+#[test]
+fn demo_runs_the_pipeline_through_real_files() {
+    let dir = scratch("demo");
+    let out = ok(&["demo", "--dir", s(&dir)]);
+    for f in ["ur10.toml", "paper.toml", "meas.csv", "cal.json", "joints.csv", "predicted.csv"] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    assert!(out.contains("rank 30 of 36"), "{out}");
+    let calibrated = out.lines().find(|l| l.trim_start().starts_with("calibrated") && l.contains("   ")).unwrap();
+    let x: f64 = calibrated.split_whitespace().nth(1).unwrap().parse().unwrap();
+    assert!(x < 0.05, "{calibrated}");
+}
