@@ -111,6 +111,8 @@ impl Identifiability {
 }
 
 pub(crate) struct Spectrum {
+    /// Column-scaled Gram matrix over `nonzero`.
+    pub gs: Mat<f64>,
     pub nonzero: Vec<usize>,
     pub zero: Vec<usize>,
     pub norms: Vec<f64>,
@@ -141,7 +143,7 @@ fn spectrum<const N: usize>(design: &Design<'_, N>, cols: &[usize]) -> Result<Sp
     let smax = sigma.first().copied().unwrap_or(0.0);
     let rank = sigma.iter().filter(|&&s| s > RANK_TOL * smax).count();
     let null = Mat::<f64>::from_fn(n, n - rank, |i, k| eig.U()[(i, k)]);
-    Ok(Spectrum { nonzero, zero, norms, sigma, null, rank })
+    Ok(Spectrum { gs, nonzero, zero, norms, sigma, null, rank })
 }
 
 /// Deterministic well-spread configurations within the limits (a fixed LCG: no RNG dependency,
@@ -175,13 +177,17 @@ pub(crate) fn model_rank<const N: usize>(design: &Design<'_, N>, cols: &[usize],
     Ok(spectrum(&generic, cols)?.rank)
 }
 
-/// Runs the analysis for the candidate parameters `candidates` on `design`'s configurations.
-pub(crate) fn analyse<const N: usize>(design: &Design<'_, N>, candidates: &[ParamId]) -> Result<Identifiability, String> {
+/// Runs the analysis for the candidate parameters `candidates` on `design`'s configurations;
+/// `model_rank` is the model's structural rank ([`model_rank`]). Also returns the whitened column
+/// norms of the estimated parameters at nominal (the solver's column scaling).
+pub(crate) fn analyse<const N: usize>(
+    design: &Design<'_, N>,
+    candidates: &[ParamId],
+    model_rank: usize,
+) -> Result<(Identifiability, Vec<f64>), String> {
     let dof = design.robot.dof();
     let cols: Vec<usize> = candidates.iter().filter_map(|p| p.index(dof)).collect();
     let sp = spectrum(design, &cols)?;
-    let full_pose = design.data.iter().any(|m| m.rotation.is_some());
-    let model_rank = model_rank(design, &cols, full_pose)?;
     let n = sp.nonzero.len();
     let k = n - sp.rank;
     // Rows = null vectors, reduced from the right so that pivots fall on the latest members.
@@ -267,8 +273,17 @@ pub(crate) fn analyse<const N: usize>(design: &Design<'_, N>, candidates: &[Para
     let mut fixed: Vec<ParamId> = dropped.iter().map(|&j| id(j)).chain(sp.zero.iter().map(|&j| candidates[j])).collect();
     fixed.sort();
     let unobservable: Vec<ParamId> = sp.zero.iter().map(|&j| candidates[j]).collect();
-    let condition_number = condition(design, &estimated)?;
-    Ok(Identifiability {
+    // Condition number of the estimated set: the scaled Gram restricted to the kept columns.
+    let sub = Mat::<f64>::from_fn(kept_local.len(), kept_local.len(), |a, b| sp.gs[(kept_local[a], kept_local[b])]);
+    let ev = if kept_local.is_empty() {
+        vec![1.0]
+    } else {
+        sub.self_adjoint_eigenvalues(Side::Lower).map_err(|e| format!("eigenvalues failed: {e:?}"))?
+    };
+    let (lo, hi) = (ev.first().copied().unwrap_or(1.0).max(0.0), ev.last().copied().unwrap_or(1.0));
+    let condition_number = if lo > 0.0 { (hi / lo).sqrt() } else { f64::INFINITY };
+    let kept_norms = kept_local.iter().map(|&j| norm(j)).collect();
+    let result = Identifiability {
         candidates: candidates.to_vec(),
         rank: sp.rank,
         model_rank,
@@ -278,17 +293,6 @@ pub(crate) fn analyse<const N: usize>(design: &Design<'_, N>, candidates: &[Para
         estimated,
         fixed,
         condition_number,
-    })
+    };
+    Ok((result, kept_norms))
 }
-
-fn condition<const N: usize>(design: &Design<'_, N>, set: &[ParamId]) -> Result<f64, String> {
-    if set.is_empty() {
-        return Ok(1.0);
-    }
-    let dof = design.robot.dof();
-    let cols: Vec<usize> = set.iter().filter_map(|p| p.index(dof)).collect();
-    let sp = spectrum(design, &cols)?;
-    let smin = sp.sigma.last().copied().unwrap_or(0.0);
-    Ok(if smin > 0.0 { sp.sigma[0] / smin } else { f64::INFINITY })
-}
-

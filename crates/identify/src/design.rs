@@ -5,6 +5,7 @@
 //! that of the *prediction*, `∂f/∂θ = [v; J_r⁻¹(r_rot) · ω]`, so the Gauss–Newton step solves
 //! `(Jᵀ W J) δ = Jᵀ W r`. Normal equations are accumulated block by block with faer's matmul.
 
+use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::{Accum, Mat, Par};
 use truepose_model::pose::{pose_error, right_jacobian_inv};
 use truepose_model::{ErrorParams, Kinematics, KinematicsError, Measurement, NominalFrames, ParamJacobian, Pose, RobotDescription};
@@ -60,8 +61,9 @@ impl<'a, const N: usize> Design<'a, N> {
         let nc = cols.len();
         let mut g = Mat::<f64>::zeros(nc, nc);
         let mut rhs = Mat::<f64>::zeros(nc, 1);
-        let mut jb = Mat::<f64>::zeros(6 * BLOCK_POSES, nc);
-        let mut rb = Mat::<f64>::zeros(6 * BLOCK_POSES, 1);
+        let block = 6 * BLOCK_POSES.min(self.data.len().max(1));
+        let mut jb = Mat::<f64>::zeros(block, nc);
+        let mut rb = Mat::<f64>::zeros(block, 1);
         let mut ws = ParamJacobian::new(N);
         let mut row = 0;
         let flush = |row: usize, jb: &Mat<f64>, rb: &Mat<f64>, g: &mut Mat<f64>, rhs: &mut Mat<f64>| {
@@ -70,7 +72,18 @@ impl<'a, const N: usize> Design<'a, N> {
             }
             let j = jb.as_ref().subrows(0, row);
             let r = rb.as_ref().subrows(0, row);
-            faer::linalg::matmul::matmul(g.as_mut(), Accum::Add, j.transpose(), j, 1.0, Par::Seq);
+            // Lower triangle only: half the flops of the full product.
+            triangular::matmul(
+                g.as_mut(),
+                BlockStructure::TriangularLower,
+                Accum::Add,
+                j.transpose(),
+                BlockStructure::Rectangular,
+                j,
+                BlockStructure::Rectangular,
+                1.0,
+                Par::Seq,
+            );
             faer::linalg::matmul::matmul(rhs.as_mut(), Accum::Add, j.transpose(), r, 1.0, Par::Seq);
         };
         for (m, &w) in self.data.iter().zip(weights) {
@@ -108,12 +121,10 @@ impl<'a, const N: usize> Design<'a, N> {
             }
         }
         flush(row, &jb, &rb, &mut g, &mut rhs);
-        // Only the lower triangle matters downstream, but keep G exactly symmetric.
+        // Mirror the lower triangle: G is exactly symmetric.
         for i in 0..nc {
             for j in 0..i {
-                let v = 0.5 * (g[(i, j)] + g[(j, i)]);
-                g[(i, j)] = v;
-                g[(j, i)] = v;
+                g[(j, i)] = g[(i, j)];
             }
         }
         (g, rhs)

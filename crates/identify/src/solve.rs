@@ -26,8 +26,8 @@ const OUTLIER_K: [f64; 2] = [6.185_332_4, 5.537_585_2];
 const CHI2_MEDIAN: [f64; 2] = [5.348_120_6, 2.365_973_9];
 /// LM stops when the largest scaled step falls below this (scaled units are ≤ 1σ each).
 const STEP_TOL: f64 = 1e-9;
-/// … or the relative cost decrease of an accepted step falls below this.
-const COST_TOL: f64 = 1e-14;
+/// … or the relative cost decrease (achieved or predicted) falls below this.
+const COST_TOL: f64 = 1e-12;
 
 fn kind(dof: usize) -> usize {
     if dof == 6 { 0 } else { 1 }
@@ -287,17 +287,24 @@ impl<const N: usize> Fitter<'_, N> {
         e
     }
 
-    /// Per-pose Huber weights and total cost at `model`; `mask[i]` false excludes pose i.
-    fn weights(&self, model: &Kinematics<N>, scale: f64, mask: &[bool], w: &mut Vec<f64>) -> f64 {
+    /// Whitened residual norm and degrees of freedom of every pose at `model`.
+    fn norms(&self, model: &Kinematics<N>, out: &mut Vec<(f64, usize)>) {
+        out.clear();
+        out.extend(self.design.data.iter().map(|m| {
+            let (r, dof) = self.design.residual(model, m);
+            (r.norm(), dof)
+        }));
+    }
+
+    /// Per-pose Huber weights and the total cost from residual norms; `mask[i]` false excludes pose i.
+    fn weights(&self, norms: &[(f64, usize)], scale: f64, mask: &[bool], w: &mut Vec<f64>) -> f64 {
         w.clear();
         let mut cost = 0.0;
-        for (m, &keep) in self.design.data.iter().zip(mask) {
+        for (&(e, dof), &keep) in norms.iter().zip(mask) {
             if !keep {
                 w.push(0.0);
                 continue;
             }
-            let (r, dof) = self.design.residual(model, m);
-            let e = r.norm();
             let k = scale * HUBER_K[kind(dof)];
             if !self.robust || e <= k {
                 w.push(1.0);
@@ -314,8 +321,10 @@ impl<const N: usize> Fitter<'_, N> {
         let nc = self.cols.len();
         let mut x = x0.to_vec();
         let mut w = Vec::new();
+        let mut norms = Vec::new();
         let mut model = self.design.model(&self.errors(&x))?;
-        let mut cost = self.weights(&model, scale, mask, &mut w);
+        self.norms(&model, &mut norms);
+        let mut cost = self.weights(&norms, scale, mask, &mut w);
         let mut lambda = 1e-6;
         let mut w_trial = Vec::new();
         for it in 1..=self.max_iterations {
@@ -329,11 +338,23 @@ impl<const N: usize> Fitter<'_, N> {
                 };
                 let mut step = rhs.clone();
                 llt.solve_in_place(step.as_mut());
+                // Converged when the step or the decrease the quadratic model predicts is below
+                // what rounding can resolve: trying it would only bounce off the cost's noise.
+                let max_step = (0..nc).map(|i| step[(i, 0)].abs()).fold(0.0, f64::max);
+                let gd: f64 = (0..nc).map(|i| step[(i, 0)] * rhs[(i, 0)]).sum();
+                let dgd: f64 = (0..nc).map(|i| (0..nc).map(|j| step[(i, 0)] * g[(i, j)] * step[(j, 0)]).sum::<f64>()).sum();
+                let predicted = gd - 0.5 * dgd;
+                if max_step < STEP_TOL {
+                    return Ok(FitOutcome { x, iterations: it, convergence: Convergence::Step, cost });
+                }
+                if predicted <= COST_TOL * cost {
+                    return Ok(FitOutcome { x, iterations: it, convergence: Convergence::Cost, cost });
+                }
                 let trial: Vec<f64> = (0..nc).map(|i| x[i] + step[(i, 0)]).collect();
                 let trial_model = self.design.model(&self.errors(&trial))?;
-                let trial_cost = self.weights(&trial_model, scale, mask, &mut w_trial);
+                self.norms(&trial_model, &mut norms);
+                let trial_cost = self.weights(&norms, scale, mask, &mut w_trial);
                 if trial_cost.is_finite() && trial_cost <= cost {
-                    let max_step = (0..nc).map(|i| step[(i, 0)].abs()).fold(0.0, f64::max);
                     let decrease = (cost - trial_cost) / cost.max(1e-300);
                     x = trial;
                     model = trial_model;
@@ -363,23 +384,15 @@ impl<const N: usize> Fitter<'_, N> {
     }
 
     /// Robust scale: √(median(e²/median χ²)) over included poses, at least 1.
-    fn robust_scale(&self, model: &Kinematics<N>, mask: &[bool]) -> f64 {
-        let mut v: Vec<f64> = self
-            .design
-            .data
-            .iter()
-            .zip(mask)
-            .filter(|(_, k)| **k)
-            .map(|(m, _)| {
-                let (r, dof) = self.design.residual(model, m);
-                r.norm_squared() / CHI2_MEDIAN[kind(dof)]
-            })
-            .collect();
+    fn robust_scale(norms: &[(f64, usize)], mask: &[bool]) -> f64 {
+        let mut v: Vec<f64> =
+            norms.iter().zip(mask).filter(|(_, k)| **k).map(|(&(e, dof), _)| e * e / CHI2_MEDIAN[kind(dof)]).collect();
         if v.is_empty() {
             return 1.0;
         }
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2].sqrt().max(1.0)
+        let mid = v.len() / 2;
+        let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+        m.sqrt().max(1.0)
     }
 }
 
@@ -420,21 +433,22 @@ pub fn identify<const N: usize>(problem: &Problem<'_, N>, options: &Options) -> 
             needed: identifiable / per + 1,
         });
     }
-    let analysis = analysis::analyse(&design, &candidates).map_err(IdentifyError::Numerical)?;
+    let (analysis, norms) = analysis::analyse(&design, &candidates, identifiable).map_err(IdentifyError::Numerical)?;
 
-    // Column scaling of the estimated set at nominal.
+    // Column scaling of the estimated set: its whitened column norms at nominal.
     let cols: Vec<usize> = analysis.estimated.iter().filter_map(|p| p.index(N)).collect();
     let nominal = design.model(&ErrorParams::zeros(N))?;
     let all = vec![true; problem.data.len()];
-    let (g0, _) = design.normal_equations(&nominal, &cols, &vec![1.0; cols.len()], &vec![1.0; problem.data.len()]);
-    let inv_d: Vec<f64> = (0..cols.len()).map(|j| 1.0 / g0[(j, j)].sqrt()).collect();
+    let inv_d: Vec<f64> = norms.iter().map(|n| 1.0 / n).collect();
     let fitter = Fitter { design, cols, inv_d, robust: options.robust, max_iterations: options.max_iterations };
 
     let mut w = Vec::new();
-    let initial_cost = fitter.weights(&nominal, f64::INFINITY, &all, &mut w);
+    let mut norms = Vec::new();
+    fitter.norms(&nominal, &mut norms);
+    let initial_cost = fitter.weights(&norms, f64::INFINITY, &all, &mut w);
     let mut mask = all.clone();
     let mut x = vec![0.0; fitter.cols.len()];
-    let mut scale = if options.robust { fitter.robust_scale(&nominal, &mask) } else { 1.0 };
+    let mut scale = if options.robust { Fitter::<N>::robust_scale(&norms, &mask) } else { 1.0 };
     let (mut iterations, mut rounds) = (0, 0);
     let mut outcome;
     loop {
@@ -446,7 +460,8 @@ pub fn identify<const N: usize>(problem: &Problem<'_, N>, options: &Options) -> 
             break;
         }
         let model = fitter.design.model(&fitter.errors(&x))?;
-        let new_scale = fitter.robust_scale(&model, &mask);
+        fitter.norms(&model, &mut norms);
+        let new_scale = Fitter::<N>::robust_scale(&norms, &mask);
         let scale_settled = (new_scale - scale).abs() <= 0.05 * scale;
         scale = new_scale;
         if !scale_settled {
@@ -456,9 +471,8 @@ pub fn identify<const N: usize>(problem: &Problem<'_, N>, options: &Options) -> 
             break;
         }
         let mut changed = false;
-        for (i, m) in problem.data.iter().enumerate() {
-            let (r, dof) = fitter.design.residual(&model, m);
-            if mask[i] && r.norm() > scale * OUTLIER_K[kind(dof)] {
+        for (i, &(e, dof)) in norms.iter().enumerate() {
+            if mask[i] && e > scale * OUTLIER_K[kind(dof)] {
                 mask[i] = false;
                 changed = true;
             }

@@ -78,14 +78,15 @@ pub enum KinematicsError {
 /// One link, with actual (nominal + error) row values and its constant part precomputed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Link {
-    alpha: f64,
     a: f64,
     d: f64,
     theta: f64,
-    beta: f64,
     /// Modified DH: `Rx(α) · Tx(a) · Ry(β)`, applied before the joint rotation.
     /// Standard DH: `Tx(a) · Rx(α) · Ry(β)`, applied after `Rz · Tz`.
     fixed: Pose,
+    /// `Rx(α)` and `Ry(β)`, for the elementary walk of the parameter Jacobian.
+    rx: Matrix3<f64>,
+    ry: Matrix3<f64>,
 }
 
 /// Joint axes of one configuration, in the tracker frame.
@@ -120,6 +121,9 @@ pub struct Kinematics<const N: usize> {
     nominal: NominalFrames,
     base_error: [f64; 6],
     marker_error: [f64; 6],
+    /// `Rx(α)`, `Ry(β)`, `Rz(γ)` of the base and marker errors.
+    base_rots: [Matrix3<f64>; 3],
+    marker_rots: [Matrix3<f64>; 3],
     tracker_from_base: Pose,
     flange_from_marker: Pose,
     flange_from_tool: Pose,
@@ -169,7 +173,7 @@ impl<const N: usize> Kinematics<N> {
                 Convention::ModifiedDh => from_rot(rot_x(alpha)) * trans(a, 0.0, 0.0) * from_rot(rot_y(beta)),
                 Convention::StandardDh => trans(a, 0.0, 0.0) * from_rot(rot_x(alpha) * rot_y(beta)),
             };
-            Link { alpha, a, d, theta, beta, fixed }
+            Link { a, d, theta, fixed, rx: *rot_x(alpha).matrix(), ry: *rot_y(beta).matrix() }
         });
         let limits = core::array::from_fn(|i| {
             let row = &robot.joints[i];
@@ -183,12 +187,15 @@ impl<const N: usize> Kinematics<N> {
             ToolParent::Flange => nominal.tool.1,
             ToolParent::Marker => flange_from_marker * nominal.tool.1,
         };
+        let rots = |e: &[f64; 6]| [*rot_x(e[3]).matrix(), *rot_y(e[4]).matrix(), *rot_z(e[5]).matrix()];
         Ok(Self {
             convention: robot.convention,
             links,
             nominal: *nominal,
             base_error,
             marker_error,
+            base_rots: rots(&base_error),
+            marker_rots: rots(&marker_error),
             tracker_from_base,
             flange_from_marker,
             flange_from_tool,
@@ -349,24 +356,24 @@ impl<const N: usize> Kinematics<N> {
         debug_assert_eq!(out.cols.len(), param_count(N));
         let cols = &mut out.cols[..];
         let mut w = Walker { r: *self.nominal.tracker_from_base.rotation.matrix(), o: self.nominal.tracker_from_base.translation.vector };
-        w.frame_error(&self.base_error, &mut cols[0..6]);
+        w.frame_error(&self.base_error, &self.base_rots, &mut cols[0..6]);
         for (i, (l, qi)) in self.links.iter().zip(q.iter()).enumerate() {
             let c = &mut cols[6 + 5 * i..11 + 5 * i];
             // c: [alpha, a, d, theta, beta]
             match self.convention {
                 Convention::ModifiedDh => {
-                    w.rot(0, l.alpha, &mut c[0]);
+                    w.rot(0, &l.rx, &mut c[0]);
                     w.trans(0, l.a, &mut c[1]);
-                    w.rot(1, l.beta, &mut c[4]);
-                    w.rot(2, l.theta + qi, &mut c[3]);
+                    w.rot(1, &l.ry, &mut c[4]);
+                    w.rot(2, rot_z(l.theta + qi).matrix(), &mut c[3]);
                     w.trans(2, l.d, &mut c[2]);
                 }
                 Convention::StandardDh => {
-                    w.rot(2, l.theta + qi, &mut c[3]);
+                    w.rot(2, rot_z(l.theta + qi).matrix(), &mut c[3]);
                     w.trans(2, l.d, &mut c[2]);
                     w.trans(0, l.a, &mut c[1]);
-                    w.rot(0, l.alpha, &mut c[0]);
-                    w.rot(1, l.beta, &mut c[4]);
+                    w.rot(0, &l.rx, &mut c[0]);
+                    w.rot(1, &l.ry, &mut c[4]);
                 }
             }
         }
@@ -374,7 +381,7 @@ impl<const N: usize> Kinematics<N> {
         let nf = &self.nominal.flange_from_marker;
         w.o += w.r * nf.translation.vector;
         w.r *= nf.rotation.matrix();
-        w.frame_error(&self.marker_error, &mut cols[6 + 5 * N..]);
+        w.frame_error(&self.marker_error, &self.marker_rots, &mut cols[6 + 5 * N..]);
         let p = w.o;
         for (k, col) in cols.iter_mut().enumerate() {
             // Rotations were stored as [o; ω]; convert to [ω × (p − o); ω].
@@ -405,16 +412,12 @@ struct Walker {
 }
 
 impl Walker {
+    /// Records the rotation about local `axis` (as `[o; ω]`) and applies `e`, a rotation about it.
     #[inline(always)]
-    fn rot(&mut self, axis: usize, angle: f64, col: &mut Vector6<f64>) {
+    fn rot(&mut self, axis: usize, e: &Matrix3<f64>, col: &mut Vector6<f64>) {
         let w = self.r.column(axis);
         *col = Vector6::new(self.o.x, self.o.y, self.o.z, w[0], w[1], w[2]);
-        let e = match axis {
-            0 => rot_x(angle),
-            1 => rot_y(angle),
-            _ => rot_z(angle),
-        };
-        self.r *= e.matrix();
+        self.r *= e;
     }
 
     #[inline(always)]
@@ -425,11 +428,11 @@ impl Walker {
     }
 
     /// `rotx(α) · roty(β) · rotz(γ) · trans(x, y, z)`; `c` in `[x, y, z, α, β, γ]` order.
-    fn frame_error(&mut self, e: &[f64; 6], c: &mut [Vector6<f64>]) {
+    fn frame_error(&mut self, e: &[f64; 6], rots: &[Matrix3<f64>; 3], c: &mut [Vector6<f64>]) {
         let (head, tail) = c.split_at_mut(3);
-        self.rot(0, e[3], &mut tail[0]);
-        self.rot(1, e[4], &mut tail[1]);
-        self.rot(2, e[5], &mut tail[2]);
+        self.rot(0, &rots[0], &mut tail[0]);
+        self.rot(1, &rots[1], &mut tail[1]);
+        self.rot(2, &rots[2], &mut tail[2]);
         let [cx, cy, cz] = head else { return };
         let (ux, uy, uz) = (self.r.column(0).into_owned(), self.r.column(1).into_owned(), self.r.column(2).into_owned());
         *cx = Vector6::new(ux.x, ux.y, ux.z, 0.0, 0.0, 0.0);
