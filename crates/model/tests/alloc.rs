@@ -10,11 +10,18 @@ use truepose_model::{ErrorParams, Kinematics, NominalFrames, ParamJacobian, Poin
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Only allocations of the thread under test count (the harness allocates on its own threads).
+    static ARMED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
 // SAFETY: forwards to the system allocator; only counts.
 #[allow(unsafe_code)]
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        if ARMED.with(|a| a.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -32,6 +39,7 @@ fn forward_kinematics_and_jacobians_do_not_allocate() {
     let k = Kinematics::<6>::new(&builtin::ur10(), &NominalFrames::paper(), &ErrorParams::zeros(6)).expect("model");
     let mut ws = ParamJacobian::new(6);
     let mut acc = 0.0;
+    ARMED.with(|a| a.set(true));
     let before = ALLOCS.load(Ordering::Relaxed);
     for i in 0..10_000 {
         let q = SVector::<f64, 6>::repeat(i as f64 * 1e-3);
@@ -40,6 +48,7 @@ fn forward_kinematics_and_jacobians_do_not_allocate() {
         acc += k.jacobian_params(&q, &mut ws).translation.y;
     }
     let after = ALLOCS.load(Ordering::Relaxed);
+    ARMED.with(|a| a.set(false));
     assert!(acc.is_finite());
     assert_eq!(after - before, 0, "allocations in 10 000 evaluations");
 }
