@@ -55,13 +55,22 @@ fn measurements(dir: &Path) -> PathBuf {
 fn simulate_paper_prints_rank_groups_and_tables() {
     let out = ok(&["simulate", "paper"]);
     assert!(out.contains("rank 28 of 36"), "{out}");
-    for g in ["base.x + j1.a", "base.z + j1.d", "base.alpha + j1.alpha", "base.gamma + j1.theta", "j2.d + j3.d + j4.d", "j6.d + marker.z", "j6.theta + marker.gamma"] {
+    for g in [
+        "base.x + j1.a",
+        "base.z + j1.d",
+        "base.alpha + j1.alpha",
+        "base.gamma + j1.theta",
+        "j2.d + j3.d + j4.d",
+        "j6.d + marker.z",
+        "j6.theta + marker.gamma",
+    ] {
         assert!(out.contains(g), "group {g} missing");
     }
     assert!(out.contains("7 groups"));
     assert!(out.contains("Injected versus identified"));
     assert!(out.contains("held-out poses (100)"));
-    let json: serde_json::Value = serde_json::from_str(&ok(&["simulate", "paper", "--json", "--seed", "2", "--poses", "40"])).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&ok(&["simulate", "paper", "--json", "--seed", "2", "--poses", "40"])).unwrap();
     assert_eq!(json["identifiability"]["rank"], 28);
     assert_eq!(json["accuracy"]["held_out_vs_truth"]["calibrated"]["poses"], 100);
     assert_eq!(json["estimates"].as_array().unwrap().len(), 28);
@@ -113,7 +122,8 @@ fn calibrate_then_predict_round_trip() {
     let pred_text = std::fs::read_to_string(&pred).unwrap();
     let mut lines = pred_text.lines();
     assert_eq!(lines.next(), Some("x_mm,y_mm,z_mm,qw,qx,qy,qz"));
-    let meas_rows: Vec<Vec<f64>> = text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    let meas_rows: Vec<Vec<f64>> =
+        text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
     let mut n = 0;
     for (row, m) in lines.zip(&meas_rows) {
         let p: Vec<f64> = row.split(',').map(|v| v.parse().unwrap()).collect();
@@ -147,7 +157,12 @@ fn radian_joints_and_position_only_files_are_accepted() {
     let cal = dir.join("cal.json");
     let report = ok(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&pos), "--out", s(&cal)]);
     assert!(report.contains("position-only"));
-    assert!(report.contains("not seen at all by these measurements (held at nominal): j6.theta, marker.alpha, marker.beta, marker.gamma"), "{report}");
+    assert!(
+        report.contains(
+            "not seen at all by these measurements (held at nominal): j6.theta, marker.alpha, marker.beta, marker.gamma"
+        ),
+        "{report}"
+    );
 }
 
 /// Writes a variant of the measurement file and checks that calibrate refuses it clearly,
@@ -161,7 +176,11 @@ fn refused(dir: &Path, name: &str, contents: &str, expect: &[&str]) {
         assert!(err.contains(e), "{name}: `{e}` not in: {err}");
     }
     assert!(!out.exists(), "{name}: an output file was written");
-    let leftovers: Vec<_> = std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp.")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp."))
+        .collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
 }
 
@@ -187,8 +206,18 @@ fn bad_input_is_refused_with_file_line_and_column_and_nothing_is_written() {
     let dir = scratch("badinput");
     let meas = measurements(&dir);
     let text = std::fs::read_to_string(&meas).unwrap();
-    refused(&dir, "nan.csv", &replace_field(&text, 5, 7, "NaN"), &["nan.csv", "line 5", "data row 4", "`y_mm`", "finite"]);
-    refused(&dir, "text.csv", &replace_field(&text, 9, 2, "abc"), &["text.csv", "line 9", "`q3_deg`", "expected a number, found `abc`"]);
+    refused(
+        &dir,
+        "nan.csv",
+        &replace_field(&text, 5, 7, "NaN"),
+        &["nan.csv", "line 5", "data row 4", "`y_mm`", "finite"],
+    );
+    refused(
+        &dir,
+        "text.csv",
+        &replace_field(&text, 9, 2, "abc"),
+        &["text.csv", "line 9", "`q3_deg`", "expected a number, found `abc`"],
+    );
     let no_z: String = text
         .lines()
         .map(|l| {
@@ -199,22 +228,48 @@ fn bad_input_is_refused_with_file_line_and_column_and_nothing_is_written() {
         .collect::<Vec<_>>()
         .join("\n");
     refused(&dir, "missing.csv", &no_z, &["missing.csv", "line 1", "missing column `z_mm`"]);
-    refused(&dir, "quat.csv", &replace_field(&text, 3, 9, "0.3"), &["quat.csv", "line 3", "qw,qx,qy,qz", "quaternion norm"]);
+    refused(
+        &dir,
+        "quat.csv",
+        &replace_field(&text, 3, 9, "0.3"),
+        &["quat.csv", "line 3", "qw,qx,qy,qz", "quaternion norm"],
+    );
     let few: String = text.lines().take(5).collect::<Vec<_>>().join("\n");
-    refused(&dir, "few.csv", &few, &["few.csv", "4 poses give 24 equations", "30 identifiable parameters", "at least 6 poses"]);
+    refused(
+        &dir,
+        "few.csv",
+        &few,
+        &["few.csv", "4 poses give 24 equations", "30 identifiable parameters", "at least 6 poses"],
+    );
     refused(&dir, "short.csv", &replace_field(&text, 4, 0, "1,2"), &["short.csv", "line 4"]);
     refused(&dir, "empty.csv", text.lines().next().unwrap(), &["empty.csv", "no data rows"]);
     let missing = dir.join("does-not-exist.csv");
     let out = dir.join("x.json");
-    let err = fails(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&missing), "--out", s(&out)]);
+    let err =
+        fails(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&missing), "--out", s(&out)]);
     assert!(err.contains("does-not-exist.csv") && err.contains("No such file"), "{err}");
     assert!(!out.exists());
-    let err = fails(&["calibrate", "--robot", s(&dir.join("nope.toml")), "--cell", s(&cell()), "--data", s(&meas), "--out", s(&out)]);
+    let err = fails(&[
+        "calibrate",
+        "--robot",
+        s(&dir.join("nope.toml")),
+        "--cell",
+        s(&cell()),
+        "--data",
+        s(&meas),
+        "--out",
+        s(&out),
+    ]);
     assert!(err.contains("nope.toml"), "{err}");
     // A bad robot file names the file and the problem.
     let bad_robot = dir.join("bad-robot.toml");
-    std::fs::write(&bad_robot, std::fs::read_to_string(robot()).unwrap().replacen("a_mm = -612.0", "a_mm = \"long\"", 1)).unwrap();
-    let err = fails(&["calibrate", "--robot", s(&bad_robot), "--cell", s(&cell()), "--data", s(&meas), "--out", s(&out)]);
+    std::fs::write(
+        &bad_robot,
+        std::fs::read_to_string(robot()).unwrap().replacen("a_mm = -612.0", "a_mm = \"long\"", 1),
+    )
+    .unwrap();
+    let err =
+        fails(&["calibrate", "--robot", s(&bad_robot), "--cell", s(&cell()), "--data", s(&meas), "--out", s(&out)]);
     assert!(err.contains("bad-robot.toml") && err.contains("line"), "{err}");
     assert!(!out.exists());
     // A failed run leaves an existing output untouched.
@@ -239,7 +294,11 @@ fn calibration_files_of_another_version_or_corrupted_are_refused() {
         let err = fails(&["predict", "--calibration", s(&p), "--joints", s(&joints)]);
         assert!(err.contains(name) && err.contains(expect), "{name}: {err}");
     };
-    variant("v2.json", text.replacen("\"format_version\": 1", "\"format_version\": 2", 1), "format version 2 is not supported");
+    variant(
+        "v2.json",
+        text.replacen("\"format_version\": 1", "\"format_version\": 2", 1),
+        "format version 2 is not supported",
+    );
     let changed = text.replacen("\"value\": ", "\"value\": 1", 1);
     assert_ne!(changed, text);
     variant("edited.json", changed, "checksum mismatch");

@@ -1,7 +1,8 @@
 //! Forward kinematics and Jacobians of the full error model: time per call.
 //!
 //! Each sample is the mean over a batch of 64 calls on different configurations (a single call
-//! is shorter than the clock's own overhead), recorded in picoseconds.
+//! is shorter than the clock's own overhead), recorded in picoseconds. The whole measurement runs
+//! in five rounds because this shared VM's host noise moves p50 between rounds; each round prints.
 //! Run: `cargo run --release -p truepose-bench --bin fk`
 
 #![allow(clippy::expect_used)]
@@ -21,10 +22,11 @@ fn main() {
     let mut rng = truepose_sim::rng(1);
     let errors = truepose_sim::with_tilts(truepose_sim::paper_errors(6), &[(3, 0.1), (4, -0.1)]);
     let k = Kinematics::<6>::new(&builtin::ur10(), &NominalFrames::paper(), &errors).expect("model");
-    let qs: Vec<SVector<f64, 6>> = (0..BATCH * 16).map(|_| SVector::from_fn(|_, _| rng.random_range(-3.0..3.0))).collect();
+    let qs: Vec<SVector<f64, 6>> =
+        (0..BATCH * 16).map(|_| SVector::from_fn(|_, _| rng.random_range(-3.0..3.0))).collect();
     let mut ws = ParamJacobian::new(6);
     println!("truepose bench fk — {} — batches of {BATCH} calls, {SAMPLES} samples", machine());
-    let mut run = |name: &str, f: &mut dyn FnMut(&SVector<f64, 6>) -> f64| {
+    let run = |name: &str, f: &mut dyn FnMut(&SVector<f64, 6>) -> f64| {
         let mut h = histogram();
         let mut acc = 0.0;
         for s in 0..SAMPLES + 1000 {
@@ -41,8 +43,11 @@ fn main() {
         black_box(acc);
         println!("  {name:<44} {}", percentiles(&h, 1000.0, "ns"));
     };
-    run("tracker_from_marker (full error model)", &mut |q| k.tracker_from_marker(q).translation.x);
-    run("tracker_from_tool", &mut |q| k.tracker_from_tool(q).translation.x);
-    run("jacobian_joints (tool, 6x6, tracker frame)", &mut |q| k.jacobian_joints(Point::Tool, q).1[(0, 0)]);
-    run("jacobian_params (marker, 6x42)", &mut |q| k.jacobian_params(q, &mut ws).translation.x);
+    for round in 1..=5 {
+        println!("round {round}");
+        run("tracker_from_marker (full error model)", &mut |q| k.tracker_from_marker(q).translation.x);
+        run("tracker_from_tool", &mut |q| k.tracker_from_tool(q).translation.x);
+        run("jacobian_joints (tool, 6x6, tracker frame)", &mut |q| k.jacobian_joints(Point::Tool, q).1[(0, 0)]);
+        run("jacobian_params (marker, 6x42)", &mut |q| k.jacobian_params(q, &mut ws).translation.x);
+    }
 }

@@ -24,7 +24,8 @@ fn main() {
         let mut iters = 0;
         for _ in 0..reps {
             let t = Instant::now();
-            let id = identify(&Problem { robot: &robot, cell: &cell, data: &data }, &Options::default()).expect("identify");
+            let id =
+                identify(&Problem { robot: &robot, cell: &cell, data: &data }, &Options::default()).expect("identify");
             h.saturating_record(t.elapsed().as_nanos() as u64);
             iters = id.fit.iterations;
         }

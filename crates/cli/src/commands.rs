@@ -25,10 +25,15 @@ pub struct Input<T> {
 /// Reads a robot file.
 pub fn load_robot(path: &Path) -> Result<Input<RobotDescription>> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read robot file", path.display()))?;
-    let text = String::from_utf8(bytes.clone()).map_err(|_| anyhow!("{}: robot file is not UTF-8 text", path.display()))?;
+    let text =
+        String::from_utf8(bytes.clone()).map_err(|_| anyhow!("{}: robot file is not UTF-8 text", path.display()))?;
     let robot = RobotDescription::from_toml_str(&text, path)?;
     if robot.dof() != DOF {
-        bail!("{}: the robot has {} joints; this build of truepose handles {DOF}-joint robots", path.display(), robot.dof());
+        bail!(
+            "{}: the robot has {} joints; this build of truepose handles {DOF}-joint robots",
+            path.display(),
+            robot.dof()
+        );
     }
     Ok(Input { value: robot, source: SourceFile { path: path.display().to_string(), sha256: sha256_hex(&bytes) } })
 }
@@ -36,7 +41,8 @@ pub fn load_robot(path: &Path) -> Result<Input<RobotDescription>> {
 /// Reads a cell file.
 pub fn load_cell(path: &Path) -> Result<Input<CellDescription>> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read cell file", path.display()))?;
-    let text = String::from_utf8(bytes.clone()).map_err(|_| anyhow!("{}: cell file is not UTF-8 text", path.display()))?;
+    let text =
+        String::from_utf8(bytes.clone()).map_err(|_| anyhow!("{}: cell file is not UTF-8 text", path.display()))?;
     let cell = CellDescription::from_toml_str(&text, path)?;
     Ok(Input { value: cell, source: SourceFile { path: path.display().to_string(), sha256: sha256_hex(&bytes) } })
 }
@@ -113,12 +119,17 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<String> {
     let cell = load_cell(&args.cell)?;
     let data = read_measurements::<DOF>(&args.data)?;
     let options = Options { robust: args.robust, exclude_outliers: args.robust, ..Options::default() };
-    let id = identify(&Problem { robot: &robot.value, cell: &cell.value, data: &data.measurements }, &options).map_err(|e| match e {
-        IdentifyError::NonFinite { index } => {
-            anyhow!("{}: line {}: non-finite value", args.data.display(), data.lines.get(index).copied().unwrap_or(0))
-        }
-        e => anyhow!("{}: {e}", args.data.display()),
-    })?;
+    let id = identify(&Problem { robot: &robot.value, cell: &cell.value, data: &data.measurements }, &options)
+        .map_err(|e| match e {
+            IdentifyError::NonFinite { index } => {
+                anyhow!(
+                    "{}: line {}: non-finite value",
+                    args.data.display(),
+                    data.lines.get(index).copied().unwrap_or(0)
+                )
+            }
+            e => anyhow!("{}: {e}", args.data.display()),
+        })?;
     let file = calibration_file(
         &robot,
         &cell,
@@ -203,9 +214,15 @@ fn scenario_text(title: &str, sc: &Scenario, args: &SimulateArgs) -> Result<Stri
             sw.first_seed + sw.seeds as u64 - 1,
             crate::scenario::HELD_OUT_POSES
         ));
-        s.push_str(&format!("  {:<10} {:>8} {:>8} {:>8}   {:>7} {:>7} {:>7}\n", "", "x mm", "y mm", "z mm", "rx deg", "ry deg", "rz deg"));
+        s.push_str(&format!(
+            "  {:<10} {:>8} {:>8} {:>8}   {:>7} {:>7} {:>7}\n",
+            "", "x mm", "y mm", "z mm", "rx deg", "ry deg", "rz deg"
+        ));
         let row = |name: &str, p: [f64; 3], r: [f64; 3]| {
-            format!("  {name:<10} {:>8.4} {:>8.4} {:>8.4}   {:>7.4} {:>7.4} {:>7.4}\n", p[0], p[1], p[2], r[0], r[1], r[2])
+            format!(
+                "  {name:<10} {:>8.4} {:>8.4} {:>8.4}   {:>7.4} {:>7.4} {:>7.4}\n",
+                p[0], p[1], p[2], r[0], r[1], r[2]
+            )
         };
         s.push_str(&row("mean", sw.position_mean_mm, sw.orientation_mean_deg));
         s.push_str(&row("p95", sw.position_p95_mm, sw.orientation_p95_deg));
@@ -217,7 +234,8 @@ fn scenario_text(title: &str, sc: &Scenario, args: &SimulateArgs) -> Result<Stri
     }
     let o = sc.run(args.seed)?;
     if let Some(p) = &args.save_data {
-        write_atomic(p, truepose_io::write_measurements(&o.data).as_bytes()).with_context(|| format!("{}: cannot write", p.display()))?;
+        write_atomic(p, truepose_io::write_measurements(&o.data).as_bytes())
+            .with_context(|| format!("{}: cannot write", p.display()))?;
     }
     if args.json {
         let v = serde_json::json!({
@@ -294,7 +312,13 @@ pub fn demo(dir: &Path, seed: u64, poses: usize) -> Result<String> {
     let cal = dir.join("cal.json");
     let mut s = String::from("truepose demo: virtual UR10 + simulated tracker -> calibrate -> predict\n\n");
     s.push_str(&format!("1. measured {poses} poses on the virtual cell -> {}\n\n2. ", meas.display()));
-    s.push_str(&calibrate(&CalibrateArgs { robot: robot_path, cell: cell_path, data: meas, out: cal.clone(), robust: true })?);
+    s.push_str(&calibrate(&CalibrateArgs {
+        robot: robot_path,
+        cell: cell_path,
+        data: meas,
+        out: cal.clone(),
+        robust: true,
+    })?);
     // Held-out configurations, predicted from the calibration file, compared with the truth.
     let mut r = truepose_sim::rng(seed ^ 0x5eed);
     let held = truepose_sim::random_configurations(cell.truth.limits(), crate::scenario::HELD_OUT_POSES, &mut r);
@@ -310,7 +334,11 @@ pub fn demo(dir: &Path, seed: u64, poses: usize) -> Result<String> {
     predict(&cal, &joints, Some(&predicted))?;
     let calfile = CalibrationFile::load(&cal)?;
     let calibrated: Kinematics<DOF> = calfile.model()?;
-    let nominal = Kinematics::<DOF>::new(&calfile.robot_description, calibrated.nominal_frames(), &truepose_model::ErrorParams::zeros(DOF))?;
+    let nominal = Kinematics::<DOF>::new(
+        &calfile.robot_description,
+        calibrated.nominal_frames(),
+        &truepose_model::ErrorParams::zeros(DOF),
+    )?;
     let ba = crate::scenario::BeforeAfter {
         nominal: truepose_identify::PerAxis::against_model(&nominal, &cell.truth, &held),
         calibrated: truepose_identify::PerAxis::against_model(&calibrated, &cell.truth, &held),

@@ -56,7 +56,11 @@ pub fn identifiability(a: &Identifiability) -> String {
     if a.groups.is_empty() {
         let _ = writeln!(s, "  every observable parameter is separable");
     } else {
-        let _ = writeln!(s, "  separable only together ({} groups; the first member carries the value, the others are held at nominal):", a.groups.len());
+        let _ = writeln!(
+            s,
+            "  separable only together ({} groups; the first member carries the value, the others are held at nominal):",
+            a.groups.len()
+        );
         for g in &a.groups {
             for c in &g.combinations {
                 let sym: Vec<String> = c.terms.iter().map(|(t, _)| paper_symbol(*t)).collect();
@@ -75,7 +79,8 @@ pub fn identifiability(a: &Identifiability) -> String {
 pub fn parameters(id: &Identification<6>, injected: Option<&dyn Fn(ParamId) -> f64>) -> String {
     let mut s = String::new();
     let head_inj = if injected.is_some() { format!("{:>10}", "injected") } else { String::new() };
-    let _ = writeln!(s, "  {:<34} {:<16} {:>4} {head_inj} {:>11} {:>9}", "parameter", "paper", "unit", "identified", "±1σ");
+    let _ =
+        writeln!(s, "  {:<34} {:<16} {:>4} {head_inj} {:>11} {:>9}", "parameter", "paper", "unit", "identified", "±1σ");
     for e in &id.estimates {
         let (name, sym) = label(&id.analysis, e.id);
         let u = e.id.unit();
@@ -94,7 +99,9 @@ pub fn parameters(id: &Identification<6>, injected: Option<&dyn Fn(ParamId) -> f
 }
 
 fn axes(p: &PerAxis) -> String {
-    let r = p.orientation_deg.map_or("     -      -      -".to_owned(), |r| format!("{:>6.4} {:>6.4} {:>6.4}", r[0], r[1], r[2]));
+    let r = p
+        .orientation_deg
+        .map_or("     -      -      -".to_owned(), |r| format!("{:>6.4} {:>6.4} {:>6.4}", r[0], r[1], r[2]));
     format!("{:>7.4} {:>7.4} {:>7.4}   {r}", p.position_mm[0], p.position_mm[1], p.position_mm[2])
 }
 
@@ -106,8 +113,15 @@ fn pair(s: &mut String, title: &str, ba: &BeforeAfter) {
 /// The paper's evaluation index, before and after, four ways.
 pub fn accuracy(a: &Accuracy) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "Mean absolute error per axis (x y z in mm; rx ry rz in deg: rotation error about the tracker axes)");
-    let _ = writeln!(s, "    {:<14} {:<11} {:>7} {:>7} {:>7}   {:>6} {:>6} {:>6}", "against", "model", "x", "y", "z", "rx", "ry", "rz");
+    let _ = writeln!(
+        s,
+        "Mean absolute error per axis (x y z in mm; rx ry rz in deg: rotation error about the tracker axes)"
+    );
+    let _ = writeln!(
+        s,
+        "    {:<14} {:<11} {:>7} {:>7} {:>7}   {:>6} {:>6} {:>6}",
+        "against", "model", "x", "y", "z", "rx", "ry", "rz"
+    );
     let _ = writeln!(s, "  calibration poses ({})", a.calibration_vs_truth.nominal.poses);
     pair(&mut s, "measured", &a.calibration_vs_measured);
     pair(&mut s, "truth", &a.calibration_vs_truth);

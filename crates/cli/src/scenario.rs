@@ -86,7 +86,10 @@ impl Scenario {
     pub fn tilted(tilts_deg: [f64; 2], fit_robot: RobotDescription) -> Self {
         Self {
             truth_robot: truepose_model::builtin::ur10(),
-            truth_errors: truepose_sim::with_tilts(truepose_sim::paper_errors(6), &[(3, tilts_deg[0]), (4, tilts_deg[1])]),
+            truth_errors: truepose_sim::with_tilts(
+                truepose_sim::paper_errors(6),
+                &[(3, tilts_deg[0]), (4, tilts_deg[1])],
+            ),
             fit_robot,
             ..Self::paper()
         }
@@ -98,7 +101,8 @@ impl Scenario {
 
     /// The virtual cell of this scenario.
     pub fn virtual_cell(&self) -> Result<VirtualCell<6>> {
-        VirtualCell::<6>::new(&self.truth_robot, &self.frames(), &self.truth_errors, self.noise).context("building the virtual robot")
+        VirtualCell::<6>::new(&self.truth_robot, &self.frames(), &self.truth_errors, self.noise)
+            .context("building the virtual robot")
     }
 
     /// Simulates the calibration measurements of `seed`.
@@ -113,16 +117,21 @@ impl Scenario {
     /// Runs one seed: simulate, identify, evaluate.
     pub fn run(&self, seed: u64) -> Result<Outcome> {
         let (cell, data) = self.measure(seed)?;
-        let identification = identify(&Problem { robot: &self.fit_robot, cell: &self.cell, data: &data }, &Options::default())
-            .context("identification")?;
+        let identification =
+            identify(&Problem { robot: &self.fit_robot, cell: &self.cell, data: &data }, &Options::default())
+                .context("identification")?;
         let calibrated = identification.model(&self.fit_robot)?;
-        let nominal = truepose_model::Kinematics::<6>::new(&self.fit_robot, &identification.frames, &ErrorParams::zeros(6))?;
+        let nominal =
+            truepose_model::Kinematics::<6>::new(&self.fit_robot, &identification.frames, &ErrorParams::zeros(6))?;
         // Held-out poses from an independent stream of the same seed.
         let mut r = rng(seed ^ 0x9e37_79b9_7f4a_7c15);
         let held = random_configurations(cell.truth.limits(), self.held_out, &mut r);
         let held_meas: Vec<Measurement<6>> = held.iter().map(|q| cell.measure(q, &mut r)).collect();
         let qs: Vec<_> = data.iter().map(|m| m.q).collect();
-        let pair = |f: &dyn Fn(&truepose_model::Kinematics<6>) -> PerAxis| BeforeAfter { nominal: f(&nominal), calibrated: f(&calibrated) };
+        let pair = |f: &dyn Fn(&truepose_model::Kinematics<6>) -> PerAxis| BeforeAfter {
+            nominal: f(&nominal),
+            calibrated: f(&calibrated),
+        };
         let accuracy = Accuracy {
             calibration_vs_measured: pair(&|k| PerAxis::against_measurements(k, &data)),
             calibration_vs_truth: pair(&|k| PerAxis::against_model(k, &cell.truth, &qs)),
@@ -131,7 +140,10 @@ impl Scenario {
         };
         let norm = |k: &truepose_model::Kinematics<6>| {
             held.iter()
-                .map(|q| (cell.truth.tracker_from_marker(q).translation.vector - k.tracker_from_marker(q).translation.vector).norm())
+                .map(|q| {
+                    (cell.truth.tracker_from_marker(q).translation.vector - k.tracker_from_marker(q).translation.vector)
+                        .norm()
+                })
                 .sum::<f64>()
                 / held.len().max(1) as f64
         };

@@ -130,7 +130,8 @@ fn spectrum<const N: usize>(design: &Design<'_, N>, cols: &[usize]) -> Result<Sp
     let (g0, _) = design.normal_equations(&model, cols, &ones, &weights);
     let norms: Vec<f64> = (0..cols.len()).map(|j| g0[(j, j)].max(0.0).sqrt()).collect();
     let max_norm = norms.iter().cloned().fold(0.0, f64::max);
-    let (nonzero, zero): (Vec<usize>, Vec<usize>) = (0..cols.len()).partition(|&j| norms[j] > ZERO_COLUMN_TOL * max_norm);
+    let (nonzero, zero): (Vec<usize>, Vec<usize>) =
+        (0..cols.len()).partition(|&j| norms[j] > ZERO_COLUMN_TOL * max_norm);
     let n = nonzero.len();
     let gs = Mat::<f64>::from_fn(n, n, |a, b| {
         let (i, j) = (nonzero[a], nonzero[b]);
@@ -164,7 +165,11 @@ fn generic_configurations<const N: usize>(limits: &[(f64, f64); N]) -> Vec<nalge
 }
 
 /// Rank of the model on generic configurations, with position-only or full-pose measurements.
-pub(crate) fn model_rank<const N: usize>(design: &Design<'_, N>, cols: &[usize], full_pose: bool) -> Result<usize, String> {
+pub(crate) fn model_rank<const N: usize>(
+    design: &Design<'_, N>,
+    cols: &[usize],
+    full_pose: bool,
+) -> Result<usize, String> {
     let model = design.model(&ErrorParams::zeros(design.robot.dof())).map_err(|e| e.to_string())?;
     let data: Vec<Measurement<N>> = generic_configurations(model.limits())
         .into_iter()
@@ -197,7 +202,9 @@ pub(crate) fn analyse<const N: usize>(
         if pivot_of_row.iter().all(|p| *p != usize::MAX) {
             break;
         }
-        let best = (0..k).filter(|r| pivot_of_row[*r] == usize::MAX).max_by(|x, y| a[(*x, c)].abs().total_cmp(&a[(*y, c)].abs()));
+        let best = (0..k)
+            .filter(|r| pivot_of_row[*r] == usize::MAX)
+            .max_by(|x, y| a[(*x, c)].abs().total_cmp(&a[(*y, c)].abs()));
         let Some(r) = best else { break };
         let piv = a[(r, c)];
         if piv.abs() < MEMBER_TOL {
@@ -270,7 +277,8 @@ pub(crate) fn analyse<const N: usize>(
     }
     let kept_local: Vec<usize> = (0..n).filter(|j| !dropped.contains(j)).collect();
     let estimated: Vec<ParamId> = kept_local.iter().map(|&j| id(j)).collect();
-    let mut fixed: Vec<ParamId> = dropped.iter().map(|&j| id(j)).chain(sp.zero.iter().map(|&j| candidates[j])).collect();
+    let mut fixed: Vec<ParamId> =
+        dropped.iter().map(|&j| id(j)).chain(sp.zero.iter().map(|&j| candidates[j])).collect();
     fixed.sort();
     let unobservable: Vec<ParamId> = sp.zero.iter().map(|&j| candidates[j]).collect();
     // Condition number of the estimated set: the scaled Gram restricted to the kept columns.

@@ -7,9 +7,11 @@
 
 use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::{Accum, Mat, Par};
-use truepose_model::pose::{pose_error, right_jacobian_inv};
-use truepose_model::{ErrorParams, Kinematics, KinematicsError, Measurement, NominalFrames, ParamJacobian, Pose, RobotDescription};
 use nalgebra::{Vector3, Vector6};
+use truepose_model::pose::{pose_error, right_jacobian_inv};
+use truepose_model::{
+    ErrorParams, Kinematics, KinematicsError, Measurement, NominalFrames, ParamJacobian, Pose, RobotDescription,
+};
 
 /// Poses per block of the normal-equation accumulation.
 const BLOCK_POSES: usize = 256;

@@ -34,11 +34,7 @@ impl PerAxis {
             n += 1;
         }
         let d = n.max(1) as f64;
-        Self {
-            position_mm: p.map(|v| v / d),
-            orientation_deg: (nr > 0).then(|| r.map(|v| v / nr as f64)),
-            poses: n,
-        }
+        Self { position_mm: p.map(|v| v / d), orientation_deg: (nr > 0).then(|| r.map(|v| v / nr as f64)), poses: n }
     }
 
     /// Errors of `model` against measurements.
@@ -51,8 +47,14 @@ impl PerAxis {
     }
 
     /// Errors of `model` against the poses of `truth` (e.g. the noise-free virtual robot).
-    pub fn against_model<const N: usize>(model: &Kinematics<N>, truth: &Kinematics<N>, qs: &[nalgebra::SVector<f64, N>]) -> Self {
-        Self::from_errors(qs.iter().map(|q| (pose_error(&truth.tracker_from_marker(q), &model.tracker_from_marker(q)), true)))
+    pub fn against_model<const N: usize>(
+        model: &Kinematics<N>,
+        truth: &Kinematics<N>,
+        qs: &[nalgebra::SVector<f64, N>],
+    ) -> Self {
+        Self::from_errors(
+            qs.iter().map(|q| (pose_error(&truth.tracker_from_marker(q), &model.tracker_from_marker(q)), true)),
+        )
     }
 
     /// Mean of the three position axes (mm).

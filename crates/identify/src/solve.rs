@@ -16,7 +16,9 @@ use faer::{Mat, Side};
 use nalgebra::{Matrix3, SVector, Vector3};
 use serde::{Deserialize, Serialize};
 use truepose_model::params::{ParamId, active_params};
-use truepose_model::{CellDescription, ErrorParams, Kinematics, KinematicsError, Measurement, NominalFrames, Pose, RobotDescription};
+use truepose_model::{
+    CellDescription, ErrorParams, Kinematics, KinematicsError, Measurement, NominalFrames, Pose, RobotDescription,
+};
 
 /// √(χ²₆ 0.99), √(χ²₃ 0.99): Huber threshold per pose (in σ).
 const HUBER_K: [f64; 2] = [4.100_230_9, 3.368_214_2];
@@ -228,13 +230,18 @@ fn resolve_base<const N: usize>(problem: &Problem<'_, N>) -> Result<(Pose, BaseS
     if let Some(p) = problem.cell.tracker_from_base() {
         return Ok((p, BaseSource::Cell));
     }
-    let nominal = Kinematics::<N>::new(problem.robot, &NominalFrames::from_cell(problem.cell, Pose::identity()), &ErrorParams::zeros(N))?;
+    let nominal = Kinematics::<N>::new(
+        problem.robot,
+        &NominalFrames::from_cell(problem.cell, Pose::identity()),
+        &ErrorParams::zeros(N),
+    )?;
     if let Some(m) = problem.data.iter().find(|m| m.rotation.is_some()) {
         let meas = Pose::from_parts(m.position.into(), m.rotation.unwrap_or_else(nalgebra::Rotation3::identity));
         return Ok((nominal.estimate_tracker_from_base(&m.q, &meas), BaseSource::FirstMeasurement));
     }
     // Kabsch: measured = R · predicted_in_base + t.
-    let pred: Vec<Vector3<f64>> = problem.data.iter().map(|m| nominal.tracker_from_marker(&m.q).translation.vector).collect();
+    let pred: Vec<Vector3<f64>> =
+        problem.data.iter().map(|m| nominal.tracker_from_marker(&m.q).translation.vector).collect();
     let meas: Vec<Vector3<f64>> = problem.data.iter().map(|m| m.position).collect();
     if pred.len() < 3 {
         return Err(IdentifyError::Base("a point fit needs at least 3 positions".into()));
@@ -331,7 +338,12 @@ impl<const N: usize> Fitter<'_, N> {
             let (g, rhs) = self.design.normal_equations(&model, &self.cols, &self.inv_d, &w);
             let mut accepted = false;
             for _ in 0..40 {
-                let damped = Mat::<f64>::from_fn(nc, nc, |i, j| if i == j { g[(i, i)] * (1.0 + lambda) + 1e-12 } else { g[(i, j)] });
+                let damped =
+                    Mat::<f64>::from_fn(
+                        nc,
+                        nc,
+                        |i, j| if i == j { g[(i, i)] * (1.0 + lambda) + 1e-12 } else { g[(i, j)] },
+                    );
                 let Ok(llt) = damped.llt(Side::Lower) else {
                     lambda = (lambda * 10.0).max(1e-9);
                     continue;
@@ -342,7 +354,8 @@ impl<const N: usize> Fitter<'_, N> {
                 // what rounding can resolve: trying it would only bounce off the cost's noise.
                 let max_step = (0..nc).map(|i| step[(i, 0)].abs()).fold(0.0, f64::max);
                 let gd: f64 = (0..nc).map(|i| step[(i, 0)] * rhs[(i, 0)]).sum();
-                let dgd: f64 = (0..nc).map(|i| (0..nc).map(|j| step[(i, 0)] * g[(i, j)] * step[(j, 0)]).sum::<f64>()).sum();
+                let dgd: f64 =
+                    (0..nc).map(|i| (0..nc).map(|j| step[(i, 0)] * g[(i, j)] * step[(j, 0)]).sum::<f64>()).sum();
                 let predicted = gd - 0.5 * dgd;
                 if max_step < STEP_TOL {
                     return Ok(FitOutcome { x, iterations: it, convergence: Convergence::Step, cost });
@@ -397,7 +410,10 @@ impl<const N: usize> Fitter<'_, N> {
 }
 
 /// Identifies the error parameters from `problem.data`.
-pub fn identify<const N: usize>(problem: &Problem<'_, N>, options: &Options) -> Result<Identification<N>, IdentifyError> {
+pub fn identify<const N: usize>(
+    problem: &Problem<'_, N>,
+    options: &Options,
+) -> Result<Identification<N>, IdentifyError> {
     if problem.data.is_empty() {
         return Err(IdentifyError::NoData);
     }
@@ -497,7 +513,9 @@ pub fn identify<const N: usize>(problem: &Problem<'_, N>, options: &Options) -> 
     let inlier_w: Vec<f64> = mask.iter().map(|k| if *k { 1.0 } else { 0.0 }).collect();
     let (g, _) = fitter.design.normal_equations(&model, &fitter.cols, &fitter.inv_d, &inlier_w);
     let nc = fitter.cols.len();
-    let llt = g.llt(Side::Lower).map_err(|e| IdentifyError::Numerical(format!("normal matrix not positive definite: {e:?}")))?;
+    let llt = g
+        .llt(Side::Lower)
+        .map_err(|e| IdentifyError::Numerical(format!("normal matrix not positive definite: {e:?}")))?;
     let mut cov_s = Mat::<f64>::identity(nc, nc);
     llt.solve_in_place(cov_s.as_mut());
     let mut covariance = vec![0.0; nc * nc];
@@ -539,7 +557,8 @@ pub fn identify<const N: usize>(problem: &Problem<'_, N>, options: &Options) -> 
                 index,
                 norm_sigma: r.norm(),
                 position_error_mm: Vector3::new(r[0], r[1], r[2]).norm() * noise.position_sigma_mm,
-                orientation_error_deg: (dof == 6).then(|| Vector3::new(r[3], r[4], r[5]).norm() * noise.orientation_sigma_deg),
+                orientation_error_deg: (dof == 6)
+                    .then(|| Vector3::new(r[3], r[4], r[5]).norm() * noise.orientation_sigma_deg),
             }
         })
         .collect();

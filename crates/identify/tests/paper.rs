@@ -19,13 +19,23 @@ struct Run {
     cell: CellDescription,
 }
 
-fn simulate(truth_robot: &RobotDescription, errors: &ErrorParams, noise: NoiseModel, seed: u64, n: usize, position_only: bool) -> Run {
+fn simulate(
+    truth_robot: &RobotDescription,
+    errors: &ErrorParams,
+    noise: NoiseModel,
+    seed: u64,
+    n: usize,
+    position_only: bool,
+) -> Run {
     let cell = builtin::paper_cell();
     let frames = NominalFrames::from_cell(&cell, NominalFrames::paper().tracker_from_base);
     let truth = VirtualCell::<6>::new(truth_robot, &frames, errors, noise).expect("cell");
     let mut r = rng(seed);
     let qs = random_configurations(truth.truth.limits(), n, &mut r);
-    let data = qs.iter().map(|q| if position_only { truth.measure_position(q, &mut r) } else { truth.measure(q, &mut r) }).collect();
+    let data = qs
+        .iter()
+        .map(|q| if position_only { truth.measure_position(q, &mut r) } else { truth.measure(q, &mut r) })
+        .collect();
     Run { data, truth, cell }
 }
 
@@ -42,7 +52,8 @@ fn group_labels(a: &truepose_identify::Identifiability) -> Vec<String> {
 fn paper_model_has_rank_28_and_exactly_the_papers_seven_groups() {
     let robot = builtin::ur10_paper();
     let run = simulate(&robot, &paper_errors(6), NoiseModel::PAPER, 1, 30, false);
-    let id = identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
+    let id =
+        identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
     let a = &id.analysis;
     assert_eq!((a.candidates.len(), a.rank, a.model_rank), (36, 28, 28));
     assert_eq!(
@@ -74,7 +85,8 @@ fn paper_model_has_rank_28_and_exactly_the_papers_seven_groups() {
 fn default_ur10_model_has_rank_30_and_separates_the_parallel_offsets() {
     let robot = builtin::ur10();
     let run = simulate(&robot, &paper_errors(6), NoiseModel::PAPER, 2, 30, false);
-    let id = identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
+    let id =
+        identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
     let a = &id.analysis;
     assert_eq!((a.candidates.len(), a.rank), (36, 30));
     assert_eq!(a.groups.len(), 6);
@@ -88,7 +100,8 @@ fn default_ur10_model_has_rank_30_and_separates_the_parallel_offsets() {
 fn position_only_data_cannot_see_marker_orientation_or_the_last_joint_offset() {
     let robot = builtin::ur10_paper();
     let run = simulate(&robot, &paper_errors(6), NoiseModel::PAPER, 3, 60, true);
-    let id = identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
+    let id =
+        identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
     let a = &id.analysis;
     assert_eq!(names(&a.unobservable), ["j6.theta", "marker.alpha", "marker.beta", "marker.gamma"]);
     assert_eq!(a.rank, a.model_rank);
@@ -125,7 +138,10 @@ fn reported_sigma_matches_the_monte_carlo_spread() {
         let mean = v.iter().sum::<f64>() / v.len() as f64;
         let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt();
         let ratio = sd / sigma;
-        assert!((0.85..1.15).contains(&ratio), "{id}: Monte Carlo sd {sd:.3e} vs reported σ {sigma:.3e} (ratio {ratio:.3})");
+        assert!(
+            (0.85..1.15).contains(&ratio),
+            "{id}: Monte Carlo sd {sd:.3e} vs reported σ {sigma:.3e} (ratio {ratio:.3})"
+        );
     }
 }
 
@@ -149,7 +165,8 @@ fn an_outlier_pose_is_named_and_excluded() {
     let mut run = simulate(&robot, &paper_errors(6), NoiseModel::PAPER, 5, 40, false);
     run.data[17].position += Vector3::new(5.0, 0.0, 0.0);
     run.data[23].rotation = run.data[23].rotation.map(|r| Rotation3::from_axis_angle(&Vector3::y_axis(), 0.02) * r);
-    let id = identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
+    let id =
+        identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
     let flagged: Vec<usize> = id.fit.outliers.iter().map(|o| o.index).collect();
     assert_eq!(flagged, [17, 23]);
     assert!((id.fit.outliers[0].position_error_mm - 5.0).abs() < 0.5);
@@ -165,11 +182,13 @@ fn an_outlier_pose_is_named_and_excluded() {
 fn too_few_poses_are_refused_with_the_number_needed() {
     let robot = builtin::ur10_paper();
     let run = simulate(&robot, &paper_errors(6), NoiseModel::PAPER, 6, 4, false);
-    let err = identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect_err("4 poses");
+    let err = identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default())
+        .expect_err("4 poses");
     assert_eq!(err, IdentifyError::NotEnoughPoses { poses: 4, equations: 24, identifiable: 28, needed: 5 });
     let mut nan = simulate(&robot, &paper_errors(6), NoiseModel::PAPER, 6, 30, false);
     nan.data[3].q[2] = f64::NAN;
-    let err = identify(&Problem { robot: &robot, cell: &nan.cell, data: &nan.data }, &Options::default()).expect_err("NaN");
+    let err =
+        identify(&Problem { robot: &robot, cell: &nan.cell, data: &nan.data }, &Options::default()).expect_err("NaN");
     assert_eq!(err, IdentifyError::NonFinite { index: 3 });
 }
 
@@ -179,7 +198,8 @@ fn nominal_base_is_estimated_when_the_cell_does_not_give_it() {
     for position_only in [false, true] {
         let mut run = simulate(&robot, &paper_errors(6), NoiseModel::PAPER, 7, 60, position_only);
         run.cell.tracker_from_base = None;
-        let id = identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
+        let id = identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default())
+            .expect("identify");
         let e = held_out(&run, &id.model(&robot).expect("model"), 7);
         assert!(e.position_mean_mm() < 0.04, "position_only={position_only}: {e:?}");
     }
@@ -191,7 +211,8 @@ fn a_misstated_noise_figure_shows_in_the_variance_factor_not_as_outliers() {
     let mut run = simulate(&robot, &paper_errors(6), NoiseModel::PAPER, 8, 30, false);
     run.cell.tracker.position_sigma_mm /= 10.0;
     run.cell.tracker.orientation_sigma_deg /= 10.0;
-    let id = identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
+    let id =
+        identify(&Problem { robot: &robot, cell: &run.cell, data: &run.data }, &Options::default()).expect("identify");
     assert!(id.fit.outliers.is_empty(), "{:?}", id.fit.outliers);
     assert!(id.fit.variance_factor > 50.0, "{}", id.fit.variance_factor);
     assert!(held_out(&run, &id.model(&robot).expect("model"), 8).position_mean_mm() < 0.035);

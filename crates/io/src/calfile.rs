@@ -16,7 +16,9 @@ use crate::hash::sha256_hex;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use truepose_model::params::ParamId;
-use truepose_model::{CellDescription, ErrorParams, Kinematics, KinematicsError, NominalFrames, PoseSpec, RobotDescription};
+use truepose_model::{
+    CellDescription, ErrorParams, Kinematics, KinematicsError, NominalFrames, PoseSpec, RobotDescription,
+};
 
 /// The `format` field of every calibration file.
 pub const FORMAT: &str = "truepose-calibration";
@@ -132,7 +134,9 @@ pub enum CalFileError {
         found: String,
     },
     /// A calibration of another format version.
-    #[error("{path}: calibration format version {found} is not supported (this truepose reads version {FORMAT_VERSION})")]
+    #[error(
+        "{path}: calibration format version {found} is not supported (this truepose reads version {FORMAT_VERSION})"
+    )]
     Version {
         /// The file.
         path: PathBuf,
@@ -225,7 +229,8 @@ impl CalibrationFile {
     }
 
     fn validate(&self, path: &Path) -> Result<(), CalFileError> {
-        let field = |field: &str, message: String| CalFileError::Field { path: path.to_owned(), field: field.into(), message };
+        let field =
+            |field: &str, message: String| CalFileError::Field { path: path.to_owned(), field: field.into(), message };
         self.robot_description.validate(path).map_err(|e| field("robot_description", e.to_string()))?;
         self.cell_description.validate(path).map_err(|e| field("cell_description", e.to_string()))?;
         self.tracker_from_base_nominal.to_pose().map_err(|m| field("tracker_from_base_nominal", m))?;
@@ -241,7 +246,11 @@ impl CalibrationFile {
         let n = self.robot_description.dof();
         let mut e = ErrorParams::zeros(n);
         for (i, p) in self.parameters.iter().enumerate() {
-            let f = |message: String| CalFileError::Field { path: PathBuf::new(), field: format!("parameters[{i}] ({})", p.name), message };
+            let f = |message: String| CalFileError::Field {
+                path: PathBuf::new(),
+                field: format!("parameters[{i}] ({})", p.name),
+                message,
+            };
             let id = ParamId::parse(&p.name, n).ok_or_else(|| f("unknown parameter name for this robot".into()))?;
             if p.unit != id.unit().surface_name() {
                 return Err(f(format!("unit `{}`, expected `{}`", p.unit, id.unit().surface_name())));
@@ -263,10 +272,8 @@ impl CalibrationFile {
         })?;
         let frames = NominalFrames::from_cell(&self.cell_description, base);
         let frames = NominalFrames { tracker_from_base: base, ..frames };
-        Kinematics::new(&self.robot_description, &frames, &self.errors()?).map_err(|e: KinematicsError| CalFileError::Field {
-            path: PathBuf::new(),
-            field: "robot_description".into(),
-            message: e.to_string(),
+        Kinematics::new(&self.robot_description, &frames, &self.errors()?).map_err(|e: KinematicsError| {
+            CalFileError::Field { path: PathBuf::new(), field: "robot_description".into(), message: e.to_string() }
         })
     }
 }

@@ -121,7 +121,9 @@ fn columns<const N: usize>(path: &Path, headers: &csv::StringRecord, need_pose: 
     let suffix = if unit == JointUnit::Deg { "deg" } else { "rad" };
     let mut q = [0usize; N];
     for (i, c) in cols.iter().enumerate() {
-        q[i] = c.ok_or_else(|| header_err(format!("missing column `q{}_{suffix}` (expected q1_{suffix}..q{N}_{suffix})", i + 1)))?;
+        q[i] = c.ok_or_else(|| {
+            header_err(format!("missing column `q{}_{suffix}` (expected q1_{suffix}..q{N}_{suffix})", i + 1))
+        })?;
     }
     for extra in [format!("q{}_deg", N + 1), format!("q{}_rad", N + 1)] {
         if find(headers, &extra).is_some() {
@@ -153,7 +155,14 @@ fn columns<const N: usize>(path: &Path, headers: &csv::StringRecord, need_pose: 
     Ok(Columns { q, unit, pos, quat })
 }
 
-fn number(path: &Path, rec: &csv::StringRecord, line: u64, row: usize, headers: &csv::StringRecord, c: usize) -> Result<f64, CsvError> {
+fn number(
+    path: &Path,
+    rec: &csv::StringRecord,
+    line: u64,
+    row: usize,
+    headers: &csv::StringRecord,
+    c: usize,
+) -> Result<f64, CsvError> {
     let field_err = |message: String| CsvError::Field {
         path: path.to_owned(),
         line,
@@ -227,7 +236,14 @@ pub fn read_measurements<const N: usize>(path: &Path) -> Result<Dataset<N>, CsvE
     if measurements.is_empty() {
         return Err(CsvError::Empty { path: path.to_owned() });
     }
-    Ok(Dataset { path: path.to_owned(), sha256, full_pose: cols.quat.is_some(), measurements, lines, joint_unit: cols.unit })
+    Ok(Dataset {
+        path: path.to_owned(),
+        sha256,
+        full_pose: cols.quat.is_some(),
+        measurements,
+        lines,
+        joint_unit: cols.unit,
+    })
 }
 
 /// Reads a joints file (`q1_deg..qN_deg` or `q1_rad..qN_rad`); joints in rad.

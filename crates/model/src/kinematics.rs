@@ -84,7 +84,12 @@ struct Link {
     /// Modified DH: `Rx(α) · Tx(a) · Ry(β)`, applied before the joint rotation.
     /// Standard DH: `Tx(a) · Rx(α) · Ry(β)`, applied after `Rz · Tz`.
     fixed: Pose,
-    /// `Rx(α)` and `Ry(β)`, for the elementary walk of the parameter Jacobian.
+}
+
+/// `Rx(α)` and `Ry(β)` of one link, for the elementary walk of the parameter Jacobian (kept
+/// apart from [`Link`] so that forward kinematics touches only what it needs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct LinkRotations {
     rx: Matrix3<f64>,
     ry: Matrix3<f64>,
 }
@@ -118,6 +123,7 @@ impl ParamJacobian {
 pub struct Kinematics<const N: usize> {
     convention: Convention,
     links: [Link; N],
+    link_rotations: [LinkRotations; N],
     nominal: NominalFrames,
     base_error: [f64; 6],
     marker_error: [f64; 6],
@@ -153,7 +159,11 @@ fn post_rz_tz(t: &mut Pose, angle: f64, d: f64) {
 
 impl<const N: usize> Kinematics<N> {
     /// Builds the model from a description, its nominal frames and a full error vector (mm, rad).
-    pub fn new(robot: &RobotDescription, nominal: &NominalFrames, errors: &ErrorParams) -> Result<Self, KinematicsError> {
+    pub fn new(
+        robot: &RobotDescription,
+        nominal: &NominalFrames,
+        errors: &ErrorParams,
+    ) -> Result<Self, KinematicsError> {
         if robot.dof() != N {
             return Err(KinematicsError::WrongDof { expected: N, found: robot.dof() });
         }
@@ -161,7 +171,7 @@ impl<const N: usize> Kinematics<N> {
             return Err(KinematicsError::ParamsDof { expected: N, found: errors.dof() });
         }
         let e = errors.as_slice();
-        let links = core::array::from_fn(|i| {
+        let links: [(Link, LinkRotations); N] = core::array::from_fn(|i| {
             let row = &robot.joints[i];
             let k = 6 + 5 * i;
             let alpha = row.alpha_deg.to_radians() + e[k];
@@ -173,8 +183,10 @@ impl<const N: usize> Kinematics<N> {
                 Convention::ModifiedDh => from_rot(rot_x(alpha)) * trans(a, 0.0, 0.0) * from_rot(rot_y(beta)),
                 Convention::StandardDh => trans(a, 0.0, 0.0) * from_rot(rot_x(alpha) * rot_y(beta)),
             };
-            Link { a, d, theta, fixed, rx: *rot_x(alpha).matrix(), ry: *rot_y(beta).matrix() }
+            (Link { a, d, theta, fixed }, LinkRotations { rx: *rot_x(alpha).matrix(), ry: *rot_y(beta).matrix() })
         });
+        let link_rotations = core::array::from_fn(|i| links[i].1);
+        let links = core::array::from_fn(|i| links[i].0);
         let limits = core::array::from_fn(|i| {
             let row = &robot.joints[i];
             (row.min_deg.to_radians(), row.max_deg.to_radians())
@@ -191,6 +203,7 @@ impl<const N: usize> Kinematics<N> {
         Ok(Self {
             convention: robot.convention,
             links,
+            link_rotations,
             nominal: *nominal,
             base_error,
             marker_error,
@@ -355,16 +368,19 @@ impl<const N: usize> Kinematics<N> {
     pub fn jacobian_params(&self, q: &SVector<f64, N>, out: &mut ParamJacobian) -> Pose {
         debug_assert_eq!(out.cols.len(), param_count(N));
         let cols = &mut out.cols[..];
-        let mut w = Walker { r: *self.nominal.tracker_from_base.rotation.matrix(), o: self.nominal.tracker_from_base.translation.vector };
+        let mut w = Walker {
+            r: *self.nominal.tracker_from_base.rotation.matrix(),
+            o: self.nominal.tracker_from_base.translation.vector,
+        };
         w.frame_error(&self.base_error, &self.base_rots, &mut cols[0..6]);
-        for (i, (l, qi)) in self.links.iter().zip(q.iter()).enumerate() {
+        for (i, ((l, lr), qi)) in self.links.iter().zip(&self.link_rotations).zip(q.iter()).enumerate() {
             let c = &mut cols[6 + 5 * i..11 + 5 * i];
             // c: [alpha, a, d, theta, beta]
             match self.convention {
                 Convention::ModifiedDh => {
-                    w.rot(0, &l.rx, &mut c[0]);
+                    w.rot(0, &lr.rx, &mut c[0]);
                     w.trans(0, l.a, &mut c[1]);
-                    w.rot(1, &l.ry, &mut c[4]);
+                    w.rot(1, &lr.ry, &mut c[4]);
                     w.rot(2, rot_z(l.theta + qi).matrix(), &mut c[3]);
                     w.trans(2, l.d, &mut c[2]);
                 }
@@ -372,8 +388,8 @@ impl<const N: usize> Kinematics<N> {
                     w.rot(2, rot_z(l.theta + qi).matrix(), &mut c[3]);
                     w.trans(2, l.d, &mut c[2]);
                     w.trans(0, l.a, &mut c[1]);
-                    w.rot(0, &l.rx, &mut c[0]);
-                    w.rot(1, &l.ry, &mut c[4]);
+                    w.rot(0, &lr.rx, &mut c[0]);
+                    w.rot(1, &lr.ry, &mut c[4]);
                 }
             }
         }
@@ -434,7 +450,8 @@ impl Walker {
         self.rot(1, &rots[1], &mut tail[1]);
         self.rot(2, &rots[2], &mut tail[2]);
         let [cx, cy, cz] = head else { return };
-        let (ux, uy, uz) = (self.r.column(0).into_owned(), self.r.column(1).into_owned(), self.r.column(2).into_owned());
+        let (ux, uy, uz) =
+            (self.r.column(0).into_owned(), self.r.column(1).into_owned(), self.r.column(2).into_owned());
         *cx = Vector6::new(ux.x, ux.y, ux.z, 0.0, 0.0, 0.0);
         *cy = Vector6::new(uy.x, uy.y, uy.z, 0.0, 0.0, 0.0);
         *cz = Vector6::new(uz.x, uz.y, uz.z, 0.0, 0.0, 0.0);

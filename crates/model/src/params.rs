@@ -194,8 +194,9 @@ impl<'de> serde::Deserialize<'de> for ParamId {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let name = String::deserialize(d)?;
         // The joint count is checked where the parameter meets a robot.
-        ParamId::parse(&name, u8::MAX as usize)
-            .ok_or_else(|| serde::de::Error::custom(format!("`{name}` is not a parameter name (base.x, j3.d, marker.gamma, ...)")))
+        ParamId::parse(&name, u8::MAX as usize).ok_or_else(|| {
+            serde::de::Error::custom(format!("`{name}` is not a parameter name (base.x, j3.d, marker.gamma, ...)"))
+        })
     }
 }
 

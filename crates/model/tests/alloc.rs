@@ -51,4 +51,9 @@ fn forward_kinematics_and_jacobians_do_not_allocate() {
     ARMED.with(|a| a.set(false));
     assert!(acc.is_finite());
     assert_eq!(after - before, 0, "allocations in 10 000 evaluations");
+    // The counter itself works: an allocation while armed is seen.
+    ARMED.with(|a| a.set(true));
+    let v = std::hint::black_box(vec![1u8; 16]);
+    ARMED.with(|a| a.set(false));
+    assert!(ALLOCS.load(Ordering::Relaxed) > after && v.len() == 16);
 }

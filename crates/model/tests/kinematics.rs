@@ -59,10 +59,18 @@ fn reference_marker(robot: &RobotDescription, f: &NominalFrames, e: &ErrorParams
         let beta = row.beta_deg.to_radians() + v[k + 4];
         t *= match robot.convention {
             Convention::ModifiedDh => {
-                from_rot(rot_x(alpha)) * trans(a, 0.0, 0.0) * from_rot(rot_y(beta)) * from_rot(rot_z(theta)) * trans(0.0, 0.0, d)
+                from_rot(rot_x(alpha))
+                    * trans(a, 0.0, 0.0)
+                    * from_rot(rot_y(beta))
+                    * from_rot(rot_z(theta))
+                    * trans(0.0, 0.0, d)
             }
             Convention::StandardDh => {
-                from_rot(rot_z(theta)) * trans(0.0, 0.0, d) * trans(a, 0.0, 0.0) * from_rot(rot_x(alpha)) * from_rot(rot_y(beta))
+                from_rot(rot_z(theta))
+                    * trans(0.0, 0.0, d)
+                    * trans(a, 0.0, 0.0)
+                    * from_rot(rot_x(alpha))
+                    * from_rot(rot_y(beta))
             }
         };
     }
@@ -91,7 +99,11 @@ fn fast_forward_kinematics_matches_the_elementary_product() {
             assert_relative_eq!(k.jacobian_params(&q, &mut ws), reference, epsilon = 1e-9);
             let (flange, _) = k.joint_frames(&q);
             assert_relative_eq!(flange, k.tracker_from_flange(&q), epsilon = 1e-12);
-            assert_relative_eq!(k.tracker_from(Point::Tool, &q), k.tracker_from_marker(&q) * trans(0.0, 5.0, 140.0), epsilon = 1e-9);
+            assert_relative_eq!(
+                k.tracker_from(Point::Tool, &q),
+                k.tracker_from_marker(&q) * trans(0.0, 5.0, 140.0),
+                epsilon = 1e-9
+            );
         }
     }
 }

@@ -176,7 +176,11 @@ impl<const N: usize> VirtualCell<N> {
 
 /// `n` configurations drawn uniformly within the joint limits, clipped to ±180° per joint
 /// (beyond that a revolute joint repeats itself).
-pub fn random_configurations<const N: usize>(limits: &[(f64, f64); N], n: usize, rng: &mut impl Rng) -> Vec<SVector<f64, N>> {
+pub fn random_configurations<const N: usize>(
+    limits: &[(f64, f64); N],
+    n: usize,
+    rng: &mut impl Rng,
+) -> Vec<SVector<f64, N>> {
     let pi = std::f64::consts::PI;
     (0..n)
         .map(|_| {
@@ -235,7 +239,8 @@ mod tests {
         assert!((e.get(ParamId::base(ParamKind::Gamma)) - 0.5f64.to_radians()).abs() < 1e-15);
         assert!((e.get(ParamId::joint(3, ParamKind::D)) - 0.3).abs() < 1e-15);
         assert_eq!(e.get(ParamId::joint(3, ParamKind::Beta)), 0.0);
-        let cell = VirtualCell::<6>::new(&builtin::ur10(), &NominalFrames::paper(), &e, NoiseModel::NONE).expect("cell");
+        let cell =
+            VirtualCell::<6>::new(&builtin::ur10(), &NominalFrames::paper(), &e, NoiseModel::NONE).expect("cell");
         let qs = random_configurations(cell.truth.limits(), 10, &mut rng(1));
         assert!(qs.iter().all(|q| cell.truth.within_limits(q)));
     }
