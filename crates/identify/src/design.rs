@@ -15,6 +15,15 @@ use truepose_model::{
 
 /// Poses per block of the normal-equation accumulation.
 const BLOCK_POSES: usize = 256;
+/// Datasets at least this large are split over the cores.
+pub(crate) const PARALLEL_MIN_POSES: usize = 1024;
+
+fn threads_for(poses: usize) -> usize {
+    if poses < PARALLEL_MIN_POSES {
+        return 1;
+    }
+    std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, 8).min(poses / (PARALLEL_MIN_POSES / 2))
+}
 
 #[derive(Clone, Copy)]
 pub(crate) struct Design<'a, const N: usize> {
@@ -53,7 +62,67 @@ impl<'a, const N: usize> Design<'a, N> {
 
     /// Accumulates `G = Σ w_i J_iᵀ J_i` and `g = Σ w_i J_iᵀ r_i` over the columns `cols` (full-
     /// vector indices), each column multiplied by `mult[j]`. Poses with weight 0 are skipped.
+    ///
+    /// Large datasets are split over the machine's cores (scoped threads, one chunk each); below
+    /// [`PARALLEL_MIN_POSES`] the wake-up cost outweighs the gain and one thread does it all.
     pub fn normal_equations(
+        &self,
+        k: &Kinematics<N>,
+        cols: &[usize],
+        mult: &[f64],
+        weights: &[f64],
+    ) -> (Mat<f64>, Mat<f64>) {
+        let threads = threads_for(self.data.len());
+        if threads == 1 {
+            return self.normal_equations_seq(k, cols, mult, weights);
+        }
+        let chunk = self.data.len().div_ceil(threads);
+        let parts: Vec<(Mat<f64>, Mat<f64>)> = std::thread::scope(|s| {
+            let handles: Vec<_> = self
+                .data
+                .chunks(chunk)
+                .zip(weights.chunks(chunk))
+                .map(|(d, w)| {
+                    let part = Design { data: d, ..*self };
+                    s.spawn(move || part.normal_equations_seq(k, cols, mult, w))
+                })
+                .collect();
+            handles.into_iter().filter_map(|h| h.join().ok()).collect()
+        });
+        let mut it = parts.into_iter();
+        let (mut g, mut rhs) = it.next().unwrap_or_else(|| (Mat::zeros(cols.len(), cols.len()), Mat::zeros(cols.len(), 1)));
+        for (g2, r2) in it {
+            g += g2;
+            rhs += r2;
+        }
+        (g, rhs)
+    }
+
+    /// Whitened residual norm and degrees of freedom of every measurement, in order.
+    pub fn residual_norms(&self, k: &Kinematics<N>, out: &mut Vec<(f64, usize)>) {
+        out.clear();
+        let norm = |m: &Measurement<N>| {
+            let (r, dof) = self.residual(k, m);
+            (r.norm(), dof)
+        };
+        let threads = threads_for(self.data.len());
+        if threads == 1 {
+            out.extend(self.data.iter().map(norm));
+            return;
+        }
+        let chunk = self.data.len().div_ceil(threads);
+        std::thread::scope(|s| {
+            let handles: Vec<_> =
+                self.data.chunks(chunk).map(|d| s.spawn(move || d.iter().map(norm).collect::<Vec<_>>())).collect();
+            for h in handles {
+                if let Ok(v) = h.join() {
+                    out.extend(v);
+                }
+            }
+        });
+    }
+
+    fn normal_equations_seq(
         &self,
         k: &Kinematics<N>,
         cols: &[usize],

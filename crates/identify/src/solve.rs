@@ -296,11 +296,7 @@ impl<const N: usize> Fitter<'_, N> {
 
     /// Whitened residual norm and degrees of freedom of every pose at `model`.
     fn norms(&self, model: &Kinematics<N>, out: &mut Vec<(f64, usize)>) {
-        out.clear();
-        out.extend(self.design.data.iter().map(|m| {
-            let (r, dof) = self.design.residual(model, m);
-            (r.norm(), dof)
-        }));
+        self.design.residual_norms(model, out);
     }
 
     /// Per-pose Huber weights and the total cost from residual norms; `mask[i]` false excludes pose i.
