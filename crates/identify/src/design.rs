@@ -201,3 +201,40 @@ impl<'a, const N: usize> Design<'a, N> {
         (g, rhs)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use truepose_model::params::{active_params, param_count};
+    use truepose_model::{ErrorParams, builtin};
+    use truepose_sim::{NoiseModel, VirtualCell, paper_errors, random_configurations, rng};
+
+    #[test]
+    fn parallel_passes_equal_the_sequential_ones() {
+        let robot = builtin::ur10();
+        let frames = NominalFrames::paper();
+        let truth = VirtualCell::<6>::new(&robot, &frames, &paper_errors(6), NoiseModel::PAPER).expect("cell");
+        let mut r = rng(9);
+        let data: Vec<_> =
+            random_configurations(truth.truth.limits(), 3 * PARALLEL_MIN_POSES, &mut r).iter().map(|q| truth.measure(q, &mut r)).collect();
+        let design = Design { robot: &robot, frames, data: &data, inv_sigma_p: 10.0, inv_sigma_r: 1000.0 };
+        let cols: Vec<usize> = active_params(&robot).iter().filter_map(|p| p.index(6)).collect();
+        assert!(cols.iter().all(|c| *c < param_count(6)));
+        let mult = vec![0.5; cols.len()];
+        let w: Vec<f64> = (0..data.len()).map(|i| if i % 7 == 0 { 0.0 } else { 1.0 }).collect();
+        let k = design.model(&ErrorParams::zeros(6)).expect("model");
+        let (g_par, r_par) = design.normal_equations(&k, &cols, &mult, &w);
+        let (g_seq, r_seq) = design.normal_equations_seq(&k, &cols, &mult, &w);
+        let scale = (0..cols.len()).map(|i| g_seq[(i, i)]).fold(0.0, f64::max);
+        for i in 0..cols.len() {
+            assert!((r_par[(i, 0)] - r_seq[(i, 0)]).abs() <= 1e-9 * scale.sqrt() * (data.len() as f64).sqrt());
+            for j in 0..cols.len() {
+                assert!((g_par[(i, j)] - g_seq[(i, j)]).abs() <= 1e-12 * scale, "G[{i},{j}]");
+            }
+        }
+        let mut a = Vec::new();
+        design.residual_norms(&k, &mut a);
+        let b: Vec<(f64, usize)> = data.iter().map(|m| (design.residual(&k, m).0.norm(), 6)).collect();
+        assert_eq!(a, b);
+    }
+}
