@@ -90,7 +90,8 @@ impl<'a, const N: usize> Design<'a, N> {
             handles.into_iter().filter_map(|h| h.join().ok()).collect()
         });
         let mut it = parts.into_iter();
-        let (mut g, mut rhs) = it.next().unwrap_or_else(|| (Mat::zeros(cols.len(), cols.len()), Mat::zeros(cols.len(), 1)));
+        let (mut g, mut rhs) =
+            it.next().unwrap_or_else(|| (Mat::zeros(cols.len(), cols.len()), Mat::zeros(cols.len(), 1)));
         for (g2, r2) in it {
             g += g2;
             rhs += r2;
@@ -215,8 +216,10 @@ mod tests {
         let frames = NominalFrames::paper();
         let truth = VirtualCell::<6>::new(&robot, &frames, &paper_errors(6), NoiseModel::PAPER).expect("cell");
         let mut r = rng(9);
-        let data: Vec<_> =
-            random_configurations(truth.truth.limits(), 3 * PARALLEL_MIN_POSES, &mut r).iter().map(|q| truth.measure(q, &mut r)).collect();
+        let data: Vec<_> = random_configurations(truth.truth.limits(), 3 * PARALLEL_MIN_POSES, &mut r)
+            .iter()
+            .map(|q| truth.measure(q, &mut r))
+            .collect();
         let design = Design { robot: &robot, frames, data: &data, inv_sigma_p: 10.0, inv_sigma_r: 1000.0 };
         let cols: Vec<usize> = active_params(&robot).iter().filter_map(|p| p.index(6)).collect();
         assert!(cols.iter().all(|c| *c < param_count(6)));
