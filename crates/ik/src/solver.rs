@@ -20,8 +20,8 @@ pub const POSITION_TOL_MM: f64 = 1e-6;
 pub const ORIENTATION_TOL_RAD: f64 = 1e-8;
 /// Fixed-point passes that move the closed-form seed onto the calibrated geometry.
 pub const SEED_PASSES: usize = 16;
-/// The seed passes stop when no joint moves more than this (rad).
-pub const SEED_TOL_RAD: f64 = 1e-7;
+/// The seed passes stop when no joint moves more than this (rad); Newton finishes from there.
+pub const SEED_TOL_RAD: f64 = 1e-5;
 /// Halvings of a step that would leave the requested branch.
 pub const BRANCH_HALVINGS: usize = 8;
 /// Iteration bound of one solve.

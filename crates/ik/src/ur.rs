@@ -16,7 +16,7 @@
 
 use nalgebra::{Matrix3, SVector, Vector3};
 use serde::{Deserialize, Serialize};
-use truepose_model::pose::{Pose, from_rot, rot_x, rot_z, trans};
+use truepose_model::pose::Pose;
 use truepose_model::{Convention, ErrorParams, Kinematics, NominalFrames, RobotDescription};
 
 /// Shoulder branch.
@@ -186,6 +186,10 @@ pub struct UrGeometry {
 }
 
 const GEOMETRY_TOL: f64 = 1e-9;
+/// `(cos α, sin α)` for α = 90°, 0, −90°, exact.
+const UP: (f64, f64) = (0.0, 1.0);
+const FLAT: (f64, f64) = (1.0, 0.0);
+const DOWN: (f64, f64) = (0.0, -1.0);
 
 fn wrap(a: f64) -> f64 {
     let pi = std::f64::consts::PI;
@@ -252,19 +256,22 @@ impl UrGeometry {
         Some(g)
     }
 
-    fn link(q: f64, d: f64, a: f64, alpha: f64) -> Pose {
-        from_rot(rot_z(q)) * trans(a, 0.0, d) * from_rot(rot_x(alpha))
+    /// `Rz(q) · Tz(d) · Tx(a) · Rx(α)` in closed form, with `(cos α, sin α)` given.
+    #[inline(always)]
+    fn link(q: f64, d: f64, a: f64, (ca, sa): (f64, f64)) -> Pose {
+        let (s, c) = q.sin_cos();
+        let m = Matrix3::new(c, -s * ca, s * sa, s, c * ca, -c * sa, 0.0, sa, ca);
+        Pose::from_parts(Vector3::new(a * c, a * s, d).into(), nalgebra::Rotation3::from_matrix_unchecked(m))
     }
 
     /// Standard-DH forward kinematics of the nominal geometry (`std_base_from_std_flange`).
     pub fn forward(&self, q: &[f64; 6]) -> Pose {
-        let h = std::f64::consts::FRAC_PI_2;
-        Self::link(q[0], self.d1, 0.0, h)
-            * Self::link(q[1], 0.0, self.a2, 0.0)
-            * Self::link(q[2], 0.0, self.a3, 0.0)
-            * Self::link(q[3], self.d4, 0.0, h)
-            * Self::link(q[4], self.d5, 0.0, -h)
-            * Self::link(q[5], self.d6, 0.0, 0.0)
+        Self::link(q[0], self.d1, 0.0, UP)
+            * Self::link(q[1], 0.0, self.a2, FLAT)
+            * Self::link(q[2], 0.0, self.a3, FLAT)
+            * Self::link(q[3], self.d4, 0.0, UP)
+            * Self::link(q[4], self.d5, 0.0, DOWN)
+            * Self::link(q[5], self.d6, 0.0, FLAT)
     }
 
     /// Nominal `base_from_flange` in the frames of the description this geometry came from.
@@ -274,12 +281,11 @@ impl UrGeometry {
 
     /// The branch indicators of `q` (nominal geometry).
     pub fn indicators(&self, q: &[f64; 6]) -> BranchIndicators {
-        let h = std::f64::consts::FRAC_PI_2;
-        let t05 = Self::link(q[0], self.d1, 0.0, h)
-            * Self::link(q[1], 0.0, self.a2, 0.0)
-            * Self::link(q[2], 0.0, self.a3, 0.0)
-            * Self::link(q[3], self.d4, 0.0, h)
-            * Self::link(q[4], self.d5, 0.0, -h);
+        let t05 = Self::link(q[0], self.d1, 0.0, UP)
+            * Self::link(q[1], 0.0, self.a2, FLAT)
+            * Self::link(q[2], 0.0, self.a3, FLAT)
+            * Self::link(q[3], self.d4, 0.0, UP)
+            * Self::link(q[4], self.d5, 0.0, DOWN);
         let p5 = t05.translation.vector;
         let (s1, c1) = q[0].sin_cos();
         // Forward direction of the arm plane; the wrist centre sits d4 off the plane, along z1.
@@ -334,9 +340,8 @@ impl UrGeometry {
         };
         let s5 = q5.sin();
         let q6 = if s5.abs() < 1e-12 { 0.0 } else { (-(y.dot(&z1)) / s5).atan2(x.dot(&z1) / s5) };
-        let h = std::f64::consts::FRAC_PI_2;
-        let t01 = Self::link(q1, self.d1, 0.0, h);
-        let t46 = Self::link(q5, self.d5, 0.0, -h) * Self::link(q6, self.d6, 0.0, 0.0);
+        let t01 = Self::link(q1, self.d1, 0.0, UP);
+        let t46 = Self::link(q5, self.d5, 0.0, DOWN) * Self::link(q6, self.d6, 0.0, FLAT);
         let t14 = t01.inverse() * t * t46.inverse();
         let (px, py) = (t14.translation.x, t14.translation.y);
         let c3 = (px * px + py * py - self.a2 * self.a2 - self.a3 * self.a3) / (2.0 * self.a2 * self.a3);
