@@ -3,5 +3,7 @@
 //! This is the only crate that uses `anyhow`.
 
 pub mod commands;
+pub mod compensate;
+pub mod multihole;
 pub mod report;
 pub mod scenario;

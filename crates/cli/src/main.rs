@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use truepose_cli::commands::{self, CalibrateArgs, SimulateArgs};
+use truepose_cli::compensate::{CompensateArgs, TargetFrame, TargetPoint};
 
 #[derive(Parser, Debug)]
 #[command(name = "truepose", version, about = "Makes an industrial robot reach the pose it was told to reach.")]
@@ -43,6 +44,30 @@ enum Command {
         /// Output CSV (x_mm,y_mm,z_mm,qw,qx,qy,qz); standard output when absent.
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Joints from the calibrated model for every target of an offline program.
+    Compensate {
+        /// Calibration file.
+        #[arg(long)]
+        calibration: PathBuf,
+        /// Targets (CSV: x_mm,y_mm,z_mm,qw,qx,qy,qz).
+        #[arg(long)]
+        targets: PathBuf,
+        /// Output joints CSV (q1_deg..q6_deg, nominal deviation, status), written atomically.
+        #[arg(long)]
+        out: PathBuf,
+        /// Frame the targets are given in.
+        #[arg(long, value_enum, default_value = "tracker")]
+        frame: TargetFrame,
+        /// Point the targets refer to.
+        #[arg(long, value_enum, default_value = "marker")]
+        point: TargetPoint,
+        /// IK branch as shoulder,elbow,wrist: left|right,up|down,noflip|flip; automatic when absent.
+        #[arg(long)]
+        branch: Option<String>,
+        /// Write the output even if some targets fail (their rows carry the reason, no joints).
+        #[arg(long)]
+        keep_going: bool,
     },
     /// Simulation studies on the virtual cell.
     Simulate {
@@ -100,6 +125,30 @@ enum Scenario {
         #[arg(long, default_value_t = -0.12, allow_negative_numbers = true)]
         beta4_deg: f64,
     },
+    /// Multi-hole insertion with nominal and with calibrated joints.
+    MultiHole {
+        /// First seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Seeds to run.
+        #[arg(long, default_value_t = 5)]
+        seeds: usize,
+        /// Calibration poses.
+        #[arg(long, default_value_t = 30)]
+        poses: usize,
+        /// Rows of holes.
+        #[arg(long, default_value_t = 4)]
+        rows: usize,
+        /// Columns of holes.
+        #[arg(long, default_value_t = 5)]
+        cols: usize,
+        /// Radial clearance (mm).
+        #[arg(long, default_value_t = 0.2)]
+        clearance_mm: f64,
+        /// Machine-readable JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn sim_args(o: &SimOptions) -> anyhow::Result<SimulateArgs> {
@@ -127,6 +176,22 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             commands::simulate_tilt(&sim_args(&options)?, [beta3_deg, beta4_deg])
         }
         Command::Demo { dir, seed, poses } => commands::demo(&dir, seed, poses),
+        Command::Compensate { calibration, targets, out, frame, point, branch, keep_going } => {
+            let branch = match branch {
+                Some(b) => Some(truepose_ik::Branch::parse(&b).ok_or_else(|| {
+                    anyhow::anyhow!("--branch `{b}`: expected shoulder,elbow,wrist as left|right,up|down,noflip|flip")
+                })?),
+                None => None,
+            };
+            truepose_cli::compensate::compensate(&CompensateArgs { calibration, targets, out, frame, point, branch, keep_going })
+        }
+        Command::Simulate { scenario: Scenario::MultiHole { seed, seeds, poses, rows, cols, clearance_mm, json } } => {
+            let plate = truepose_cli::multihole::Plate { rows, cols, clearance_mm, ..Default::default() };
+            let runs = (0..seeds as u64)
+                .map(|s| truepose_cli::multihole::run(seed + s, &plate, poses))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            if json { Ok(serde_json::to_string_pretty(&runs)? + "\n") } else { Ok(truepose_cli::multihole::table(&runs)) }
+        }
     }
 }
 

@@ -306,3 +306,43 @@ pub fn write_measurements<const N: usize>(data: &[Measurement<N>]) -> String {
     }
     s
 }
+
+/// Reads a pose file (`x_mm,y_mm,z_mm,qw,qx,qy,qz`, all seven required), e.g. the targets of
+/// `truepose compensate`. Returns each pose with its 1-based file line.
+pub fn read_poses(path: &Path) -> Result<Vec<(Pose, u64)>, CsvError> {
+    let bytes = read_bytes(path)?;
+    let mut rdr = reader(&bytes);
+    let headers = rdr.headers().map_err(|e| malformed(path, &e))?.clone();
+    let mut cols = [0usize; 7];
+    for (k, name) in ["x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz"].iter().enumerate() {
+        cols[k] = find(&headers, name)
+            .ok_or_else(|| CsvError::Header { path: path.to_owned(), message: format!("missing column `{name}`") })?;
+    }
+    let mut out = Vec::new();
+    for (i, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| malformed(path, &e))?;
+        let line = rec.position().map_or(i as u64 + 2, |p| p.line());
+        let row = i + 1;
+        let mut v = [0.0; 7];
+        for (k, &c) in cols.iter().enumerate() {
+            v[k] = number(path, &rec, line, row, &headers, c)?;
+        }
+        let quat = Quaternion::new(v[3], v[4], v[5], v[6]);
+        let n = quat.norm();
+        if (n - 1.0).abs() > QUATERNION_NORM_TOL {
+            return Err(CsvError::Field {
+                path: path.to_owned(),
+                line,
+                row,
+                column: "qw,qx,qy,qz".into(),
+                message: format!("quaternion norm {n:.6} is not 1 (tolerance {QUATERNION_NORM_TOL})"),
+            });
+        }
+        let r = UnitQuaternion::new_normalize(quat).to_rotation_matrix();
+        out.push((Pose::from_parts(Vector3::new(v[0], v[1], v[2]).into(), r), line));
+    }
+    if out.is_empty() {
+        return Err(CsvError::Empty { path: path.to_owned() });
+    }
+    Ok(out)
+}

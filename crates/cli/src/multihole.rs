@@ -1,0 +1,230 @@
+//! The multi-hole insertion scenario: a plate with a grid of holes in the cell, an offline
+//! program per hole (approach 20 mm above, insert 10 mm, retract), executed by the virtual UR10
+//! (true geometry plus ±0.05 mm repeatability noise) with joints from the nominal model and from
+//! the calibrated one (identified from simulated tracker data).
+//!
+//! A hole succeeds when, at the hole entry and at full insertion, the tool tip's lateral error
+//! (perpendicular to the hole axis) is below the radial clearance and the tool axis is within the
+//! angle tolerance of the hole axis. The axial error is reported but does not decide: along the
+//! axis the insertion motion itself takes it up.
+
+use crate::compensate::{Models, correct};
+use crate::scenario::Scenario;
+use anyhow::Result;
+use nalgebra::{SVector, Vector3};
+use rand::RngExt;
+use serde::Serialize;
+use truepose_identify::{Options, Problem, identify};
+use truepose_ik::{Branch, Elbow, Shoulder, Wrist};
+use truepose_model::pose::{Pose, from_rot, rot_x, rot_y, trans};
+use truepose_model::{ErrorParams, Kinematics, Point};
+
+/// The plate and the task.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Plate {
+    /// Rows of holes.
+    pub rows: usize,
+    /// Columns of holes.
+    pub cols: usize,
+    /// Hole spacing (mm).
+    pub pitch_mm: f64,
+    /// Radial clearance of a hole (mm).
+    pub clearance_mm: f64,
+    /// Allowed angle between tool axis and hole axis (deg).
+    pub angle_tol_deg: f64,
+    /// Approach height above the hole (mm).
+    pub approach_mm: f64,
+    /// Insertion depth (mm).
+    pub depth_mm: f64,
+    /// Repeatability of the robot, uniform per axis (± mm).
+    pub repeatability_mm: f64,
+}
+
+impl Default for Plate {
+    fn default() -> Self {
+        Self {
+            rows: 4,
+            cols: 5,
+            pitch_mm: 60.0,
+            clearance_mm: 0.2,
+            angle_tol_deg: 0.1,
+            approach_mm: 20.0,
+            depth_mm: 10.0,
+            repeatability_mm: 0.05,
+        }
+    }
+}
+
+/// Statistics of one execution (nominal or calibrated joints).
+#[derive(Debug, Clone, Copy, Serialize, Default)]
+pub struct Execution {
+    /// Holes that succeeded.
+    pub succeeded: usize,
+    /// Holes attempted.
+    pub holes: usize,
+    /// Holes whose program could not be solved (counted as failures).
+    pub unsolved: usize,
+    /// Mean / max lateral error at the entry (mm).
+    pub lateral_mean_mm: f64,
+    /// Largest lateral error at entry or full depth (mm).
+    pub lateral_max_mm: f64,
+    /// Mean / max axial error at the entry (mm).
+    pub axial_mean_mm: f64,
+    /// Largest |axial error| (mm).
+    pub axial_max_mm: f64,
+    /// Mean / max axis angle error (deg).
+    pub angle_mean_deg: f64,
+    /// Largest axis angle error (deg).
+    pub angle_max_deg: f64,
+}
+
+/// One seed's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct MultiHole {
+    /// Seed.
+    pub seed: u64,
+    /// The plate.
+    pub plate: Plate,
+    /// Joints from the robot's nominal model.
+    pub nominal: Execution,
+    /// Joints from the calibrated model.
+    pub calibrated: Execution,
+}
+
+/// Hole frames in the tracker frame: origin at the hole entry, z along the hole axis (into the plate).
+pub fn holes(base: &Pose, plate: &Plate) -> Vec<Pose> {
+    // Plate 650 mm in front of the base, 150 mm below its origin, tilted 8° and 5°; tool pointing down.
+    let centre = base * trans(650.0, 150.0, -150.0) * from_rot(rot_x(std::f64::consts::PI + 8f64.to_radians()) * rot_y(5f64.to_radians()));
+    let mut out = Vec::with_capacity(plate.rows * plate.cols);
+    for r in 0..plate.rows {
+        for c in 0..plate.cols {
+            let x = (c as f64 - (plate.cols as f64 - 1.0) / 2.0) * plate.pitch_mm;
+            let y = (r as f64 - (plate.rows as f64 - 1.0) / 2.0) * plate.pitch_mm;
+            out.push(centre * trans(x, y, 0.0));
+        }
+    }
+    out
+}
+
+/// The offline program of one hole, tool poses in the tracker frame: approach, entry, full depth, retract.
+pub fn program(hole: &Pose, plate: &Plate) -> [Pose; 4] {
+    let above = hole * trans(0.0, 0.0, -plate.approach_mm);
+    [above, *hole, hole * trans(0.0, 0.0, plate.depth_mm), above]
+}
+
+fn errors(truth: &Pose, target: &Pose) -> (f64, f64, f64) {
+    let axis = target.rotation * Vector3::z();
+    let d = truth.translation.vector - target.translation.vector;
+    let axial = d.dot(&axis);
+    let lateral = (d - axial * axis).norm();
+    let angle = (truth.rotation * Vector3::z()).angle(&axis).to_degrees();
+    (lateral, axial, angle)
+}
+
+/// Executes joints on the true robot and scores every hole.
+fn execute(
+    truth: &Kinematics<6>,
+    joints: &[Result<SVector<f64, 6>, ()>],
+    holes: &[Pose],
+    plate: &Plate,
+    rng: &mut impl rand::Rng,
+) -> Execution {
+    let mut ex = Execution { holes: holes.len(), ..Execution::default() };
+    let mut lat_sum = (0.0, 0.0, 0.0);
+    let mut n = 0usize;
+    for (h, hole) in holes.iter().enumerate() {
+        let prog = program(hole, plate);
+        let step = |k: usize| joints[4 * h + k];
+        let (Ok(q_entry), Ok(q_depth)) = (step(1), step(2)) else {
+            ex.unsolved += 1;
+            continue;
+        };
+        let mut ok = true;
+        for (q, target, at_entry) in [(q_entry, prog[1], true), (q_depth, prog[2], false)] {
+            let mut pose = truth.tracker_from_tool(&q);
+            let r = plate.repeatability_mm;
+            pose.translation.vector += Vector3::new(rng.random_range(-r..=r), rng.random_range(-r..=r), rng.random_range(-r..=r));
+            let (lateral, axial, angle) = errors(&pose, &target);
+            ok &= lateral < plate.clearance_mm && angle < plate.angle_tol_deg;
+            ex.lateral_max_mm = ex.lateral_max_mm.max(lateral);
+            ex.axial_max_mm = ex.axial_max_mm.max(axial.abs());
+            ex.angle_max_deg = ex.angle_max_deg.max(angle);
+            if at_entry {
+                lat_sum.0 += lateral;
+                lat_sum.1 += axial.abs();
+                lat_sum.2 += angle;
+                n += 1;
+            }
+        }
+        ex.succeeded += usize::from(ok);
+    }
+    let d = n.max(1) as f64;
+    ex.lateral_mean_mm = lat_sum.0 / d;
+    ex.axial_mean_mm = lat_sum.1 / d;
+    ex.angle_mean_deg = lat_sum.2 / d;
+    ex
+}
+
+/// The branch the plate is reached on (elbow up, wrist not flipped, shoulder in front).
+pub const BRANCH: Branch = Branch { shoulder: Shoulder::Right, elbow: Elbow::Up, wrist: Wrist::NoFlip };
+
+/// Runs the scenario for one seed: calibrate from simulated tracker data, then execute the
+/// program with nominal and with calibrated joints.
+pub fn run(seed: u64, plate: &Plate, calibration_poses: usize) -> Result<MultiHole> {
+    let sc = Scenario { poses: calibration_poses, ..Scenario::tilted([0.12, -0.08], truepose_model::builtin::ur10()) };
+    let (cell, data) = sc.measure(seed)?;
+    let id = identify(&Problem { robot: &sc.fit_robot, cell: &sc.cell, data: &data }, &Options::default())?;
+    let calibrated = id.model(&sc.fit_robot)?;
+    let nominal = Kinematics::<6>::new(&sc.fit_robot, &id.frames, &ErrorParams::zeros(6))?;
+    let ur = truepose_ik::UrGeometry::from_robot(&sc.fit_robot);
+    let hs = holes(nominal.tracker_from_base(), plate);
+    let targets: Vec<Pose> = hs.iter().flat_map(|h| program(h, plate)).collect();
+    let solve = |k: &Kinematics<6>| {
+        let m = Models { calibrated: k.clone(), nominal: nominal.clone(), ur };
+        correct(&m, Point::Tool, &targets, Some(BRANCH)).into_iter().map(|r| r.map(|c| c.q).map_err(|_| ())).collect::<Vec<_>>()
+    };
+    let q_nominal = solve(&nominal);
+    let q_calibrated = solve(&calibrated);
+    let mut rng = truepose_sim::rng(seed ^ 0x401e);
+    Ok(MultiHole {
+        seed,
+        plate: *plate,
+        nominal: execute(&cell.truth, &q_nominal, &hs, plate, &mut rng),
+        calibrated: execute(&cell.truth, &q_calibrated, &hs, plate, &mut rng),
+    })
+}
+
+/// Text table of several seeds.
+pub fn table(runs: &[MultiHole]) -> String {
+    let mut s = String::new();
+    let p = runs.first().map(|r| r.plate).unwrap_or_default();
+    s.push_str(&format!(
+        "truepose simulate multi-hole: {}×{} holes, {} mm pitch, clearance {} mm, axis tolerance {}°, repeatability ±{} mm\n",
+        p.rows, p.cols, p.pitch_mm, p.clearance_mm, p.angle_tol_deg, p.repeatability_mm
+    ));
+    s.push_str("  program per hole: approach 20 mm above, insert 10 mm, retract; tool poses in the tracker frame\n");
+    s.push_str(&format!(
+        "  {:>5}  {:<11} {:>9} {:>14} {:>13} {:>13} {:>13}\n",
+        "seed", "joints", "success", "lateral mm", "axial mm", "angle deg", "max lat mm"
+    ));
+    let (mut tot_n, mut tot_c, mut holes) = (0, 0, 0);
+    for r in runs {
+        for (name, e) in [("nominal", &r.nominal), ("calibrated", &r.calibrated)] {
+            s.push_str(&format!(
+                "  {:>5}  {:<11} {:>4}/{:<4} {:>14.4} {:>13.4} {:>13.4} {:>13.4}\n",
+                r.seed, name, e.succeeded, e.holes, e.lateral_mean_mm, e.axial_mean_mm, e.angle_mean_deg, e.lateral_max_mm
+            ));
+        }
+        tot_n += r.nominal.succeeded;
+        tot_c += r.calibrated.succeeded;
+        holes += r.nominal.holes;
+    }
+    let pct = |k: usize| 100.0 * k as f64 / holes.max(1) as f64;
+    s.push_str(&format!(
+        "  success over {} seeds: nominal {tot_n}/{holes} ({:.1} %), calibrated {tot_c}/{holes} ({:.1} %)\n",
+        runs.len(),
+        pct(tot_n),
+        pct(tot_c)
+    ));
+    s
+}
