@@ -314,11 +314,13 @@ fn calibration_files_of_another_version_or_corrupted_are_refused() {
 fn demo_runs_the_pipeline_through_real_files() {
     let dir = scratch("demo");
     let out = ok(&["demo", "--dir", s(&dir)]);
-    for f in ["ur10.toml", "paper.toml", "meas.csv", "cal.json", "joints.csv", "predicted.csv"] {
+    for f in ["ur10.toml", "paper.toml", "meas.csv", "cal.json", "joints.csv", "predicted.csv", "holes.csv", "hole-joints.csv"] {
         assert!(dir.join(f).exists(), "{f} missing");
     }
     assert!(out.contains("rank 30 of 36"), "{out}");
     let calibrated = out.lines().find(|l| l.trim_start().starts_with("calibrated") && l.contains("   ")).unwrap();
     let x: f64 = calibrated.split_whitespace().nth(1).unwrap().parse().unwrap();
     assert!(x < 0.05, "{calibrated}");
+    assert!(out.contains("calibrated  20/20 holes succeed"), "{out}");
+    assert!(out.contains("nominal      0/20 holes succeed"), "{out}");
 }

@@ -356,5 +356,49 @@ pub fn demo(dir: &Path, seed: u64, poses: usize) -> Result<String> {
             p.position_mm[0], p.position_mm[1], p.position_mm[2], r[0], r[1], r[2]
         ));
     }
+
+    // 4. Multi-hole insertion: the offline program as a targets file, compensated through the
+    //    calibration file, executed on the virtual robot.
+    let plate = crate::multihole::Plate::default();
+    let holes = crate::multihole::holes(nominal.tracker_from_base(), &plate);
+    let program: Vec<truepose_model::Pose> = holes.iter().flat_map(|h| crate::multihole::program(h, &plate)).collect();
+    let targets = dir.join("holes.csv");
+    write_atomic(&targets, write_poses(&program).as_bytes())?;
+    let hole_joints = dir.join("hole-joints.csv");
+    let summary = crate::compensate::compensate(&crate::compensate::CompensateArgs {
+        calibration: cal.clone(),
+        targets: targets.clone(),
+        out: hole_joints.clone(),
+        frame: crate::compensate::TargetFrame::Tracker,
+        point: crate::compensate::TargetPoint::Tool,
+        branch: Some(crate::multihole::BRANCH),
+        keep_going: false,
+    })?;
+    let calibrated_q = read_joints::<DOF>(&hole_joints)?;
+    let models = crate::compensate::Models { calibrated: nominal.clone(), nominal: nominal.clone(), ur: truepose_ik::UrGeometry::from_robot(&calfile.robot_description) };
+    let nominal_q: Vec<_> = crate::compensate::correct(&models, truepose_model::Point::Tool, &program, Some(crate::multihole::BRANCH))
+        .into_iter()
+        .map(|r| r.map(|c| c.q).map_err(|_| ()))
+        .collect();
+    let mut rng = truepose_sim::rng(seed ^ 0x401e);
+    let calibrated_ex = crate::multihole::execute(&cell.truth, &calibrated_q.into_iter().map(Ok).collect::<Vec<_>>(), &holes, &plate, &mut rng);
+    let nominal_ex = crate::multihole::execute(&cell.truth, &nominal_q, &holes, &plate, &mut rng);
+    s.push_str(&format!(
+        "\n4. multi-hole insertion: {} holes ({} targets) -> {}\n   {}",
+        holes.len(),
+        program.len(),
+        targets.display(),
+        summary
+    ));
+    s.push_str(&format!(
+        "   executed on the virtual robot (clearance {} mm, axis tolerance {}°, repeatability ±{} mm):\n",
+        plate.clearance_mm, plate.angle_tol_deg, plate.repeatability_mm
+    ));
+    for (name, e) in [("nominal", &nominal_ex), ("calibrated", &calibrated_ex)] {
+        s.push_str(&format!(
+            "     {name:<11} {:>2}/{} holes succeed; lateral error mean {:.4} mm, max {:.4} mm; axis error mean {:.4}°\n",
+            e.succeeded, e.holes, e.lateral_mean_mm, e.lateral_max_mm, e.angle_mean_deg
+        ));
+    }
     Ok(s)
 }

@@ -121,8 +121,8 @@ fn errors(truth: &Pose, target: &Pose) -> (f64, f64, f64) {
     (lateral, axial, angle)
 }
 
-/// Executes joints on the true robot and scores every hole.
-fn execute(
+/// Executes joints (four per hole, in program order) on the true robot and scores every hole.
+pub fn execute(
     truth: &Kinematics<6>,
     joints: &[Result<SVector<f64, 6>, ()>],
     holes: &[Pose],

@@ -1,0 +1,63 @@
+//! A 100 000-target program compensated end to end through `truepose compensate`'s code path:
+//! read the targets CSV, solve every target on the calibrated model (warm-started along the
+//! program) with the nominal deviation beside it, write the joints CSV atomically.
+//! Run: `cargo run --release -p truepose-bench --bin compensate`
+
+#![allow(clippy::expect_used)]
+
+use nalgebra::SVector;
+use std::time::Instant;
+use truepose_bench::{histogram, machine, percentiles};
+use truepose_cli::commands::{CalibrateArgs, calibrate};
+use truepose_cli::compensate::{CompensateArgs, TargetFrame, TargetPoint, compensate};
+use truepose_io::calfile::CalibrationFile;
+
+const TARGETS: usize = 100_000;
+
+fn main() {
+    let dir = std::env::temp_dir().join(format!("truepose-bench-compensate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let robot = dir.join("ur10.toml");
+    let cell = dir.join("paper.toml");
+    std::fs::write(&robot, truepose_model::builtin::UR10_TOML).expect("write");
+    std::fs::write(&cell, truepose_model::builtin::PAPER_CELL_TOML).expect("write");
+    let sc = truepose_cli::scenario::Scenario::tilted([0.12, -0.08], truepose_model::builtin::ur10());
+    let (_, data) = sc.measure(1).expect("measure");
+    let meas = dir.join("meas.csv");
+    std::fs::write(&meas, truepose_io::write_measurements(&data)).expect("write");
+    let cal = dir.join("cal.json");
+    calibrate(&CalibrateArgs { robot, cell, data: meas, out: cal.clone(), robust: true }).expect("calibrate");
+    let model: truepose_model::Kinematics<6> = CalibrationFile::load(&cal).expect("load").model().expect("model");
+    // A program: a smooth tool path (about 0.5 mm between targets), as an offline program writes it.
+    let q0 = SVector::<f64, 6>::from([0.4, -1.2, 1.3, -1.6, 1.2, 0.3]);
+    let poses: Vec<_> = (0..TARGETS)
+        .map(|i| {
+            let s = i as f64 * 1e-4;
+            let q = q0 + SVector::<f64, 6>::from([0.3 * s.sin(), 0.2 * (1.3 * s).sin(), -0.2 * (0.7 * s).sin(), 0.3 * s.cos() - 0.3, 0.2 * (0.9 * s).sin(), 0.5 * s.sin()]);
+            model.tracker_from_tool(&q)
+        })
+        .collect();
+    let targets = dir.join("targets.csv");
+    std::fs::write(&targets, truepose_io::write_poses(&poses)).expect("write");
+    let out = dir.join("joints.csv");
+    println!("truepose bench compensate — {} — {TARGETS} targets, tool point, read CSV + solve + write CSV", machine());
+    let mut h = histogram();
+    for _ in 0..7 {
+        let t = Instant::now();
+        let summary = compensate(&CompensateArgs {
+            calibration: cal.clone(),
+            targets: targets.clone(),
+            out: out.clone(),
+            frame: TargetFrame::Tracker,
+            point: TargetPoint::Tool,
+            branch: None,
+            keep_going: false,
+        })
+        .expect("compensate");
+        h.saturating_record(t.elapsed().as_nanos() as u64);
+        assert!(summary.contains("0 failed"), "{summary}");
+    }
+    println!("  end to end     {}", percentiles(&h, 1e6, "ms"));
+    println!("  per target     p50 {:.3} µs", h.value_at_quantile(0.5) as f64 / 1e3 / TARGETS as f64);
+    let _ = std::fs::remove_dir_all(&dir);
+}
