@@ -314,7 +314,16 @@ fn calibration_files_of_another_version_or_corrupted_are_refused() {
 fn demo_runs_the_pipeline_through_real_files() {
     let dir = scratch("demo");
     let out = ok(&["demo", "--dir", s(&dir)]);
-    for f in ["ur10.toml", "paper.toml", "meas.csv", "cal.json", "joints.csv", "predicted.csv", "holes.csv", "hole-joints.csv"] {
+    for f in [
+        "ur10.toml",
+        "paper.toml",
+        "meas.csv",
+        "cal.json",
+        "joints.csv",
+        "predicted.csv",
+        "holes.csv",
+        "hole-joints.csv",
+    ] {
         assert!(dir.join(f).exists(), "{f} missing");
     }
     assert!(out.contains("rank 30 of 36"), "{out}");

@@ -57,8 +57,11 @@ fn compensated_joints_reach_the_targets_on_the_calibrated_model() {
     let dir = scratch("reach");
     let cal = calibration(&dir);
     let model: Kinematics<6> = CalibrationFile::load(&cal).unwrap().model().unwrap();
-    let qs: Vec<SVector<f64, 6>> = (0..25).map(|i| SVector::from([0.3 + 0.01 * i as f64, -1.3, 1.4, -1.7, 1.2 - 0.02 * i as f64, 0.4])).collect();
-    for (point, flag, frame) in [(Point::Marker, "marker", "tracker"), (Point::Tool, "tool", "tracker"), (Point::Tool, "tool", "base")] {
+    let qs: Vec<SVector<f64, 6>> =
+        (0..25).map(|i| SVector::from([0.3 + 0.01 * i as f64, -1.3, 1.4, -1.7, 1.2 - 0.02 * i as f64, 0.4])).collect();
+    for (point, flag, frame) in
+        [(Point::Marker, "marker", "tracker"), (Point::Tool, "tool", "tracker"), (Point::Tool, "tool", "base")]
+    {
         let poses: Vec<Pose> = qs
             .iter()
             .map(|q| {
@@ -70,7 +73,18 @@ fn compensated_joints_reach_the_targets_on_the_calibrated_model() {
         write_targets(&targets, &poses);
         let out = dir.join(format!("joints-{flag}-{frame}.csv"));
         let o = truepose(&[
-            "compensate", "--calibration", s(&cal), "--targets", s(&targets), "--out", s(&out), "--point", flag, "--frame", frame, "--branch",
+            "compensate",
+            "--calibration",
+            s(&cal),
+            "--targets",
+            s(&targets),
+            "--out",
+            s(&out),
+            "--point",
+            flag,
+            "--frame",
+            frame,
+            "--branch",
             "right,up,noflip",
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -110,7 +124,8 @@ fn an_unreachable_target_fails_by_row_and_writes_nothing_unless_keep_going() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("targets.csv: line 3") && err.contains("unreachable"), "{err}");
     assert!(!out.exists(), "no joints file on a failed program");
-    let o = truepose(&["compensate", "--calibration", s(&cal), "--targets", s(&targets), "--out", s(&out), "--keep-going"]);
+    let o =
+        truepose(&["compensate", "--calibration", s(&cal), "--targets", s(&targets), "--out", s(&out), "--keep-going"]);
     assert!(o.status.success());
     let rows = joints_rows(&out);
     assert_eq!(rows.len(), 3);
@@ -119,10 +134,21 @@ fn an_unreachable_target_fails_by_row_and_writes_nothing_unless_keep_going() {
     assert!(rows[1][11].contains("unreachable"));
     assert_eq!(rows[2][11], "ok");
     // Bad input: a bad branch name, a broken targets file.
-    let o = truepose(&["compensate", "--calibration", s(&cal), "--targets", s(&targets), "--out", s(&out), "--branch", "up,left"]);
+    let o = truepose(&[
+        "compensate",
+        "--calibration",
+        s(&cal),
+        "--targets",
+        s(&targets),
+        "--out",
+        s(&out),
+        "--branch",
+        "up,left",
+    ]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--branch"));
     std::fs::write(&targets, "x_mm,y_mm,z_mm,qw,qx,qy\n1,2,3,1,0,0\n").unwrap();
-    let o = truepose(&["compensate", "--calibration", s(&cal), "--targets", s(&targets), "--out", s(&dir.join("x.csv"))]);
+    let o =
+        truepose(&["compensate", "--calibration", s(&cal), "--targets", s(&targets), "--out", s(&dir.join("x.csv"))]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("missing column `qz`"));
     assert!(!dir.join("x.csv").exists());
 }
@@ -133,7 +159,14 @@ fn multi_hole_fails_with_nominal_joints_and_succeeds_with_calibrated_ones() {
     let (mut nominal, mut calibrated, mut holes) = (0, 0, 0);
     for seed in 1..=10 {
         let r = run(seed, &plate, 30).unwrap();
-        eprintln!("seed {seed}: nominal {}/{} calibrated {}/{} (lateral max {:.3} mm)", r.nominal.succeeded, r.nominal.holes, r.calibrated.succeeded, r.calibrated.holes, r.calibrated.lateral_max_mm);
+        eprintln!(
+            "seed {seed}: nominal {}/{} calibrated {}/{} (lateral max {:.3} mm)",
+            r.nominal.succeeded,
+            r.nominal.holes,
+            r.calibrated.succeeded,
+            r.calibrated.holes,
+            r.calibrated.lateral_max_mm
+        );
         assert_eq!(r.calibrated.unsolved, 0);
         nominal += r.nominal.succeeded;
         calibrated += r.calibrated.succeeded;

@@ -33,7 +33,15 @@ fn main() {
     let poses: Vec<_> = (0..TARGETS)
         .map(|i| {
             let s = i as f64 * 1e-4;
-            let q = q0 + SVector::<f64, 6>::from([0.3 * s.sin(), 0.2 * (1.3 * s).sin(), -0.2 * (0.7 * s).sin(), 0.3 * s.cos() - 0.3, 0.2 * (0.9 * s).sin(), 0.5 * s.sin()]);
+            let q = q0
+                + SVector::<f64, 6>::from([
+                    0.3 * s.sin(),
+                    0.2 * (1.3 * s).sin(),
+                    -0.2 * (0.7 * s).sin(),
+                    0.3 * s.cos() - 0.3,
+                    0.2 * (0.9 * s).sin(),
+                    0.5 * s.sin(),
+                ]);
             model.tracker_from_tool(&q)
         })
         .collect();

@@ -27,7 +27,14 @@ fn main() {
     let path: Vec<_> = (0..N)
         .map(|i| {
             let s = (i as f64) * 2e-4;
-            q0 + SVector::<f64, 6>::from([0.3 * s.sin(), 0.2 * (1.3 * s).sin(), -0.2 * (0.7 * s).sin(), 0.3 * s.cos() - 0.3, 0.2 * (0.9 * s).sin(), 0.5 * s.sin()])
+            q0 + SVector::<f64, 6>::from([
+                0.3 * s.sin(),
+                0.2 * (1.3 * s).sin(),
+                -0.2 * (0.7 * s).sin(),
+                0.3 * s.cos() - 0.3,
+                0.2 * (0.9 * s).sin(),
+                0.5 * s.sin(),
+            ])
         })
         .collect();
     let targets: Vec<_> = path.iter().map(|q| k.tracker_from_tool(q)).collect();

@@ -375,13 +375,24 @@ pub fn demo(dir: &Path, seed: u64, poses: usize) -> Result<String> {
         keep_going: false,
     })?;
     let calibrated_q = read_joints::<DOF>(&hole_joints)?;
-    let models = crate::compensate::Models { calibrated: nominal.clone(), nominal: nominal.clone(), ur: truepose_ik::UrGeometry::from_robot(&calfile.robot_description) };
-    let nominal_q: Vec<_> = crate::compensate::correct(&models, truepose_model::Point::Tool, &program, Some(crate::multihole::BRANCH))
-        .into_iter()
-        .map(|r| r.map(|c| c.q).map_err(|_| ()))
-        .collect();
+    let models = crate::compensate::Models {
+        calibrated: nominal.clone(),
+        nominal: nominal.clone(),
+        ur: truepose_ik::UrGeometry::from_robot(&calfile.robot_description),
+    };
+    let nominal_q: Vec<_> =
+        crate::compensate::correct(&models, truepose_model::Point::Tool, &program, Some(crate::multihole::BRANCH))
+            .into_iter()
+            .map(|r| r.map(|c| c.q).map_err(|_| ()))
+            .collect();
     let mut rng = truepose_sim::rng(seed ^ 0x401e);
-    let calibrated_ex = crate::multihole::execute(&cell.truth, &calibrated_q.into_iter().map(Ok).collect::<Vec<_>>(), &holes, &plate, &mut rng);
+    let calibrated_ex = crate::multihole::execute(
+        &cell.truth,
+        &calibrated_q.into_iter().map(Ok).collect::<Vec<_>>(),
+        &holes,
+        &plate,
+        &mut rng,
+    );
     let nominal_ex = crate::multihole::execute(&cell.truth, &nominal_q, &holes, &plate, &mut rng);
     s.push_str(&format!(
         "\n4. multi-hole insertion: {} holes ({} targets) -> {}\n   {}",

@@ -73,7 +73,12 @@ impl Models {
 /// on `branch` (or, without one, on the first of the eight branches that solves it), the rest
 /// warm-started from the previous solution so that the program stays on one branch and moves
 /// smoothly. A target that cannot be solved is an `Err` with its reason; nothing is made up.
-pub fn correct(models: &Models, point: Point, targets: &[Pose], branch: Option<Branch>) -> Vec<Result<Corrected, IkError>> {
+pub fn correct(
+    models: &Models,
+    point: Point,
+    targets: &[Pose],
+    branch: Option<Branch>,
+) -> Vec<Result<Corrected, IkError>> {
     let solver = Solver::new(&models.calibrated, point, models.ur);
     let nominal = Solver::new(&models.nominal, point, models.ur);
     let mut prev: Option<SVector<f64, 6>> = None;
@@ -183,7 +188,10 @@ pub fn compensate(args: &CompensateArgs) -> Result<String> {
         }
     }
     if nfail > 0 && !args.keep_going {
-        bail!("{nfail} of {} targets cannot be solved (nothing written; --keep-going writes the others):\n{failures}", rows.len());
+        bail!(
+            "{nfail} of {} targets cannot be solved (nothing written; --keep-going writes the others):\n{failures}",
+            rows.len()
+        );
     }
     write_atomic(&args.out, out.as_bytes()).with_context(|| format!("{}: cannot write", args.out.display()))?;
     let mut s = format!(

@@ -183,14 +183,26 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 })?),
                 None => None,
             };
-            truepose_cli::compensate::compensate(&CompensateArgs { calibration, targets, out, frame, point, branch, keep_going })
+            truepose_cli::compensate::compensate(&CompensateArgs {
+                calibration,
+                targets,
+                out,
+                frame,
+                point,
+                branch,
+                keep_going,
+            })
         }
         Command::Simulate { scenario: Scenario::MultiHole { seed, seeds, poses, rows, cols, clearance_mm, json } } => {
             let plate = truepose_cli::multihole::Plate { rows, cols, clearance_mm, ..Default::default() };
             let runs = (0..seeds as u64)
                 .map(|s| truepose_cli::multihole::run(seed + s, &plate, poses))
                 .collect::<anyhow::Result<Vec<_>>>()?;
-            if json { Ok(serde_json::to_string_pretty(&runs)? + "\n") } else { Ok(truepose_cli::multihole::table(&runs)) }
+            if json {
+                Ok(serde_json::to_string_pretty(&runs)? + "\n")
+            } else {
+                Ok(truepose_cli::multihole::table(&runs))
+            }
         }
     }
 }

@@ -94,7 +94,9 @@ pub struct MultiHole {
 /// Hole frames in the tracker frame: origin at the hole entry, z along the hole axis (into the plate).
 pub fn holes(base: &Pose, plate: &Plate) -> Vec<Pose> {
     // Plate 650 mm in front of the base, 150 mm below its origin, tilted 8° and 5°; tool pointing down.
-    let centre = base * trans(650.0, 150.0, -150.0) * from_rot(rot_x(std::f64::consts::PI + 8f64.to_radians()) * rot_y(5f64.to_radians()));
+    let centre = base
+        * trans(650.0, 150.0, -150.0)
+        * from_rot(rot_x(std::f64::consts::PI + 8f64.to_radians()) * rot_y(5f64.to_radians()));
     let mut out = Vec::with_capacity(plate.rows * plate.cols);
     for r in 0..plate.rows {
         for c in 0..plate.cols {
@@ -143,7 +145,8 @@ pub fn execute(
         for (q, target, at_entry) in [(q_entry, prog[1], true), (q_depth, prog[2], false)] {
             let mut pose = truth.tracker_from_tool(&q);
             let r = plate.repeatability_mm;
-            pose.translation.vector += Vector3::new(rng.random_range(-r..=r), rng.random_range(-r..=r), rng.random_range(-r..=r));
+            pose.translation.vector +=
+                Vector3::new(rng.random_range(-r..=r), rng.random_range(-r..=r), rng.random_range(-r..=r));
             let (lateral, axial, angle) = errors(&pose, &target);
             ok &= lateral < plate.clearance_mm && angle < plate.angle_tol_deg;
             ex.lateral_max_mm = ex.lateral_max_mm.max(lateral);
@@ -181,7 +184,10 @@ pub fn run(seed: u64, plate: &Plate, calibration_poses: usize) -> Result<MultiHo
     let targets: Vec<Pose> = hs.iter().flat_map(|h| program(h, plate)).collect();
     let solve = |k: &Kinematics<6>| {
         let m = Models { calibrated: k.clone(), nominal: nominal.clone(), ur };
-        correct(&m, Point::Tool, &targets, Some(BRANCH)).into_iter().map(|r| r.map(|c| c.q).map_err(|_| ())).collect::<Vec<_>>()
+        correct(&m, Point::Tool, &targets, Some(BRANCH))
+            .into_iter()
+            .map(|r| r.map(|c| c.q).map_err(|_| ()))
+            .collect::<Vec<_>>()
     };
     let q_nominal = solve(&nominal);
     let q_calibrated = solve(&calibrated);
@@ -212,7 +218,14 @@ pub fn table(runs: &[MultiHole]) -> String {
         for (name, e) in [("nominal", &r.nominal), ("calibrated", &r.calibrated)] {
             s.push_str(&format!(
                 "  {:>5}  {:<11} {:>4}/{:<4} {:>14.4} {:>13.4} {:>13.4} {:>13.4}\n",
-                r.seed, name, e.succeeded, e.holes, e.lateral_mean_mm, e.axial_mean_mm, e.angle_mean_deg, e.lateral_max_mm
+                r.seed,
+                name,
+                e.succeeded,
+                e.holes,
+                e.lateral_mean_mm,
+                e.axial_mean_mm,
+                e.angle_mean_deg,
+                e.lateral_max_mm
             ));
         }
         tot_n += r.nominal.succeeded;

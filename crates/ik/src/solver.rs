@@ -22,6 +22,8 @@ pub const ORIENTATION_TOL_RAD: f64 = 1e-8;
 pub const SEED_PASSES: usize = 16;
 /// The seed passes stop when no joint moves more than this (rad); Newton finishes from there.
 pub const SEED_TOL_RAD: f64 = 1e-5;
+/// Steps larger than this (rad) are checked against the branch boundaries before they are taken.
+pub const BRANCH_CHECK_STEP_RAD: f64 = 1e-3;
 /// Halvings of a step that would leave the requested branch.
 pub const BRANCH_HALVINGS: usize = 8;
 /// Iteration bound of one solve.
@@ -196,14 +198,10 @@ impl<'a> Solver<'a> {
     pub fn solve_near(&self, target: &Pose, previous: &SVector<f64, 6>) -> Result<Solution, IkError> {
         let branch = self.branch_of(previous);
         let sol = self.refine_on(target, *previous, branch)?;
-        if let Some(ur) = &self.ur {
-            let before = ur.indicators(&(*previous).into());
-            let after = ur.indicators(&sol.q.into());
-            if let Some(b) = before.branch(BRANCH_MARGIN_MM, BRANCH_MARGIN)
-                && !after.compatible(b, BRANCH_MARGIN_MM, BRANCH_MARGIN)
-            {
-                return Err(IkError::BranchChanged);
-            }
+        if let (Some(ur), Some(b)) = (&self.ur, branch)
+            && !ur.indicators(&sol.q.into()).compatible(b, BRANCH_MARGIN_MM, BRANCH_MARGIN)
+        {
+            return Err(IkError::BranchChanged);
         }
         self.fit_limits(sol, Some(previous))
     }
@@ -297,7 +295,9 @@ impl<'a> Solver<'a> {
             if m > MAX_STEP_RAD {
                 dq *= MAX_STEP_RAD / m;
             }
-            if let (Some(b), Some(ur)) = (branch, &self.ur) {
+            // Small steps cannot jump a branch boundary that the final check would not see;
+            // only large ones are checked on the way.
+            if let (Some(b), Some(ur), true) = (branch, &self.ur, dq.amax() > BRANCH_CHECK_STEP_RAD) {
                 for _ in 0..BRANCH_HALVINGS {
                     if ur.indicators(&(q + dq).into()).compatible(b, BRANCH_MARGIN_MM, BRANCH_MARGIN) {
                         break;

@@ -201,7 +201,9 @@ impl UrGeometry {
     /// Recognises a UR-type description (standard or modified DH, zero θ offsets and tilts);
     /// `None` for other geometries.
     pub fn from_robot(robot: &RobotDescription) -> Option<Self> {
-        if robot.dof() != 6 || robot.joints.iter().any(|j| j.theta_deg.abs() > GEOMETRY_TOL || j.beta_deg.abs() > GEOMETRY_TOL) {
+        if robot.dof() != 6
+            || robot.joints.iter().any(|j| j.theta_deg.abs() > GEOMETRY_TOL || j.beta_deg.abs() > GEOMETRY_TOL)
+        {
             return None;
         }
         let j = &robot.joints;
@@ -300,7 +302,12 @@ impl UrGeometry {
 
     /// As [`UrGeometry::solve`]; a target beyond a workspace boundary (within [`REACH_SLACK`]) is
     /// clamped to `offset_rad` inside it, on the branch's side.
-    pub fn solve_clamped(&self, base_from_flange: &Pose, branch: Branch, offset_rad: f64) -> Result<ClosedForm, ClosedFormError> {
+    pub fn solve_clamped(
+        &self,
+        base_from_flange: &Pose,
+        branch: Branch,
+        offset_rad: f64,
+    ) -> Result<ClosedForm, ClosedFormError> {
         let mut clamped = false;
         let t = base_from_flange * self.flange_fix.inverse();
         let m: Matrix3<f64> = *t.rotation.matrix();

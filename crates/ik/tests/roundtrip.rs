@@ -117,7 +117,10 @@ fn singular_targets_give_a_clear_error_or_a_flagged_solution_never_nan() {
             ("wrist q5 = 0", SVector::<f64, 6>::from([0.3, -1.2, 1.4, -1.0, 0.0, 0.5])),
             ("wrist q5 = 1e-7", SVector::<f64, 6>::from([0.3, -1.2, 1.4, -1.0, 1e-7, 0.5])),
             ("elbow straight", SVector::<f64, 6>::from([0.3, -1.2, 0.0, -1.0, 1.0, 0.5])),
-            ("shoulder over the base", SVector::<f64, 6>::from([0.0, -1.5707963, 0.0, 0.0, 1.0, 0.0])),
+            (
+                "shoulder over the base",
+                SVector::<f64, 6>::from([0.0, -std::f64::consts::FRAC_PI_2, 0.0, 0.0, 1.0, 0.0]),
+            ),
         ];
         for (what, q) in cases {
             let target = k.tracker_from_tool(&q);

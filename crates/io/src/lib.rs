@@ -16,4 +16,6 @@ pub mod hash;
 
 pub use atomic::write_atomic;
 pub use calfile::{CalFileError, CalibrationFile, ParameterRecord, ParameterStatus, SourceFile};
-pub use csvfile::{CsvError, Dataset, JointUnit, read_joints, read_measurements, read_poses, write_measurements, write_poses};
+pub use csvfile::{
+    CsvError, Dataset, JointUnit, read_joints, read_measurements, read_poses, write_measurements, write_poses,
+};
