@@ -164,3 +164,26 @@ fn unreachable_targets_and_joint_limits_are_errors() {
     let branch = sn.branch_of(&q).unwrap();
     assert!(matches!(sn.solve_branch(&kn.tracker_from_tool(&q), branch), Err(IkError::JointLimit { joint: 1, .. })));
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(512))]
+    /// FK then IK on the configuration's own branch returns its pose, on the calibrated model.
+    #[test]
+    fn fk_then_ik_returns_the_pose(q in proptest::array::uniform6(-3.1f64..3.1)) {
+        let ur = UrGeometry::from_robot(&builtin::ur10()).unwrap();
+        let q = SVector::<f64, 6>::from(q);
+        proptest::prop_assume!(well_conditioned(&ur, &q));
+        let (_, k) = models().pop().unwrap();
+        let solver = Solver::new(&k, Point::Tool, Some(ur));
+        let branch = solver.branch_of(&q).unwrap();
+        let target = k.tracker_from_tool(&q);
+        let sol = solver.solve_branch(&target, branch).map_err(|e| proptest::test_runner::TestCaseError::fail(e.to_string()))?;
+        let e = truepose_model::pose::pose_error(&target, &k.tracker_from_tool(&sol.q));
+        proptest::prop_assert!(e.fixed_rows::<3>(0).norm() <= POSITION_TOL_MM);
+        proptest::prop_assert!(e.fixed_rows::<3>(3).norm() <= ORIENTATION_TOL_RAD);
+        proptest::prop_assert_eq!(solver.branch_of(&sol.q), Some(branch));
+        // Warm-started from a nearby configuration, the same target comes back on the same branch.
+        let near = solver.solve_near(&target, &(q + SVector::repeat(0.01))).map_err(|e| proptest::test_runner::TestCaseError::fail(e.to_string()))?;
+        proptest::prop_assert!((near.q - q).amax() < 1e-6);
+    }
+}
