@@ -5,5 +5,6 @@
 pub mod commands;
 pub mod compensate;
 pub mod multihole;
+pub mod online;
 pub mod report;
 pub mod scenario;

@@ -69,6 +69,108 @@ enum Command {
         #[arg(long)]
         keep_going: bool,
     },
+    /// The simulated UR10 as its own process: serves joint commands, publishes joint states and ground truth.
+    VirtualRobot {
+        #[command(flatten)]
+        bus: BusOptions,
+        /// Seed of the repeatability noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Joint-state rate (Hz).
+        #[arg(long, default_value_t = 500.0)]
+        rate_hz: f64,
+        /// Start joints q1..q6 (deg), comma-separated.
+        #[arg(long, default_value = "11.46,-74.48,85.94,-103.13,-89.95,0")]
+        start_deg: String,
+        /// Scale of the gravity compliance (1 = about 0.3 mm at reach; 0 = none).
+        #[arg(long, default_value_t = 1.0)]
+        compliance: f64,
+        /// Final temperature rise of the links (K).
+        #[arg(long, default_value_t = 4.0)]
+        thermal_k: f64,
+        /// Write the ground truth (tool pose per cycle) to this CSV, for tests.
+        #[arg(long)]
+        truth_log: Option<PathBuf>,
+        /// Stop after this many seconds (0: on SIGINT/SIGTERM).
+        #[arg(long, default_value_t = 0.0)]
+        duration_s: f64,
+    },
+    /// The simulated tracker as its own process: publishes marker samples of the virtual cell.
+    TrackerSim {
+        #[command(flatten)]
+        bus: BusOptions,
+        /// Seed of the noise.
+        #[arg(long, default_value_t = 2)]
+        seed: u64,
+        /// Sample rate (Hz, up to 1000).
+        #[arg(long, default_value_t = 40.0)]
+        rate_hz: f64,
+        /// Exposure-to-publish latency (ms).
+        #[arg(long, default_value_t = 3.0)]
+        latency_ms: f64,
+        /// Probability of an occluded sample.
+        #[arg(long, default_value_t = 0.01)]
+        dropout: f64,
+        /// Orientation noise, 1σ per axis (deg).
+        #[arg(long, default_value_t = 0.01)]
+        orientation_sigma_deg: f64,
+        /// Fault injection: after this many seconds keep publishing one old sample.
+        #[arg(long)]
+        freeze_after_s: Option<f64>,
+        /// Fault injection: at this time add --outlier-mm to --outlier-count samples.
+        #[arg(long)]
+        outlier_at_s: Option<f64>,
+        /// Size of the outlier burst (mm).
+        #[arg(long, default_value_t = 5.0)]
+        outlier_mm: f64,
+        /// Samples in the outlier burst.
+        #[arg(long, default_value_t = 20)]
+        outlier_count: u32,
+        /// Stop after this many seconds (0: on SIGINT/SIGTERM).
+        #[arg(long, default_value_t = 0.0)]
+        duration_s: f64,
+    },
+    /// The online controller: calibrated IK plus tracker feedback, at the robot's rate.
+    Run {
+        #[command(flatten)]
+        bus: BusOptions,
+        /// Calibration file.
+        #[arg(long)]
+        calibration: PathBuf,
+        /// Program: targets CSV (x_mm,y_mm,z_mm,qw,qx,qy,qz) in the tracker frame.
+        #[arg(long)]
+        program: PathBuf,
+        /// Point the targets refer to.
+        #[arg(long, value_enum, default_value = "tool")]
+        point: TargetPoint,
+        /// IK branch (left|right,up|down,noflip|flip); the robot's current one when absent.
+        #[arg(long)]
+        branch: Option<String>,
+        /// Loop rate (Hz): 125, 500 or 1000.
+        #[arg(long, default_value_t = 500.0)]
+        rate_hz: f64,
+        /// Calibrated model only, no tracker feedback.
+        #[arg(long)]
+        no_feedback: bool,
+        /// Correction rounds per target, at most.
+        #[arg(long, default_value_t = 5)]
+        rounds: u32,
+        /// Tracker samples averaged per round.
+        #[arg(long, default_value_t = 50)]
+        samples: u32,
+        /// Largest correction, translation (mm).
+        #[arg(long, default_value_t = 2.0)]
+        clamp_mm: f64,
+        /// Largest correction, rotation (deg).
+        #[arg(long, default_value_t = 0.5)]
+        clamp_deg: f64,
+        /// Samples older than this are not used (ms); the tracker counts as stale after 3×.
+        #[arg(long, default_value_t = 100.0)]
+        max_sample_age_ms: f64,
+        /// Write the run report (per target, latency percentiles) as JSON.
+        #[arg(long)]
+        report_json: Option<PathBuf>,
+    },
     /// Simulation studies on the virtual cell.
     Simulate {
         #[command(subcommand)]
@@ -86,6 +188,13 @@ enum Command {
         #[arg(long, default_value_t = 30)]
         poses: usize,
     },
+}
+
+#[derive(clap::Args, Debug, Clone)]
+struct BusOptions {
+    /// Bus domain: processes of one cell share it; different domains never see each other.
+    #[arg(long, default_value = "truepose")]
+    domain: String,
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -192,6 +301,111 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 branch,
                 keep_going,
             })
+        }
+        Command::VirtualRobot { bus, seed, rate_hz, start_deg, compliance, thermal_k, truth_log, duration_s } => {
+            let v: Vec<f64> = start_deg
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| anyhow::anyhow!("--start-deg: six numbers, comma-separated"))?;
+            if v.len() != 6 {
+                anyhow::bail!("--start-deg: six numbers, comma-separated");
+            }
+            let d = truepose_sim::robot::NonGeometric::default();
+            let effects = truepose_sim::robot::NonGeometric {
+                compliance_j2_rad: d.compliance_j2_rad * compliance,
+                compliance_j3_rad: d.compliance_j3_rad * compliance,
+                thermal_rise_k: thermal_k,
+                ..d
+            };
+            truepose_cli::online::virtual_robot(&truepose_cli::online::RobotArgs {
+                domain: bus.domain,
+                seed,
+                rate_hz,
+                start: nalgebra::SVector::<f64, 6>::from_fn(|i, _| v[i].to_radians()),
+                effects,
+                truth_log,
+                duration_s,
+            })
+        }
+        Command::TrackerSim {
+            bus,
+            seed,
+            rate_hz,
+            latency_ms,
+            dropout,
+            orientation_sigma_deg,
+            freeze_after_s,
+            outlier_at_s,
+            outlier_mm,
+            outlier_count,
+            duration_s,
+        } => {
+            if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
+                anyhow::bail!("--rate-hz: 0 < rate ≤ 1000");
+            }
+            truepose_cli::online::tracker_sim(&truepose_cli::online::TrackerArgs {
+                domain: bus.domain,
+                seed,
+                rate_hz,
+                latency_ms,
+                dropout,
+                orientation_sigma_deg,
+                freeze_after_s,
+                outlier_at_s,
+                outlier_mm,
+                outlier_count,
+                duration_s,
+            })
+        }
+        Command::Run {
+            bus,
+            calibration,
+            program,
+            point,
+            branch,
+            rate_hz,
+            no_feedback,
+            rounds,
+            samples,
+            clamp_mm,
+            clamp_deg,
+            max_sample_age_ms,
+            report_json,
+        } => {
+            let branch = match branch {
+                Some(b) => Some(
+                    truepose_ik::Branch::parse(&b)
+                        .ok_or_else(|| anyhow::anyhow!("--branch `{b}`: expected left|right,up|down,noflip|flip"))?,
+                ),
+                None => None,
+            };
+            let config = truepose_controller::Config {
+                feedback: !no_feedback,
+                max_rounds: rounds.max(1),
+                samples_per_round: samples.max(1),
+                clamp_mm,
+                clamp_deg,
+                max_sample_age_ns: (max_sample_age_ms * 1e6) as u64,
+                tracker_timeout_ns: (3.0 * max_sample_age_ms * 1e6) as u64,
+                ..Default::default()
+            };
+            let point = match point {
+                TargetPoint::Tool => truepose_model::Point::Tool,
+                TargetPoint::Marker => truepose_model::Point::Marker,
+            };
+            let (text, ok) = truepose_cli::online::run(&truepose_cli::online::RunArgs {
+                domain: bus.domain,
+                calibration,
+                program,
+                point,
+                branch,
+                rate_hz,
+                config,
+                report_json,
+                connect_timeout_s: 10.0,
+            })?;
+            if ok { Ok(text) } else { Err(anyhow::anyhow!("{text}")) }
         }
         Command::Simulate { scenario: Scenario::MultiHole { seed, seeds, poses, rows, cols, clearance_mm, json } } => {
             let plate = truepose_cli::multihole::Plate { rows, cols, clearance_mm, ..Default::default() };

@@ -9,6 +9,8 @@
 
 #![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
 
+pub mod robot;
+
 use nalgebra::{Rotation3, SVector, Vector3};
 use rand::RngExt;
 use rand::prelude::*;

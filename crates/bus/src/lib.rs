@@ -1,0 +1,338 @@
+//! The shared-memory bus between truepose's processes (iceoryx2, zero-copy publish/subscribe).
+//!
+//! Every payload is `#[repr(C)]`, self-contained and `Copy`, with a stable type name so that
+//! separately built binaries agree. Timestamps are `CLOCK_MONOTONIC` nanoseconds ([`now_ns`]),
+//! comparable across processes on one host. Units: mm, rad, ns — as every field name says.
+//!
+//! Services (QoS chosen per service, see [`Service`]): tracker samples, joint commands, joint
+//! states, the virtual robot's ground truth (tests and the tracker simulator only), controller
+//! status. A *domain* isolates one cell's services from another's (tests run in parallel).
+
+#![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::*;
+
+/// One tracker measurement of the marker, in the tracker frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("truepose::TrackerSample")]
+#[repr(C)]
+pub struct TrackerSample {
+    /// Sequence number, +1 per exposure (gaps are dropouts or overflow).
+    pub seq: u64,
+    /// Exposure time (CLOCK_MONOTONIC ns).
+    pub exposure_ns: u64,
+    /// Publish time (CLOCK_MONOTONIC ns).
+    pub publish_ns: u64,
+    /// Marker origin (mm).
+    pub position_mm: [f64; 3],
+    /// Marker orientation, unit quaternion `[w, x, y, z]`.
+    pub quaternion: [f64; 4],
+    /// 1 when the marker was tracked, 0 when occluded (position and orientation meaningless).
+    pub valid: u32,
+    /// Padding.
+    pub reserved: u32,
+}
+
+/// A joint command to the robot.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("truepose::JointCommand")]
+#[repr(C)]
+pub struct JointCommand {
+    /// Sequence number.
+    pub seq: u64,
+    /// Send time (CLOCK_MONOTONIC ns).
+    pub sent_ns: u64,
+    /// Joint targets (rad).
+    pub q_rad: [f64; 6],
+    /// [`JointCommand::STOP`] ends the stream (the robot holds its position).
+    pub flags: u32,
+    /// Padding.
+    pub reserved: u32,
+}
+
+impl JointCommand {
+    /// Flag: stop streaming, hold position.
+    pub const STOP: u32 = 1;
+}
+
+/// The robot's joint state.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("truepose::JointState")]
+#[repr(C)]
+pub struct JointState {
+    /// Sequence number.
+    pub seq: u64,
+    /// Sample time (CLOCK_MONOTONIC ns).
+    pub stamp_ns: u64,
+    /// Measured joint angles (rad).
+    pub q_rad: [f64; 6],
+    /// Measured joint velocities (rad/s).
+    pub qd_rad_s: [f64; 6],
+    /// Sequence number of the last command applied.
+    pub command_seq: u64,
+}
+
+/// The virtual robot's true pose (simulation only: the tracker simulator observes it, tests check
+/// against it; a real cell has no such service).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("truepose::GroundTruth")]
+#[repr(C)]
+pub struct GroundTruth {
+    /// Sequence number.
+    pub seq: u64,
+    /// Time of this pose (CLOCK_MONOTONIC ns).
+    pub stamp_ns: u64,
+    /// True marker origin in the tracker frame (mm).
+    pub marker_mm: [f64; 3],
+    /// True marker orientation `[w, x, y, z]`.
+    pub marker_quaternion: [f64; 4],
+    /// True tool centre point in the tracker frame (mm).
+    pub tool_mm: [f64; 3],
+    /// True tool orientation `[w, x, y, z]`.
+    pub tool_quaternion: [f64; 4],
+}
+
+/// The controller's status, once per cycle.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("truepose::ControllerStatus")]
+#[repr(C)]
+pub struct ControllerStatus {
+    /// Sequence number (cycle count).
+    pub seq: u64,
+    /// Cycle time (CLOCK_MONOTONIC ns).
+    pub stamp_ns: u64,
+    /// Index of the current target in the program.
+    pub target_index: u32,
+    /// Correction round of the current target.
+    pub round: u32,
+    /// [`status`] bits.
+    pub flags: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// Current correction, translation (mm) and rotation vector (rad), tracker frame.
+    pub correction: [f64; 6],
+    /// Last measured tool position error (mm) and orientation error (deg).
+    pub error_mm_deg: [f64; 2],
+}
+
+/// Bits of [`ControllerStatus::flags`].
+pub mod status {
+    /// The tracker's samples are older than the limit: correction frozen.
+    pub const TRACKER_STALE: u32 = 1 << 0;
+    /// The tracker publisher is gone (dead or absent): correction frozen.
+    pub const TRACKER_DEAD: u32 = 1 << 1;
+    /// A sample jumped far beyond the noise and was rejected.
+    pub const OUTLIER_REJECTED: u32 = 1 << 2;
+    /// The correction reached its clamp.
+    pub const CLAMPED: u32 = 1 << 3;
+    /// IK failed: last command held, program stopped.
+    pub const IK_FAULT: u32 = 1 << 4;
+    /// The program finished.
+    pub const DONE: u32 = 1 << 5;
+    /// Stopped on a signal.
+    pub const STOPPED: u32 = 1 << 6;
+    /// The robot's state stream is gone.
+    pub const ROBOT_DEAD: u32 = 1 << 7;
+}
+
+/// The services and their QoS.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Service {
+    /// Tracker samples: one publisher, history 1, 64-deep queues (1 kHz for 64 ms).
+    Tracker,
+    /// Joint commands: one publisher, history 1, 8-deep queue (the robot uses the newest).
+    Command,
+    /// Joint states: one publisher, 512-deep queues (1 s at 500 Hz, for the state history).
+    State,
+    /// Ground truth: one publisher, 512-deep queues.
+    Truth,
+    /// Controller status: one publisher, 64-deep queues.
+    Status,
+}
+
+impl Service {
+    /// The service name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Service::Tracker => "truepose/tracker",
+            Service::Command => "truepose/joint_command",
+            Service::State => "truepose/joint_state",
+            Service::Truth => "truepose/ground_truth",
+            Service::Status => "truepose/controller_status",
+        }
+    }
+
+    fn buffer(self) -> usize {
+        match self {
+            Service::Tracker | Service::Status => 64,
+            Service::Command => 8,
+            Service::State | Service::Truth => 512,
+        }
+    }
+}
+
+/// Why the bus could not be set up.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BusError {
+    /// iceoryx2 refused (names the step).
+    #[error("iceoryx2: {0}")]
+    Iceoryx(String),
+}
+
+fn e<E: std::fmt::Debug>(step: &str) -> impl Fn(E) -> BusError + '_ {
+    move |err| BusError::Iceoryx(format!("{step}: {err:?}"))
+}
+
+/// `CLOCK_MONOTONIC` in nanoseconds, comparable across processes on this host.
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on Linux.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// The iceoryx2 configuration of a domain: services prefixed `tp_<domain>_`, files under
+/// `/tmp/truepose-iox/`. No config file is read.
+pub fn config(domain: &str) -> Result<Config, BusError> {
+    if domain.is_empty() || domain.len() > 32 || !domain.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-') {
+        return Err(BusError::Iceoryx(format!("domain `{domain}`: use 1-32 characters [A-Za-z0-9-]")));
+    }
+    let mut cfg = Config::default();
+    cfg.global.prefix = FileName::new(format!("tp_{domain}_").as_bytes()).map_err(e("prefix"))?;
+    cfg.global.set_root_path(&Path::new(b"/tmp/truepose-iox/").map_err(e("root path"))?);
+    Ok(cfg)
+}
+
+/// A process's node on the bus.
+#[derive(Debug)]
+pub struct Bus {
+    node: Node<ipc::Service>,
+}
+
+impl Bus {
+    /// Joins `domain` as `name`. Signals are left to the application.
+    pub fn new(domain: &str, name: &str) -> Result<Self, BusError> {
+        set_log_level(LogLevel::Error);
+        let cfg = config(domain)?;
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(name).map_err(e("node name"))?)
+            .config(&cfg)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(e("node"))?;
+        Ok(Self { node })
+    }
+
+    fn service<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        s: Service,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, BusError> {
+        self.node
+            .service_builder(&ServiceName::new(s.name()).map_err(e("service name"))?)
+            .publish_subscribe::<T>()
+            .max_publishers(2)
+            .max_subscribers(8)
+            .history_size(1)
+            .subscriber_max_buffer_size(s.buffer())
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(e(s.name()))
+    }
+
+    /// A publisher on `s` (never blocks: full queues overwrite their oldest sample).
+    pub fn publisher<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        s: Service,
+    ) -> Result<Publisher<T>, BusError> {
+        let svc = self.service::<T>(s)?;
+        let port = svc.publisher_builder().create().map_err(e("publisher"))?;
+        Ok(Publisher { port, service: svc })
+    }
+
+    /// A subscriber on `s`, with the service's queue depth and the last sample as history.
+    pub fn subscriber<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        s: Service,
+    ) -> Result<Subscriber<T>, BusError> {
+        let svc = self.service::<T>(s)?;
+        let port = svc.subscriber_builder().buffer_size(s.buffer()).create().map_err(e("subscriber"))?;
+        Ok(Subscriber { port, service: svc })
+    }
+
+    /// Removes the resources of dead processes; returns how many were cleaned up.
+    pub fn cleanup_dead(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+}
+
+/// A typed publisher.
+#[derive(Debug)]
+pub struct Publisher<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> {
+    port: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
+    #[allow(dead_code)]
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+}
+
+impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
+    /// Publishes a copy of `v`.
+    ///
+    /// # Real-time
+    /// Non-blocking (safe overflow), allocation-free.
+    pub fn send(&self, v: T) -> Result<(), BusError> {
+        self.port.send_copy(v).map(|_| ()).map_err(e("send"))
+    }
+}
+
+/// A typed subscriber.
+#[derive(Debug)]
+pub struct Subscriber<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> {
+    port: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+}
+
+impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
+    /// The next queued sample, if any.
+    ///
+    /// # Real-time
+    /// Non-blocking, allocation-free.
+    pub fn try_recv(&self) -> Result<Option<T>, BusError> {
+        match self.port.receive() {
+            Ok(Some(s)) => Ok(Some(*s.payload())),
+            Ok(None) => Ok(None),
+            Err(err) => Err(BusError::Iceoryx(format!("receive: {err:?}"))),
+        }
+    }
+
+    /// Publishers currently registered on the service (a dead one stays until cleaned up).
+    pub fn publishers(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn publish_and_receive_in_one_process() {
+        let domain = format!("t{}", std::process::id());
+        let bus = Bus::new(&domain, "test").unwrap();
+        let sub = bus.subscriber::<TrackerSample>(Service::Tracker).unwrap();
+        let publ = bus.publisher::<TrackerSample>(Service::Tracker).unwrap();
+        assert_eq!(sub.publishers(), 1);
+        for i in 0..10 {
+            publ.send(TrackerSample { seq: i, exposure_ns: now_ns(), valid: 1, ..Default::default() }).unwrap();
+        }
+        let mut got = Vec::new();
+        while let Some(s) = sub.try_recv().unwrap() {
+            got.push(s.seq);
+        }
+        assert_eq!(got, (0..10).collect::<Vec<_>>());
+        assert!(config("bad domain!").is_err());
+    }
+}

@@ -1,0 +1,331 @@
+//! The online processes: `truepose virtual-robot`, `truepose tracker-sim` and `truepose run`,
+//! each its own OS process, talking over iceoryx2 (`truepose-bus`).
+
+use crate::scenario::Scenario;
+use anyhow::{Context, Result, anyhow, bail};
+use nalgebra::{SVector, UnitQuaternion, Vector3};
+use rand::RngExt;
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use truepose_bus::{Bus, ControllerStatus, GroundTruth, JointCommand, JointState, Service, TrackerSample, now_ns};
+use truepose_controller::runner::IceoryxLink;
+use truepose_controller::{Config, Controller};
+use truepose_ik::{Branch, Solver, UrGeometry};
+use truepose_io::calfile::CalibrationFile;
+use truepose_model::{Kinematics, NominalFrames, Point, Pose};
+use truepose_sim::robot::{NonGeometric, VirtualRobot};
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Installs SIGINT/SIGTERM handlers that set a flag (async-signal-safe: one atomic store).
+pub fn install_signal_handlers() -> Arc<AtomicBool> {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    std::thread::spawn(move || {
+        while !STOP.load(Ordering::SeqCst) {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        f.store(true, Ordering::SeqCst);
+    });
+    flag
+}
+
+fn quat(p: &Pose) -> [f64; 4] {
+    let q = UnitQuaternion::from_rotation_matrix(&p.rotation);
+    [q.w, q.i, q.j, q.k]
+}
+
+fn sleep_until(deadline_ns: u64) {
+    let now = now_ns();
+    if deadline_ns > now {
+        std::thread::sleep(std::time::Duration::from_nanos(deadline_ns - now));
+    }
+}
+
+/// Options of `truepose virtual-robot`.
+#[derive(Debug, Clone)]
+pub struct RobotArgs {
+    /// Bus domain.
+    pub domain: String,
+    /// Seed of the repeatability noise.
+    pub seed: u64,
+    /// State rate (Hz).
+    pub rate_hz: f64,
+    /// Start joints (rad).
+    pub start: SVector<f64, 6>,
+    /// Non-geometric effects.
+    pub effects: NonGeometric,
+    /// Write the ground truth here (CSV), for tests.
+    pub truth_log: Option<PathBuf>,
+    /// Stop after this many seconds (0: on SIGINT/SIGTERM only).
+    pub duration_s: f64,
+}
+
+/// The default start: elbow up, tool pointing down, above the multi-hole plate.
+pub fn default_start() -> SVector<f64, 6> {
+    SVector::from([0.2, -1.3, 1.5, -1.8, -1.57, 0.0])
+}
+
+/// `truepose virtual-robot`: the simulated UR10 (the demo's true geometry plus non-geometric
+/// effects) serving joint commands and publishing joint states and ground truth.
+pub fn virtual_robot(args: &RobotArgs) -> Result<String> {
+    let stop = install_signal_handlers();
+    let sc = Scenario::tilted([0.12, -0.08], truepose_model::builtin::ur10());
+    let frames = NominalFrames::from_cell(&sc.cell, NominalFrames::paper().tracker_from_base);
+    let mut robot = VirtualRobot::new(&sc.truth_robot, &frames, &sc.truth_errors, args.effects, args.start, args.seed)?;
+    let bus = Bus::new(&args.domain, "virtual-robot")?;
+    let commands = bus.subscriber::<JointCommand>(Service::Command)?;
+    let states = bus.publisher::<JointState>(Service::State)?;
+    let truth = bus.publisher::<GroundTruth>(Service::Truth)?;
+    let mut log = match &args.truth_log {
+        Some(p) => {
+            let f = std::fs::File::create(p).with_context(|| format!("{}: cannot create", p.display()))?;
+            let mut w = std::io::BufWriter::new(f);
+            writeln!(w, "stamp_ns,tool_x_mm,tool_y_mm,tool_z_mm,tool_qw,tool_qx,tool_qy,tool_qz")?;
+            Some(w)
+        }
+        None => None,
+    };
+    let period = (1e9 / args.rate_hz) as u64;
+    let dt = 1.0 / args.rate_hz;
+    let t0 = now_ns();
+    let mut deadline = t0;
+    let (mut seq, mut cmd_seq) = (0u64, 0u64);
+    while !stop.load(Ordering::Relaxed) && (args.duration_s <= 0.0 || (now_ns() - t0) as f64 * 1e-9 < args.duration_s) {
+        deadline += period;
+        sleep_until(deadline);
+        while let Some(c) = commands.try_recv()? {
+            cmd_seq = c.seq;
+            if c.flags & JointCommand::STOP != 0 {
+                let q = robot.joints();
+                robot.command(q);
+            } else if c.q_rad.iter().all(|v| v.is_finite()) {
+                robot.command(SVector::from(c.q_rad));
+            }
+        }
+        robot.step(dt);
+        let stamp = now_ns();
+        seq += 1;
+        states.send(JointState {
+            seq,
+            stamp_ns: stamp,
+            q_rad: robot.joints().into(),
+            qd_rad_s: robot.velocities().into(),
+            command_seq: cmd_seq,
+        })?;
+        let (m, t) = (robot.tracker_from_marker(), robot.tracker_from_tool());
+        truth.send(GroundTruth {
+            seq,
+            stamp_ns: stamp,
+            marker_mm: m.translation.vector.into(),
+            marker_quaternion: quat(&m),
+            tool_mm: t.translation.vector.into(),
+            tool_quaternion: quat(&t),
+        })?;
+        if let Some(w) = log.as_mut() {
+            let p = t.translation.vector;
+            let q = quat(&t);
+            writeln!(w, "{stamp},{:.6},{:.6},{:.6},{:.9},{:.9},{:.9},{:.9}", p.x, p.y, p.z, q[0], q[1], q[2], q[3])?;
+        }
+    }
+    if let Some(mut w) = log {
+        w.flush()?;
+    }
+    Ok(format!("virtual-robot: stopped after {seq} cycles\n"))
+}
+
+/// Options of `truepose tracker-sim`.
+#[derive(Debug, Clone)]
+pub struct TrackerArgs {
+    /// Bus domain.
+    pub domain: String,
+    /// Seed of the noise.
+    pub seed: u64,
+    /// Sample rate (Hz).
+    pub rate_hz: f64,
+    /// Exposure-to-publish latency (ms).
+    pub latency_ms: f64,
+    /// Probability of an occluded (invalid) sample.
+    pub dropout: f64,
+    /// Orientation noise, 1σ per axis (deg).
+    pub orientation_sigma_deg: f64,
+    /// After this many seconds, keep publishing the same old sample (a frozen camera).
+    pub freeze_after_s: Option<f64>,
+    /// At this time, add `outlier_mm` along x to `outlier_count` samples.
+    pub outlier_at_s: Option<f64>,
+    /// Size of the outlier burst (mm).
+    pub outlier_mm: f64,
+    /// Samples in the burst.
+    pub outlier_count: u32,
+    /// Stop after this many seconds (0: on SIGINT/SIGTERM only).
+    pub duration_s: f64,
+}
+
+/// 1σ per position axis by distance from the tracker (method.md: 0.08 / 0.14 / 0.21 mm for
+/// 2–3 / 3–4 / 4–5 m, read as the 3-D accuracy, so per axis divided by √3).
+pub fn position_sigma_mm(distance_mm: f64) -> f64 {
+    let band = if distance_mm < 3000.0 {
+        0.08
+    } else if distance_mm < 4000.0 {
+        0.14
+    } else {
+        0.21
+    };
+    band / 3f64.sqrt()
+}
+
+/// `truepose tracker-sim`: observes the virtual robot's true marker pose, adds noise by distance,
+/// latency and dropouts, and publishes tracker samples with their exposure time.
+pub fn tracker_sim(args: &TrackerArgs) -> Result<String> {
+    let stop = install_signal_handlers();
+    let bus = Bus::new(&args.domain, "tracker-sim")?;
+    let truth = bus.subscriber::<GroundTruth>(Service::Truth)?;
+    let out = bus.publisher::<TrackerSample>(Service::Tracker)?;
+    let mut rng = truepose_sim::rng(args.seed);
+    let period = (1e9 / args.rate_hz) as u64;
+    let latency = (args.latency_ms * 1e6) as u64;
+    let mut ring: Vec<GroundTruth> = Vec::with_capacity(1024);
+    let t0 = now_ns();
+    let mut deadline = t0;
+    let (mut seq, mut frozen, mut burst) = (0u64, None::<TrackerSample>, 0u32);
+    let normal = |rng: &mut rand::rngs::StdRng, s: f64| -> f64 {
+        let z: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng);
+        z * s
+    };
+    while !stop.load(Ordering::Relaxed) && (args.duration_s <= 0.0 || (now_ns() - t0) as f64 * 1e-9 < args.duration_s) {
+        deadline += period;
+        sleep_until(deadline);
+        while let Some(g) = truth.try_recv()? {
+            if ring.len() == ring.capacity() {
+                ring.remove(0);
+            }
+            ring.push(g);
+        }
+        let elapsed = (now_ns() - t0) as f64 * 1e-9;
+        if let Some(f) = frozen {
+            out.send(TrackerSample { publish_ns: now_ns(), ..f })?;
+            continue;
+        }
+        // The exposure happened `latency` ago: take the truth nearest to it.
+        let exposure = now_ns().saturating_sub(latency);
+        let Some(g) = ring.iter().min_by_key(|g| g.stamp_ns.abs_diff(exposure)) else { continue };
+        seq += 1;
+        let p = Vector3::from(g.marker_mm);
+        let sigma = position_sigma_mm(p.norm());
+        let valid = !rng.random_bool(args.dropout.clamp(0.0, 1.0));
+        let mut pos = p + Vector3::new(normal(&mut rng, sigma), normal(&mut rng, sigma), normal(&mut rng, sigma));
+        if args.outlier_at_s.is_some_and(|t| elapsed >= t) && burst < args.outlier_count {
+            pos.x += args.outlier_mm;
+            burst += 1;
+        }
+        let [w, x, y, z] = g.marker_quaternion;
+        let r = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z));
+        let s = args.orientation_sigma_deg.to_radians();
+        let noisy = UnitQuaternion::from_scaled_axis(Vector3::new(
+            normal(&mut rng, s),
+            normal(&mut rng, s),
+            normal(&mut rng, s),
+        )) * r;
+        let sample = TrackerSample {
+            seq,
+            exposure_ns: g.stamp_ns,
+            publish_ns: now_ns(),
+            position_mm: pos.into(),
+            quaternion: [noisy.w, noisy.i, noisy.j, noisy.k],
+            valid: u32::from(valid),
+            reserved: 0,
+        };
+        out.send(sample)?;
+        if args.freeze_after_s.is_some_and(|t| elapsed >= t) {
+            frozen = Some(sample);
+        }
+    }
+    Ok(format!("tracker-sim: stopped after {seq} samples\n"))
+}
+
+/// Options of `truepose run`.
+#[derive(Debug, Clone)]
+pub struct RunArgs {
+    /// Bus domain.
+    pub domain: String,
+    /// Calibration file.
+    pub calibration: PathBuf,
+    /// Program: tool (or marker) targets in the tracker frame (the targets CSV of `compensate`).
+    pub program: PathBuf,
+    /// Point the targets refer to.
+    pub point: Point,
+    /// IK branch.
+    pub branch: Option<Branch>,
+    /// Loop rate (Hz).
+    pub rate_hz: f64,
+    /// Controller settings.
+    pub config: Config,
+    /// Write the run report (targets, percentiles) here.
+    pub report_json: Option<PathBuf>,
+    /// Wait this long for the robot's first state (s).
+    pub connect_timeout_s: f64,
+}
+
+/// `truepose run`: the online controller.
+pub fn run(args: &RunArgs) -> Result<(String, bool)> {
+    let stop = install_signal_handlers();
+    let cal = CalibrationFile::load(&args.calibration)?;
+    let model: Kinematics<6> = cal.model().map_err(|e| anyhow!("{}: {e}", args.calibration.display()))?;
+    let program: Vec<Pose> = truepose_io::read_poses(&args.program)?.into_iter().map(|(p, _)| p).collect();
+    let solver = Solver::new(&model, args.point, UrGeometry::from_robot(&cal.robot_description));
+    let marker_from_point = match args.point {
+        Point::Tool => model.flange_from_marker().inverse() * model.flange_from_tool(),
+        Point::Marker => Pose::identity(),
+        Point::Flange => model.flange_from_marker().inverse(),
+    };
+    let bus = Bus::new(&args.domain, "controller")?;
+    let mut link = IceoryxLink::new(&bus)?;
+    let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
+    let status_out = bus.publisher::<ControllerStatus>(Service::Status)?;
+    // Wait for the robot.
+    let t0 = now_ns();
+    let mut seen = false;
+    while !seen {
+        use truepose_controller::RobotLink;
+        link.poll(&mut |_, _, _| seen = true)?;
+        if (now_ns() - t0) as f64 * 1e-9 > args.connect_timeout_s {
+            bail!("no joint state from the robot on domain `{}` within {} s", args.domain, args.connect_timeout_s);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    let mut ctl = Controller::new(args.config, solver, args.branch, &program, marker_from_point);
+    let report = truepose_controller::run(&mut ctl, &mut link, &bus, &tracker, &status_out, args.rate_hz, &stop);
+    if let Some(p) = &args.report_json {
+        truepose_io::write_atomic(p, (serde_json::to_string_pretty(&report)? + "\n").as_bytes())
+            .with_context(|| format!("{}: cannot write", p.display()))?;
+    }
+    let ok = report.outcome == "done";
+    let converged = report.targets.iter().filter(|t| t.converged).count();
+    let mut s = format!(
+        "truepose run: {} — {} of {} targets done ({} converged), {} cycles, {} overruns, telemetry dropped {}\n",
+        report.outcome,
+        report.targets.len(),
+        program.len(),
+        converged,
+        report.cycles,
+        report.overruns,
+        report.telemetry_dropped
+    );
+    s.push_str(&format!(
+        "  cycle compute p50 {:.2} µs p99.9 {:.2} µs; period jitter p50 {:.1} µs p99.9 {:.1} µs; exposure→command p50 {:.0} µs\n",
+        report.compute.p50_us, report.compute.p999_us, report.period_jitter.p50_us, report.period_jitter.p999_us, report.exposure_to_command.p50_us
+    ));
+    Ok((s, ok))
+}

@@ -1,0 +1,555 @@
+//! The controller's logic, free of I/O (see the crate docs).
+
+use nalgebra::{Quaternion, Rotation3, SVector, UnitQuaternion, Vector3, Vector6};
+use serde::Serialize;
+use truepose_bus::{TrackerSample, status};
+use truepose_ik::{Branch, IkError, Solver};
+use truepose_model::Pose;
+use truepose_model::pose::pose_error;
+
+/// Joint-state history kept for matching tracker exposures (1 s at 1 kHz).
+pub const HISTORY: usize = 1024;
+
+/// Static targets (converge, settle, proceed) or continuous path correction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Mode {
+    /// Correction rounds per target.
+    Static,
+}
+
+/// Controller settings. Units in the names.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Config {
+    /// Mode.
+    pub mode: Mode,
+    /// Use tracker feedback (false: calibrated model only).
+    pub feedback: bool,
+    /// Correction rounds per target, at most.
+    pub max_rounds: u32,
+    /// Tracker samples averaged per round.
+    pub samples_per_round: u32,
+    /// Settled: every joint within this of its goal (rad) …
+    pub settle_rad: f64,
+    /// … and slower than this (rad/s).
+    pub settle_velocity_rad_s: f64,
+    /// Converged: tool position error below this (mm) …
+    pub converge_mm: f64,
+    /// … and orientation error below this (deg).
+    pub converge_deg: f64,
+    /// Correction gain per round (1 = full step).
+    pub gain: f64,
+    /// Largest correction, translation (mm).
+    pub clamp_mm: f64,
+    /// Largest correction, rotation (deg).
+    pub clamp_deg: f64,
+    /// Samples older than this (exposure to use) are not used (ns).
+    pub max_sample_age_ns: u64,
+    /// No fresh sample for this long: tracker stale, correction frozen (ns).
+    pub tracker_timeout_ns: u64,
+    /// A sample further than this from the round's running mean is rejected (mm).
+    pub outlier_mm: f64,
+    /// Largest joint step per cycle (rad).
+    pub max_step_rad: f64,
+    /// The robot must settle within this after a new goal (ns), else the program faults.
+    pub settle_timeout_ns: u64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Static,
+            feedback: true,
+            max_rounds: 5,
+            samples_per_round: 50,
+            settle_rad: 5e-6,
+            settle_velocity_rad_s: 2e-3,
+            converge_mm: 0.03,
+            converge_deg: 0.01,
+            gain: 1.0,
+            clamp_mm: 2.0,
+            clamp_deg: 0.5,
+            max_sample_age_ns: 100_000_000,
+            tracker_timeout_ns: 300_000_000,
+            outlier_mm: 1.0,
+            max_step_rad: 0.004,
+            settle_timeout_ns: 5_000_000_000,
+        }
+    }
+}
+
+/// Why the program stopped early.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum Fault {
+    /// IK failed for a target (index, reason).
+    Ik {
+        /// Target index.
+        target: usize,
+        /// The reason.
+        #[serde(skip)]
+        error: IkError,
+    },
+    /// The robot did not settle at a goal in time.
+    NotSettling {
+        /// Target index.
+        target: usize,
+    },
+}
+
+/// What happened to one target.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TargetReport {
+    /// Index in the program.
+    pub index: usize,
+    /// Correction rounds run (0 without feedback).
+    pub rounds: u32,
+    /// Error within tolerance at the end.
+    pub converged: bool,
+    /// Feedback was frozen (stale or dead tracker) while at this target.
+    pub frozen: bool,
+    /// Last tracker-averaged tool position error (mm); NaN without a measurement.
+    pub error_mm: f64,
+    /// Last tracker-averaged tool orientation error (deg).
+    pub error_deg: f64,
+    /// When the target was finished (CLOCK_MONOTONIC ns).
+    pub done_ns: u64,
+    /// Correction applied at the end: translation (mm).
+    pub correction_mm: [f64; 3],
+}
+
+/// Something worth telling the operator (returned by [`Controller::tick`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// A target was finished.
+    TargetDone(TargetReport),
+    /// The program is complete.
+    Done,
+    /// The program stopped with a fault.
+    Faulted(Fault),
+}
+
+/// The result of one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tick {
+    /// The joint command to send (rad); `None` once done or faulted before any command.
+    pub command: Option<SVector<f64, 6>>,
+    /// [`status`] bits.
+    pub flags: u32,
+    /// An event of this cycle.
+    pub event: Option<Event>,
+    /// The target finished in this cycle, if any (also when the next one then faults).
+    pub finished: Option<TargetReport>,
+    /// Exposure time of the newest tracker sample used this cycle (0 if none).
+    pub used_exposure_ns: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Moving,
+    Measuring,
+    Done,
+    Faulted,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct StateRing {
+    stamps: [u64; HISTORY],
+    q: [SVector<f64, 6>; HISTORY],
+    head: usize,
+    len: usize,
+}
+
+impl StateRing {
+    fn push(&mut self, t: u64, q: SVector<f64, 6>) {
+        self.stamps[self.head] = t;
+        self.q[self.head] = q;
+        self.head = (self.head + 1) % HISTORY;
+        self.len = (self.len + 1).min(HISTORY);
+    }
+
+    /// The state nearest to `t` and its distance in time (ns).
+    fn at(&self, t: u64) -> Option<(SVector<f64, 6>, u64)> {
+        let mut best: Option<(SVector<f64, 6>, u64)> = None;
+        for k in 0..self.len {
+            let i = (self.head + HISTORY - 1 - k) % HISTORY;
+            let d = self.stamps[i].abs_diff(t);
+            if best.is_none_or(|(_, bd)| d < bd) {
+                best = Some((self.q[i], d));
+            } else if self.stamps[i] < t {
+                break; // older entries only get further away
+            }
+        }
+        best
+    }
+}
+
+/// The controller. See the crate docs.
+#[derive(Debug)]
+pub struct Controller<'a> {
+    cfg: Config,
+    solver: Solver<'a>,
+    branch: Option<Branch>,
+    program: &'a [Pose],
+    marker_from_tool: Pose,
+    index: usize,
+    round: u32,
+    phase: Phase,
+    correction: Vector6<f64>,
+    q_goal: SVector<f64, 6>,
+    q_sent: Option<SVector<f64, 6>>,
+    q_state: Option<SVector<f64, 6>>,
+    qd_state: SVector<f64, 6>,
+    history: Box<StateRing>,
+    goal_since_ns: u64,
+    measuring_since_ns: u64,
+    sum_p: Vector3<f64>,
+    sum_q: Quaternion<f64>,
+    count: u32,
+    last_fresh_ns: u64,
+    last_used_exposure_ns: u64,
+    used_this_cycle_ns: u64,
+    tracker_dead: bool,
+    frozen: bool,
+    flags: u32,
+    /// Flags raised by the feeds since the last tick.
+    cycle_flags: u32,
+    /// The target finished in this cycle.
+    finished: Option<TargetReport>,
+    last_error: (f64, f64),
+}
+
+fn clamp_vec(v: Vector3<f64>, max: f64) -> (Vector3<f64>, bool) {
+    let n = v.norm();
+    if n > max { (v * (max / n), true) } else { (v, false) }
+}
+
+impl<'a> Controller<'a> {
+    /// A controller for `program` (tool poses in the tracker frame) on `solver`'s model.
+    /// `marker_from_tool` is the calibrated tool on the marker; `branch` the IK branch (the first
+    /// target is solved from the closed-form seed on it, later ones warm-started).
+    pub fn new(
+        cfg: Config,
+        solver: Solver<'a>,
+        branch: Option<Branch>,
+        program: &'a [Pose],
+        marker_from_tool: Pose,
+    ) -> Self {
+        Self {
+            cfg,
+            solver,
+            branch,
+            program,
+            marker_from_tool,
+            index: 0,
+            round: 0,
+            phase: Phase::Moving,
+            correction: Vector6::zeros(),
+            q_goal: SVector::zeros(),
+            q_sent: None,
+            q_state: None,
+            qd_state: SVector::zeros(),
+            history: Box::new(StateRing { stamps: [0; HISTORY], q: [SVector::zeros(); HISTORY], head: 0, len: 0 }),
+            goal_since_ns: 0,
+            measuring_since_ns: 0,
+            sum_p: Vector3::zeros(),
+            sum_q: Quaternion::new(0.0, 0.0, 0.0, 0.0),
+            count: 0,
+            last_fresh_ns: 0,
+            last_used_exposure_ns: 0,
+            used_this_cycle_ns: 0,
+            tracker_dead: false,
+            frozen: false,
+            flags: 0,
+            cycle_flags: 0,
+            finished: None,
+            last_error: (f64::NAN, f64::NAN),
+        }
+    }
+
+    /// The current correction: translation (mm) and rotation vector (rad), tracker frame.
+    pub fn correction(&self) -> Vector6<f64> {
+        self.correction
+    }
+
+    /// Index of the current target.
+    pub fn target_index(&self) -> usize {
+        self.index
+    }
+
+    /// Current correction round.
+    pub fn round(&self) -> u32 {
+        self.round
+    }
+
+    /// Feeds a joint state.
+    ///
+    /// # Real-time
+    /// Allocation-free, O(1).
+    pub fn on_joint_state(&mut self, stamp_ns: u64, q: SVector<f64, 6>, qd: SVector<f64, 6>) {
+        self.history.push(stamp_ns, q);
+        self.q_state = Some(q);
+        self.qd_state = qd;
+    }
+
+    /// Marks the tracker publisher dead (or alive again).
+    pub fn set_tracker_dead(&mut self, dead: bool) {
+        self.tracker_dead = dead;
+    }
+
+    /// Feeds a tracker sample received at `now_ns`.
+    ///
+    /// # Real-time
+    /// Allocation-free; O(history) for the exposure match.
+    pub fn on_tracker(&mut self, s: &TrackerSample, now_ns: u64) {
+        if s.valid == 0 {
+            return;
+        }
+        if now_ns.saturating_sub(s.exposure_ns) > self.cfg.max_sample_age_ns
+            || s.exposure_ns <= self.last_used_exposure_ns
+        {
+            return; // stale or repeated: never used
+        }
+        self.last_fresh_ns = now_ns;
+        if self.phase != Phase::Measuring || s.exposure_ns < self.measuring_since_ns {
+            return;
+        }
+        // The robot must have been at the settled goal when the picture was taken.
+        match self.history.at(s.exposure_ns) {
+            Some((q, dt)) if dt < 20_000_000 && (q - self.q_goal).amax() <= 10.0 * self.cfg.settle_rad => {}
+            _ => return,
+        }
+        let p = Vector3::from(s.position_mm);
+        // Far from where the calibrated model puts the marker (beyond what the correction may
+        // ever hold): a wrong sample, not a robot error.
+        let predicted = self.solver.model().tracker_from_marker(&self.q_goal).translation.vector;
+        if (p - predicted).norm() > self.cfg.clamp_mm + self.cfg.outlier_mm {
+            self.cycle_flags |= status::OUTLIER_REJECTED;
+            return;
+        }
+        let [w, x, y, z] = s.quaternion;
+        let mut q = Quaternion::new(w, x, y, z);
+        if self.count > 0 {
+            if (p - self.sum_p / f64::from(self.count)).norm() > self.cfg.outlier_mm {
+                self.cycle_flags |= status::OUTLIER_REJECTED;
+                return;
+            }
+            if q.dot(&self.sum_q) < 0.0 {
+                q = -q;
+            }
+        }
+        self.sum_p += p;
+        self.sum_q += q;
+        self.count += 1;
+        self.last_used_exposure_ns = s.exposure_ns;
+        self.used_this_cycle_ns = s.exposure_ns;
+    }
+
+    fn corrected_target(&self) -> Pose {
+        let t = &self.program[self.index];
+        let c = &self.correction;
+        let mut out = *t;
+        out.translation.vector += Vector3::new(c[0], c[1], c[2]);
+        out.rotation = Rotation3::new(Vector3::new(c[3], c[4], c[5])) * t.rotation;
+        out
+    }
+
+    fn solve_goal(&mut self, now_ns: u64) -> Result<(), IkError> {
+        let target = self.corrected_target();
+        let sol = match (self.q_sent, self.branch) {
+            // Warm start from the current goal (the robot's own joints before the first solve).
+            (Some(_), b) => self
+                .solver
+                .solve_near(&target, &self.q_goal)
+                .or_else(|e| b.map_or(Err(e), |b| self.solver.solve_branch(&target, b))),
+            (None, Some(b)) => self.solver.solve_branch(&target, b),
+            // No branch given: stay on the robot's current one.
+            (None, None) => self.solver.solve_near(&target, &self.q_goal),
+        }?;
+        self.q_goal = sol.q;
+        self.goal_since_ns = now_ns;
+        Ok(())
+    }
+
+    /// Finishes the current target (its report goes out with this tick) and moves on; returns
+    /// the fault if the next target cannot be solved.
+    fn finish_target(&mut self, now_ns: u64, converged: bool) -> Option<Event> {
+        let report = TargetReport {
+            index: self.index,
+            rounds: self.round,
+            converged,
+            frozen: self.frozen,
+            error_mm: self.last_error.0,
+            error_deg: self.last_error.1,
+            done_ns: now_ns,
+            correction_mm: [self.correction[0], self.correction[1], self.correction[2]],
+        };
+        self.index += 1;
+        self.round = 0;
+        self.frozen = false;
+        self.last_error = (f64::NAN, f64::NAN);
+        if self.index >= self.program.len() {
+            self.phase = Phase::Done;
+            self.flags |= status::DONE;
+        } else {
+            // The correction carries over: neighbouring targets share most of the error.
+            self.phase = Phase::Moving;
+            if let Err(e) = self.solve_goal(now_ns) {
+                self.phase = Phase::Faulted;
+                self.flags |= status::IK_FAULT;
+                self.finished = Some(report);
+                return Some(Event::Faulted(Fault::Ik { target: self.index, error: e }));
+            }
+        }
+        self.finished = Some(report);
+        if self.phase == Phase::Done { Some(Event::Done) } else { Some(Event::TargetDone(report)) }
+    }
+
+    /// One cycle at `now_ns`: returns the command to send and what happened.
+    ///
+    /// # Real-time
+    /// Allocation-free, lock-free; at most two IK solves.
+    pub fn tick(&mut self, now_ns: u64) -> Tick {
+        let mut event = None;
+        let used = std::mem::take(&mut self.used_this_cycle_ns);
+        self.flags &= !(status::TRACKER_STALE | status::TRACKER_DEAD | status::OUTLIER_REJECTED);
+        self.flags |= std::mem::take(&mut self.cycle_flags);
+        let stale = self.cfg.feedback && now_ns.saturating_sub(self.last_fresh_ns) > self.cfg.tracker_timeout_ns;
+        if self.cfg.feedback && self.tracker_dead {
+            self.flags |= status::TRACKER_DEAD;
+        } else if stale {
+            self.flags |= status::TRACKER_STALE;
+        }
+        let feedback_ok = self.cfg.feedback && !self.tracker_dead && !stale;
+        if self.q_sent.is_none() {
+            if self.program.is_empty() {
+                self.phase = Phase::Done;
+                self.flags |= status::DONE;
+                return Tick {
+                    command: None,
+                    flags: self.flags,
+                    event: Some(Event::Done),
+                    used_exposure_ns: 0,
+                    finished: self.finished.take(),
+                };
+            }
+            let Some(q) = self.q_state else {
+                return Tick {
+                    command: None,
+                    flags: self.flags,
+                    event: None,
+                    used_exposure_ns: 0,
+                    finished: self.finished.take(),
+                };
+            };
+            self.q_goal = q;
+            let first = self.solve_goal(now_ns);
+            self.q_sent = Some(q);
+            if let Err(e) = first {
+                self.phase = Phase::Faulted;
+                self.flags |= status::IK_FAULT;
+                return Tick {
+                    command: Some(q),
+                    flags: self.flags,
+                    event: Some(Event::Faulted(Fault::Ik { target: 0, error: e })),
+                    used_exposure_ns: 0,
+                    finished: self.finished.take(),
+                };
+            }
+        }
+        match self.phase {
+            Phase::Moving => {
+                let settled = self.q_state.is_some_and(|q| (q - self.q_goal).amax() <= self.cfg.settle_rad)
+                    && self.qd_state.amax() <= self.cfg.settle_velocity_rad_s
+                    && self.q_sent == Some(self.q_goal);
+                if settled {
+                    if feedback_ok {
+                        self.phase = Phase::Measuring;
+                        self.measuring_since_ns = now_ns;
+                        self.sum_p = Vector3::zeros();
+                        self.sum_q = Quaternion::new(0.0, 0.0, 0.0, 0.0);
+                        self.count = 0;
+                    } else {
+                        self.frozen |= self.cfg.feedback;
+                        event = self.finish_target(now_ns, false);
+                    }
+                } else if now_ns.saturating_sub(self.goal_since_ns) > self.cfg.settle_timeout_ns {
+                    self.phase = Phase::Faulted;
+                    event = Some(Event::Faulted(Fault::NotSettling { target: self.index }));
+                }
+            }
+            Phase::Measuring => {
+                if !feedback_ok {
+                    // Never act on stale feedback: keep the correction, move on.
+                    self.frozen = true;
+                    event = self.finish_target(now_ns, false);
+                } else if self.count >= self.cfg.samples_per_round {
+                    let n = f64::from(self.count);
+                    let marker = Pose::from_parts(
+                        (self.sum_p / n).into(),
+                        UnitQuaternion::new_normalize(self.sum_q).to_rotation_matrix(),
+                    );
+                    let tool = marker * self.marker_from_tool;
+                    let e = pose_error(&self.program[self.index], &tool);
+                    let (ep, er) = (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm().to_degrees());
+                    self.last_error = (ep, er);
+                    if ep <= self.cfg.converge_mm && er <= self.cfg.converge_deg {
+                        event = self.finish_target(now_ns, true);
+                    } else if self.round + 1 >= self.cfg.max_rounds {
+                        self.round += 1;
+                        event = self.finish_target(now_ns, false);
+                    } else {
+                        self.round += 1;
+                        let c = self.correction + e * self.cfg.gain;
+                        let (cp, a) = clamp_vec(Vector3::new(c[0], c[1], c[2]), self.cfg.clamp_mm);
+                        let (cr, b) = clamp_vec(Vector3::new(c[3], c[4], c[5]), self.cfg.clamp_deg.to_radians());
+                        if a || b {
+                            self.flags |= status::CLAMPED;
+                        }
+                        self.correction = Vector6::new(cp.x, cp.y, cp.z, cr.x, cr.y, cr.z);
+                        self.phase = Phase::Moving;
+                        if let Err(err) = self.solve_goal(now_ns) {
+                            self.phase = Phase::Faulted;
+                            self.flags |= status::IK_FAULT;
+                            event = Some(Event::Faulted(Fault::Ik { target: self.index, error: err }));
+                        }
+                    }
+                }
+            }
+            Phase::Done => {
+                return Tick {
+                    command: self.q_sent,
+                    flags: self.flags,
+                    event: Some(Event::Done),
+                    used_exposure_ns: 0,
+                    finished: self.finished.take(),
+                };
+            }
+            Phase::Faulted => {
+                return Tick {
+                    command: self.q_sent,
+                    flags: self.flags,
+                    event: None,
+                    used_exposure_ns: 0,
+                    finished: self.finished.take(),
+                };
+            }
+        }
+        if self.phase == Phase::Done {
+            return Tick {
+                command: self.q_sent,
+                flags: self.flags,
+                event,
+                used_exposure_ns: used,
+                finished: self.finished.take(),
+            };
+        }
+        // Joint step limit towards the goal (a faulted program holds its last command).
+        if self.phase != Phase::Faulted
+            && let Some(q) = self.q_sent.as_mut()
+        {
+            let d = self.q_goal - *q;
+            let m = d.amax();
+            *q += if m > self.cfg.max_step_rad { d * (self.cfg.max_step_rad / m) } else { d };
+        }
+        Tick { command: self.q_sent, flags: self.flags, event, used_exposure_ns: used, finished: self.finished.take() }
+    }
+}

@@ -1,0 +1,311 @@
+//! Drives a [`Controller`] at a fixed rate over a [`RobotLink`] and the tracker service, with
+//! telemetry leaving the loop through a bounded channel to a non-real-time thread that keeps the
+//! HDR histograms.
+
+use crate::control::{Controller, Event, Fault, TargetReport};
+use crossbeam::channel::{Receiver, TrySendError, bounded};
+use hdrhistogram::Histogram;
+use nalgebra::SVector;
+use serde::Serialize;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use truepose_bus::{
+    Bus, BusError, ControllerStatus, JointCommand, JointState, Publisher, Service, Subscriber, TrackerSample, now_ns,
+    status,
+};
+
+/// Why the robot link failed.
+#[derive(Debug, Clone, thiserror::Error)]
+#[non_exhaustive]
+pub enum LinkError {
+    /// The transport failed.
+    #[error("robot link: {0}")]
+    Transport(String),
+}
+
+impl From<BusError> for LinkError {
+    fn from(e: BusError) -> Self {
+        LinkError::Transport(e.to_string())
+    }
+}
+
+/// A robot the controller can command.
+pub trait RobotLink {
+    /// Feeds every joint state received since the last poll to `f(stamp_ns, q, qd)`.
+    ///
+    /// # Real-time
+    /// Implementations must not block or allocate.
+    fn poll(&mut self, f: &mut dyn FnMut(u64, SVector<f64, 6>, SVector<f64, 6>)) -> Result<(), LinkError>;
+    /// Sends a joint command (rad).
+    fn send(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError>;
+    /// Ends the command stream (the robot holds).
+    fn stop(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError>;
+}
+
+/// The robot over iceoryx2 (`truepose virtual-robot`, or any process serving the services).
+#[derive(Debug)]
+pub struct IceoryxLink {
+    command: Publisher<JointCommand>,
+    state: Subscriber<JointState>,
+    seq: u64,
+}
+
+impl IceoryxLink {
+    /// Opens the command and state services on `bus`.
+    pub fn new(bus: &Bus) -> Result<Self, LinkError> {
+        Ok(Self { command: bus.publisher(Service::Command)?, state: bus.subscriber(Service::State)?, seq: 0 })
+    }
+}
+
+impl RobotLink for IceoryxLink {
+    fn poll(&mut self, f: &mut dyn FnMut(u64, SVector<f64, 6>, SVector<f64, 6>)) -> Result<(), LinkError> {
+        while let Some(s) = self.state.try_recv()? {
+            f(s.stamp_ns, SVector::from(s.q_rad), SVector::from(s.qd_rad_s));
+        }
+        Ok(())
+    }
+
+    fn send(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError> {
+        self.seq += 1;
+        Ok(self.command.send(JointCommand {
+            seq: self.seq,
+            sent_ns: now_ns(),
+            q_rad: (*q).into(),
+            flags: 0,
+            reserved: 0,
+        })?)
+    }
+
+    fn stop(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError> {
+        self.seq += 1;
+        Ok(self.command.send(JointCommand {
+            seq: self.seq,
+            sent_ns: now_ns(),
+            q_rad: (*q).into(),
+            flags: JointCommand::STOP,
+            reserved: 0,
+        })?)
+    }
+}
+
+/// Percentiles of one histogram (µs).
+#[derive(Debug, Clone, Copy, Serialize, Default)]
+pub struct Percentiles {
+    /// Samples.
+    pub count: u64,
+    /// p50 (µs).
+    pub p50_us: f64,
+    /// p99 (µs).
+    pub p99_us: f64,
+    /// p99.9 (µs).
+    pub p999_us: f64,
+    /// max (µs).
+    pub max_us: f64,
+}
+
+fn percentiles(h: &Histogram<u64>) -> Percentiles {
+    let q = |x: f64| h.value_at_quantile(x) as f64 / 1e3;
+    Percentiles { count: h.len(), p50_us: q(0.5), p99_us: q(0.99), p999_us: q(0.999), max_us: h.max() as f64 / 1e3 }
+}
+
+/// How a run ended and what it measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// `done`, `fault: …`, `stopped`, `robot link: …`.
+    pub outcome: String,
+    /// One entry per finished target.
+    pub targets: Vec<TargetReport>,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles that started later than one period after their deadline.
+    pub overruns: u64,
+    /// Telemetry records dropped because the consumer lagged.
+    pub telemetry_dropped: u64,
+    /// Compute time per cycle.
+    pub compute: Percentiles,
+    /// Deviation of the cycle period from nominal (|actual − nominal|).
+    pub period_jitter: Percentiles,
+    /// Age of a tracker sample when used (exposure to use).
+    pub sample_age: Percentiles,
+    /// Tracker exposure to the command sent in the same cycle.
+    pub exposure_to_command: Percentiles,
+    /// Status flags seen during the run (OR of all cycles).
+    pub flags_seen: u32,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Record {
+    Cycle { compute_ns: u64, period_ns: u64, age_ns: u64, latency_ns: u64 },
+    Target(TargetReport),
+}
+
+struct Telemetry {
+    compute: Histogram<u64>,
+    jitter: Histogram<u64>,
+    age: Histogram<u64>,
+    latency: Histogram<u64>,
+    targets: Vec<TargetReport>,
+}
+
+fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
+    let h = || {
+        Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
+            .unwrap_or_else(|_| Histogram::new(3).unwrap_or_else(|_| unreachable!()))
+    };
+    let mut t = Telemetry { compute: h(), jitter: h(), age: h(), latency: h(), targets: Vec::new() };
+    for r in rx {
+        match r {
+            Record::Cycle { compute_ns, period_ns, age_ns, latency_ns } => {
+                t.compute.saturating_record(compute_ns.max(1));
+                if period_ns > 0 {
+                    t.jitter.saturating_record(period_ns.abs_diff(nominal_period_ns).max(1));
+                }
+                if age_ns > 0 {
+                    t.age.saturating_record(age_ns);
+                }
+                if latency_ns > 0 {
+                    t.latency.saturating_record(latency_ns);
+                }
+            }
+            Record::Target(r) => t.targets.push(r),
+        }
+    }
+    t
+}
+
+fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: clock_nanosleep reads the timespec we own; a null remainder is allowed with TIMER_ABSTIME.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut());
+    }
+}
+
+/// Runs the controller until the program is done, faults, the link fails or `stop` is set.
+/// `on_target` is called (outside the loop's timing) with every finished target, for progress.
+pub fn run(
+    ctl: &mut Controller<'_>,
+    link: &mut dyn RobotLink,
+    bus: &Bus,
+    tracker: &Subscriber<TrackerSample>,
+    status_out: &Publisher<ControllerStatus>,
+    rate_hz: f64,
+    stop: &Arc<AtomicBool>,
+) -> RunReport {
+    let period_ns = (1e9 / rate_hz) as u64;
+    let (tx, rx) = bounded::<Record>(4096);
+    let dropped = Arc::new(AtomicU64::new(0));
+    let consumer = std::thread::spawn(move || consume(rx, period_ns));
+    let mut deadline = now_ns() + period_ns;
+    let (mut cycles, mut overruns, mut flags_seen) = (0u64, 0u64, 0u32);
+    let mut last_start = 0u64;
+    let mut last_cleanup = 0u64;
+    let mut last_q: Option<SVector<f64, 6>> = None;
+    let outcome: String = loop {
+        sleep_until(deadline);
+        let start = now_ns();
+        if start > deadline + period_ns {
+            overruns += 1;
+            deadline = start; // do not try to catch up with a burst of cycles
+        }
+        deadline += period_ns;
+        if stop.load(Ordering::Relaxed) {
+            break "stopped".into();
+        }
+        if let Err(e) = link.poll(&mut |t, q, qd| ctl.on_joint_state(t, q, qd)) {
+            break e.to_string();
+        }
+        let mut newest_age = 0;
+        loop {
+            match tracker.try_recv() {
+                Ok(Some(s)) => {
+                    ctl.on_tracker(&s, start);
+                    newest_age = start.saturating_sub(s.exposure_ns);
+                }
+                Ok(None) => break,
+                Err(_) => break,
+            }
+        }
+        let tick = ctl.tick(start);
+        // A silent tracker may be dead: clean up dead nodes (file-system work, so at most 5 Hz,
+        // and only while the tracker is silent) and count its publishers.
+        if tick.flags & (status::TRACKER_STALE | status::TRACKER_DEAD) != 0 && start - last_cleanup > 200_000_000 {
+            last_cleanup = start;
+            bus.cleanup_dead();
+            ctl.set_tracker_dead(tracker.publishers() == 0);
+        }
+        flags_seen |= tick.flags;
+        if let Some(q) = tick.command {
+            if let Err(e) = link.send(&q) {
+                break e.to_string();
+            }
+            last_q = Some(q);
+        }
+        let sent = now_ns();
+        let c = ctl.correction();
+        let _ = status_out.send(ControllerStatus {
+            seq: cycles,
+            stamp_ns: sent,
+            target_index: ctl.target_index() as u32,
+            round: ctl.round(),
+            flags: tick.flags,
+            reserved: 0,
+            correction: [c[0], c[1], c[2], c[3], c[4], c[5]],
+            error_mm_deg: [0.0, 0.0],
+        });
+        let latency = if tick.used_exposure_ns > 0 { sent.saturating_sub(tick.used_exposure_ns) } else { 0 };
+        let rec = Record::Cycle {
+            compute_ns: sent - start,
+            period_ns: if last_start > 0 { start - last_start } else { 0 },
+            age_ns: newest_age,
+            latency_ns: latency,
+        };
+        last_start = start;
+        if let Err(TrySendError::Full(_)) = tx.try_send(rec) {
+            dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        cycles += 1;
+        if let Some(r) = tick.finished
+            && let Err(TrySendError::Full(_)) = tx.try_send(Record::Target(r))
+        {
+            dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        match tick.event {
+            Some(Event::TargetDone(_)) | None => {}
+            Some(Event::Done) => break "done".into(),
+            Some(Event::Faulted(f)) => {
+                break match f {
+                    Fault::Ik { target, error } => format!("fault: IK failed at target {target}: {error}"),
+                    Fault::NotSettling { target } => format!("fault: the robot did not settle at target {target}"),
+                };
+            }
+        }
+    };
+    if let Some(q) = last_q {
+        let _ = link.stop(&q);
+    }
+    drop(tx);
+    let t = consumer.join().unwrap_or_else(|_| Telemetry {
+        compute: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
+        jitter: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
+        age: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
+        latency: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
+        targets: Vec::new(),
+    });
+    RunReport {
+        outcome,
+        targets: t.targets,
+        cycles,
+        overruns,
+        telemetry_dropped: dropped.load(Ordering::Relaxed),
+        compute: percentiles(&t.compute),
+        period_jitter: percentiles(&t.jitter),
+        sample_age: percentiles(&t.age),
+        exposure_to_command: percentiles(&t.latency),
+        flags_seen,
+    }
+}

@@ -1,0 +1,217 @@
+//! The virtual robot's non-geometric behaviour, which no geometric calibration removes:
+//! gravity-dependent compliance of joints 2 and 3, slow thermal growth of the two long links,
+//! repeatability noise, and a first-order servo with a velocity limit.
+//!
+//! Joint readings (what the encoders report) are the servo's positions; the links additionally
+//! deflect under gravity, so the true pose is the geometric truth evaluated at the deflected
+//! joints, with thermally grown links. Units: rad, mm, s.
+
+use nalgebra::SVector;
+use rand::RngExt;
+use rand::prelude::*;
+use serde::{Deserialize, Serialize};
+use truepose_model::params::{ParamId, ParamKind};
+use truepose_model::{ErrorParams, Kinematics, KinematicsError, NominalFrames, Pose, RobotDescription};
+
+/// Non-geometric effects.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NonGeometric {
+    /// Deflection of joint 2 with the arm horizontal and stretched (rad).
+    pub compliance_j2_rad: f64,
+    /// Deflection of joint 3 with the forearm horizontal (rad).
+    pub compliance_j3_rad: f64,
+    /// Final temperature rise of the links (K).
+    pub thermal_rise_k: f64,
+    /// Thermal time constant (s).
+    pub thermal_tau_s: f64,
+    /// Linear expansion coefficient (1/K), aluminium.
+    pub expansion_per_k: f64,
+    /// Repeatability: uniform per-joint offset drawn for every new commanded target (± rad).
+    pub repeatability_rad: f64,
+    /// Servo time constant (s).
+    pub servo_tau_s: f64,
+    /// Joint velocity limit (rad/s).
+    pub max_velocity_rad_s: f64,
+}
+
+impl Default for NonGeometric {
+    fn default() -> Self {
+        // About half a millimetre of sag at full reach, 0.1 mm of thermal growth, ±0.03 mm
+        // repeatability.
+        Self {
+            compliance_j2_rad: 4e-4,
+            compliance_j3_rad: 2.5e-4,
+            thermal_rise_k: 4.0,
+            thermal_tau_s: 60.0,
+            expansion_per_k: 23e-6,
+            repeatability_rad: 2e-5,
+            servo_tau_s: 0.01,
+            max_velocity_rad_s: 1.5,
+        }
+    }
+}
+
+impl NonGeometric {
+    /// No non-geometric effects (an ideal servo aside).
+    pub fn none() -> Self {
+        Self {
+            compliance_j2_rad: 0.0,
+            compliance_j3_rad: 0.0,
+            thermal_rise_k: 0.0,
+            repeatability_rad: 0.0,
+            ..Self::default()
+        }
+    }
+}
+
+/// The virtual robot: geometric truth plus [`NonGeometric`] effects, stepped in time.
+#[derive(Debug)]
+pub struct VirtualRobot {
+    robot: RobotDescription,
+    frames: NominalFrames,
+    errors: ErrorParams,
+    effects: NonGeometric,
+    truth: Kinematics<6>,
+    q: SVector<f64, 6>,
+    qd: SVector<f64, 6>,
+    command: SVector<f64, 6>,
+    offset: SVector<f64, 6>,
+    time_s: f64,
+    rebuilt_at_s: f64,
+    rng: StdRng,
+}
+
+impl VirtualRobot {
+    /// A robot at rest at `q0`.
+    pub fn new(
+        robot: &RobotDescription,
+        frames: &NominalFrames,
+        errors: &ErrorParams,
+        effects: NonGeometric,
+        q0: SVector<f64, 6>,
+        seed: u64,
+    ) -> Result<Self, KinematicsError> {
+        Ok(Self {
+            robot: robot.clone(),
+            frames: *frames,
+            errors: errors.clone(),
+            effects,
+            truth: Kinematics::new(robot, frames, errors)?,
+            q: q0,
+            qd: SVector::zeros(),
+            command: q0,
+            offset: SVector::zeros(),
+            time_s: 0.0,
+            rebuilt_at_s: 0.0,
+            rng: StdRng::seed_from_u64(seed),
+        })
+    }
+
+    /// Sets the joint command; a new target (moved more than 1e-4 rad) draws a new repeatability offset.
+    pub fn command(&mut self, q: SVector<f64, 6>) {
+        if (q - self.command).amax() > 1e-4 {
+            let r = self.effects.repeatability_rad;
+            self.offset = SVector::from_fn(|_, _| if r > 0.0 { self.rng.random_range(-r..=r) } else { 0.0 });
+        }
+        self.command = q;
+    }
+
+    /// Advances by `dt` seconds.
+    pub fn step(&mut self, dt: f64) {
+        let e = &self.effects;
+        let alpha = if e.servo_tau_s > 0.0 { (dt / e.servo_tau_s).min(1.0) } else { 1.0 };
+        let mut v = (self.command - self.q) * (alpha / dt);
+        let m = v.amax();
+        if m > e.max_velocity_rad_s {
+            v *= e.max_velocity_rad_s / m;
+        }
+        self.q += v * dt;
+        self.qd = v;
+        self.time_s += dt;
+        // Thermal growth changes the geometry slowly; rebuild it every 0.1 s.
+        if self.time_s - self.rebuilt_at_s >= 0.1 && e.thermal_rise_k > 0.0 {
+            self.rebuilt_at_s = self.time_s;
+            let rise = e.thermal_rise_k * (1.0 - (-self.time_s / e.thermal_tau_s).exp());
+            let mut errs = self.errors.clone();
+            for j in [3u8, 4] {
+                let id = ParamId::joint(j, ParamKind::A);
+                let nominal_a = self.robot.joints[j as usize - 1].a_mm;
+                errs.set(id, self.errors.get(id) + nominal_a * e.expansion_per_k * rise);
+            }
+            if let Ok(k) = Kinematics::new(&self.robot, &self.frames, &errs) {
+                self.truth = k;
+            }
+        }
+    }
+
+    /// The joints the links really sit at: servo position, gravity deflection, repeatability.
+    pub fn true_joints(&self) -> SVector<f64, 6> {
+        let (q2, q23) = (self.q[1], self.q[1] + self.q[2]);
+        // Gravity torque shapes: largest with the arm (and forearm) horizontal.
+        let h2 = (0.55 * q2.cos() + 0.45 * q23.cos()).abs();
+        let h3 = q23.cos().abs();
+        let mut q = self.q + self.offset;
+        q[1] -= self.effects.compliance_j2_rad * h2 * q2.cos().signum();
+        q[2] -= self.effects.compliance_j3_rad * h3 * q23.cos().signum();
+        q
+    }
+
+    /// Encoder readings (rad).
+    pub fn joints(&self) -> SVector<f64, 6> {
+        self.q
+    }
+
+    /// Joint velocities (rad/s).
+    pub fn velocities(&self) -> SVector<f64, 6> {
+        self.qd
+    }
+
+    /// True marker pose in the tracker frame.
+    pub fn tracker_from_marker(&self) -> Pose {
+        self.truth.tracker_from_marker(&self.true_joints())
+    }
+
+    /// True tool pose in the tracker frame.
+    pub fn tracker_from_tool(&self) -> Pose {
+        self.truth.tracker_from_tool(&self.true_joints())
+    }
+
+    /// Seconds simulated.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use truepose_model::builtin;
+
+    #[test]
+    fn servo_settles_and_compliance_moves_the_tool_a_few_tenths() {
+        let robot = builtin::ur10();
+        let frames = NominalFrames::paper();
+        let e = crate::paper_errors(6);
+        let q0 = SVector::<f64, 6>::from([0.0, -0.2, 0.1, -1.5, 1.5, 0.0]);
+        let mut stiff = VirtualRobot::new(&robot, &frames, &e, NonGeometric::none(), q0, 1).unwrap();
+        let mut soft = VirtualRobot::new(
+            &robot,
+            &frames,
+            &e,
+            NonGeometric { thermal_rise_k: 0.0, repeatability_rad: 0.0, ..Default::default() },
+            q0,
+            1,
+        )
+        .unwrap();
+        let target = q0 + SVector::repeat(0.05);
+        for r in [&mut stiff, &mut soft] {
+            r.command(target);
+            for _ in 0..500 {
+                r.step(0.002);
+            }
+            assert!((r.joints() - target).amax() < 1e-9);
+        }
+        let sag = (stiff.tracker_from_tool().translation.vector - soft.tracker_from_tool().translation.vector).norm();
+        assert!((0.25..0.8).contains(&sag), "sag {sag} mm");
+    }
+}

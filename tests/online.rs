@@ -1,0 +1,273 @@
+//! End to end over real processes and real shared memory: `truepose virtual-robot`,
+//! `truepose tracker-sim` and `truepose run` on one iceoryx2 domain, checked against the virtual
+//! robot's ground truth; and the controller's fault handling.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_truepose");
+
+/// A child process, stopped with SIGTERM (then SIGKILL) when dropped.
+struct Proc(Child);
+
+impl Proc {
+    fn spawn(args: &[&str], log: &Path) -> Proc {
+        let out = std::fs::File::create(log).unwrap();
+        Proc(Command::new(BIN).args(args).stdout(out.try_clone().unwrap()).stderr(out).spawn().expect("spawn"))
+    }
+
+    fn terminate(&mut self) {
+        // SAFETY: sending a signal to our own child.
+        #[allow(unsafe_code)]
+        unsafe {
+            libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM);
+        }
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < deadline {
+            if self.0.try_wait().unwrap().is_some() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+
+    /// Waits for exit under a watchdog; returns success.
+    fn wait(&mut self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(s) = self.0.try_wait().unwrap() {
+                return s.success();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        panic!("watchdog: process did not finish within {timeout:?}");
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            self.terminate();
+        }
+    }
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("truepose-online-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The demo's calibration and multi-hole program (tool targets in the tracker frame).
+fn prepare(dir: &Path) {
+    let o = Command::new(BIN).args(["demo", "--dir", s(dir)]).stdout(Stdio::null()).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+struct Outcome {
+    ok: bool,
+    report: serde_json::Value,
+    truth: Vec<(u64, [f64; 7])>,
+}
+
+/// One run: robot + tracker + controller on a fresh domain.
+fn run_cell(
+    dir: &Path,
+    tag: &str,
+    program: &Path,
+    run_extra: &[&str],
+    tracker_extra: &[&str],
+    kill_tracker_after: Option<Duration>,
+) -> Outcome {
+    let domain = format!("e{}{}", std::process::id(), tag);
+    let truth = dir.join(format!("truth-{tag}.csv"));
+    let report = dir.join(format!("report-{tag}.json"));
+    let mut robot = Proc::spawn(
+        &["virtual-robot", "--domain", &domain, "--truth-log", s(&truth)],
+        &dir.join(format!("robot-{tag}.log")),
+    );
+    let mut targs = vec!["tracker-sim", "--domain", &domain, "--rate-hz", "1000"];
+    targs.extend_from_slice(tracker_extra);
+    let mut tracker = Proc::spawn(&targs, &dir.join(format!("tracker-{tag}.log")));
+    std::thread::sleep(Duration::from_millis(300));
+    let cal = dir.join("cal.json");
+    let mut rargs = vec![
+        "run",
+        "--domain",
+        &domain,
+        "--calibration",
+        s(&cal),
+        "--program",
+        s(program),
+        "--branch",
+        "right,up,noflip",
+        "--report-json",
+        s(&report),
+    ];
+    rargs.extend_from_slice(run_extra);
+    let mut ctl = Proc::spawn(&rargs, &dir.join(format!("run-{tag}.log")));
+    if let Some(after) = kill_tracker_after {
+        std::thread::sleep(after);
+        let _ = tracker.0.kill(); // SIGKILL: a dead publisher, no goodbye
+        let _ = tracker.0.wait();
+    }
+    let ok = ctl.wait(Duration::from_secs(150));
+    tracker.terminate();
+    robot.terminate();
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let truth = std::fs::read_to_string(&truth)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (v.len() == 8).then(|| (v[0].parse().unwrap(), std::array::from_fn(|i| v[i + 1].parse().unwrap())))
+        })
+        .collect();
+    Outcome { ok, report, truth }
+}
+
+fn read_targets(path: &Path) -> Vec<[f64; 7]> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            std::array::from_fn(|i| v[i])
+        })
+        .collect()
+}
+
+/// True tool pose error at the time a target was finished: (position mm, lateral mm, angle deg).
+fn truth_error(o: &Outcome, target: &[f64; 7], done_ns: u64) -> (f64, f64, f64) {
+    // The last true pose before the target was finished (right after, the robot moves on).
+    let (_, t) = o.truth.iter().filter(|(stamp, _)| *stamp < done_ns).max_by_key(|(stamp, _)| *stamp).unwrap();
+    let d = [t[0] - target[0], t[1] - target[1], t[2] - target[2]];
+    let qt =
+        nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(target[3], target[4], target[5], target[6]));
+    let qr = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(t[3], t[4], t[5], t[6]));
+    let axis = qt * nalgebra::Vector3::z();
+    let dv = nalgebra::Vector3::new(d[0], d[1], d[2]);
+    let lateral = (dv - dv.dot(&axis) * axis).norm();
+    (dv.norm(), lateral, (qr * nalgebra::Vector3::z()).angle(&axis).to_degrees())
+}
+
+fn flags(o: &Outcome) -> u64 {
+    o.report["flags_seen"].as_u64().unwrap()
+}
+
+#[test]
+fn online_loop_brings_every_hole_within_five_hundredths() {
+    let dir = scratch("holes");
+    prepare(&dir);
+    let program = dir.join("holes.csv");
+    let targets = read_targets(&program);
+    assert_eq!(targets.len(), 80);
+    // Without feedback: the calibrated model alone leaves the non-geometric errors.
+    let open = run_cell(&dir, "open", &program, &["--no-feedback"], &[], None);
+    assert!(open.ok, "{}", open.report);
+    let mut open_worst = 0.0f64;
+    for t in open.report["targets"].as_array().unwrap() {
+        let i = t["index"].as_u64().unwrap() as usize;
+        if i % 4 == 1 || i % 4 == 2 {
+            open_worst = open_worst.max(truth_error(&open, &targets[i], t["done_ns"].as_u64().unwrap()).0);
+        }
+    }
+    eprintln!("calibrated model only: worst tool error at the holes {open_worst:.3} mm");
+    assert!(open_worst >= 0.2, "the non-geometric errors should leave at least 0.2 mm: {open_worst}");
+    // With feedback: every hole within 0.05 mm and 0.02°, in at most five rounds.
+    let closed = run_cell(&dir, "closed", &program, &[], &[], None);
+    assert!(closed.ok, "{}", closed.report);
+    let reports = closed.report["targets"].as_array().unwrap();
+    assert_eq!(reports.len(), 80);
+    let (mut worst_pos, mut worst_deg, mut holes_ok) = (0.0f64, 0.0f64, 0);
+    for hole in 0..20 {
+        let mut ok = true;
+        for k in [1usize, 2] {
+            let t = &reports[4 * hole + k];
+            assert!(t["rounds"].as_u64().unwrap() <= 5);
+            let (pos, lateral, angle) = truth_error(&closed, &targets[4 * hole + k], t["done_ns"].as_u64().unwrap());
+            worst_pos = worst_pos.max(pos);
+            worst_deg = worst_deg.max(angle);
+            ok &= lateral < 0.2 && angle < 0.1;
+            assert!(t["error_mm"].as_f64().unwrap() <= 0.05, "tracker-averaged error {}", t);
+            assert!(t["error_deg"].as_f64().unwrap() <= 0.02, "tracker-averaged error {}", t);
+        }
+        holes_ok += usize::from(ok);
+    }
+    eprintln!("with feedback: worst true tool error {worst_pos:.4} mm {worst_deg:.4}°; holes {holes_ok}/20");
+    assert_eq!(holes_ok, 20);
+    assert!(worst_pos <= 0.05, "{worst_pos} mm");
+    assert!(worst_deg <= 0.02, "{worst_deg} deg");
+}
+
+#[test]
+fn faults_are_handled_as_specified() {
+    let dir = scratch("faults");
+    prepare(&dir);
+    let all = read_targets(&dir.join("holes.csv"));
+    let write = |name: &str, rows: &[[f64; 7]]| {
+        let p = dir.join(name);
+        let mut t = String::from("x_mm,y_mm,z_mm,qw,qx,qy,qz\n");
+        for r in rows {
+            t.push_str(&r.iter().map(|v| format!("{v:.9}")).collect::<Vec<_>>().join(","));
+            t.push('\n');
+        }
+        std::fs::write(&p, t).unwrap();
+        p
+    };
+    let short = write("short.csv", &all[..12]);
+    const STALE: u64 = 1;
+    const DEAD: u64 = 2;
+    const OUTLIER: u64 = 4;
+
+    // Tracker killed mid-run: the controller detects the dead publisher, freezes the correction,
+    // finishes the program on the calibrated model.
+    let o = run_cell(&dir, "kill", &short, &[], &[], Some(Duration::from_millis(1500)));
+    assert!(o.ok, "{}", o.report);
+    assert!(flags(&o) & DEAD != 0, "dead tracker not reported: {}", o.report["flags_seen"]);
+    assert!(o.report["targets"].as_array().unwrap().iter().any(|t| t["frozen"].as_bool().unwrap()));
+
+    // Frozen tracker (stale samples): flagged stale, correction frozen, never used.
+    let o = run_cell(&dir, "freeze", &short, &[], &["--freeze-after-s", "1.0"], None);
+    assert!(o.ok, "{}", o.report);
+    assert!(flags(&o) & STALE != 0);
+    assert!(flags(&o) & DEAD == 0);
+    assert!(o.report["targets"].as_array().unwrap().iter().any(|t| t["frozen"].as_bool().unwrap()));
+
+    // A 5 mm outlier burst: rejected, and the targets still converge.
+    let o = run_cell(
+        &dir,
+        "outlier",
+        &short,
+        &[],
+        &["--outlier-at-s", "3.0", "--outlier-mm", "5", "--outlier-count", "1000"],
+        None,
+    );
+    assert!(o.ok, "{}", o.report);
+    assert!(flags(&o) & OUTLIER != 0);
+    for t in o.report["targets"].as_array().unwrap() {
+        assert!(t["error_mm"].as_f64().unwrap() < 0.1, "{t}");
+    }
+
+    // An unreachable target: IK fault, last command held, program stopped, non-zero exit.
+    let mut rows = all[..6].to_vec();
+    rows[3][0] += 3000.0;
+    let bad = write("unreachable.csv", &rows);
+    let o = run_cell(&dir, "unreach", &bad, &[], &[], None);
+    assert!(!o.ok);
+    assert!(o.report["outcome"].as_str().unwrap().contains("IK failed at target 3"), "{}", o.report["outcome"]);
+    assert_eq!(o.report["targets"].as_array().unwrap().len(), 3);
+}
