@@ -313,7 +313,7 @@ fn calibration_files_of_another_version_or_corrupted_are_refused() {
 #[test]
 fn demo_runs_the_pipeline_through_real_files() {
     let dir = scratch("demo");
-    let out = ok(&["demo", "--dir", s(&dir)]);
+    let out = ok(&["demo", "--dir", s(&dir), "--skip-online"]);
     for f in [
         "ur10.toml",
         "paper.toml",

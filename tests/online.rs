@@ -71,7 +71,7 @@ fn scratch(name: &str) -> PathBuf {
 
 /// The demo's calibration and multi-hole program (tool targets in the tracker frame).
 fn prepare(dir: &Path) {
-    let o = Command::new(BIN).args(["demo", "--dir", s(dir)]).stdout(Stdio::null()).output().unwrap();
+    let o = Command::new(BIN).args(["demo", "--dir", s(dir), "--skip-online"]).stdout(Stdio::null()).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 

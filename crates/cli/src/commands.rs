@@ -298,7 +298,7 @@ pub fn simulate_tilt(args: &SimulateArgs, tilts_deg: [f64; 2]) -> Result<String>
 }
 
 /// `truepose demo`: the whole pipeline on the virtual cell, through real files in `dir`.
-pub fn demo(dir: &Path, seed: u64, poses: usize) -> Result<String> {
+pub fn demo(dir: &Path, seed: u64, poses: usize, online: bool) -> Result<String> {
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create the demo directory", dir.display()))?;
     let robot_path = dir.join("ur10.toml");
     let cell_path = dir.join("paper.toml");
@@ -409,6 +409,66 @@ pub fn demo(dir: &Path, seed: u64, poses: usize) -> Result<String> {
         s.push_str(&format!(
             "     {name:<11} {:>2}/{} holes succeed; lateral error mean {:.4} mm, max {:.4} mm; axis error mean {:.4}°\n",
             e.succeeded, e.holes, e.lateral_mean_mm, e.lateral_max_mm, e.angle_mean_deg
+        ));
+    }
+    if !online {
+        return Ok(s);
+    }
+
+    // 5. Online: the three processes (virtual robot with compliance, thermal growth and servo
+    //    lag; tracker simulator at 1 kHz; controller at 500 Hz) over iceoryx2, the same program.
+    s.push_str("\n5. online: virtual-robot + tracker-sim + run over shared memory, the same program\n");
+    let mut rows = Vec::new();
+    for (name, feedback) in [("offline (calibrated model only)", false), ("online (tracker feedback)", true)] {
+        let cell_run =
+            crate::online::run_cell(dir, if feedback { "online" } else { "offline" }, &cal, &targets, feedback)?;
+        let (mut worst, mut sum, mut worst_deg, mut ok, mut n) = (0.0f64, 0.0, 0.0f64, 0, 0);
+        for h in 0..holes.len() {
+            let mut hole_ok = true;
+            for k in [1usize, 2] {
+                let i = 4 * h + k;
+                let Some(truth) = cell_run.truth_at_target(i) else {
+                    hole_ok = false;
+                    continue;
+                };
+                let (lat, _, ang) = crate::multihole::errors_of(&truth, &program[i]);
+                let e = (truth.translation.vector - program[i].translation.vector).norm();
+                worst = worst.max(e);
+                worst_deg = worst_deg.max(ang);
+                sum += e;
+                n += 1;
+                hole_ok &= lat < plate.clearance_mm && ang < plate.angle_tol_deg;
+            }
+            ok += usize::from(hole_ok);
+        }
+        rows.push((name, ok, sum / n.max(1) as f64, worst, worst_deg, cell_run.report.clone()));
+        s.push_str(&format!("   {}", cell_run.summary));
+    }
+    s.push_str(&format!(
+        "\n   true tool error at hole entry and full depth, {} holes (virtual robot's ground truth):\n   {:<34} {:>7} {:>10} {:>10} {:>10}\n",
+        holes.len(),
+        "",
+        "holes",
+        "mean mm",
+        "max mm",
+        "max deg"
+    ));
+    s.push_str(&format!(
+        "   {:<34} {:>3}/{:<3} {:>10.4} {:>10.4} {:>10.4}   (lateral error; geometric truth only)\n",
+        "before (nominal model)",
+        nominal_ex.succeeded,
+        nominal_ex.holes,
+        nominal_ex.lateral_mean_mm,
+        nominal_ex.lateral_max_mm,
+        nominal_ex.angle_max_deg
+    ));
+    for (name, ok, mean, worst, worst_deg, _) in &rows {
+        s.push_str(&format!("   {name:<34} {ok:>3}/{:<3} {mean:>10.4} {worst:>10.4} {worst_deg:>10.4}\n", holes.len()));
+    }
+    if let Some((_, _, _, _, _, r)) = rows.last() {
+        s.push_str(&format!(
+            "   online loop: compute per cycle p50 {:.1} µs, p99.9 {:.1} µs; tracker exposure → command p50 {:.2} ms, p99 {:.2} ms\n",
+            r.compute.p50_us, r.compute.p999_us, r.exposure_to_command.p50_us / 1e3, r.exposure_to_command.p99_us / 1e3
         ));
     }
     Ok(s)

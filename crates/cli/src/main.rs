@@ -187,6 +187,9 @@ enum Command {
         /// Calibration poses.
         #[arg(long, default_value_t = 30)]
         poses: usize,
+        /// Skip the online step (the three processes over shared memory).
+        #[arg(long)]
+        skip_online: bool,
     },
 }
 
@@ -284,7 +287,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
         Command::Simulate { scenario: Scenario::Tilt { options, beta3_deg, beta4_deg } } => {
             commands::simulate_tilt(&sim_args(&options)?, [beta3_deg, beta4_deg])
         }
-        Command::Demo { dir, seed, poses } => commands::demo(&dir, seed, poses),
+        Command::Demo { dir, seed, poses, skip_online } => commands::demo(&dir, seed, poses, !skip_online),
         Command::Compensate { calibration, targets, out, frame, point, branch, keep_going } => {
             let branch = match branch {
                 Some(b) => Some(truepose_ik::Branch::parse(&b).ok_or_else(|| {

@@ -114,7 +114,8 @@ pub fn program(hole: &Pose, plate: &Plate) -> [Pose; 4] {
     [above, *hole, hole * trans(0.0, 0.0, plate.depth_mm), above]
 }
 
-fn errors(truth: &Pose, target: &Pose) -> (f64, f64, f64) {
+/// Lateral (mm), axial (mm) and axis-angle (deg) error of a true tool pose at a hole target.
+pub fn errors_of(truth: &Pose, target: &Pose) -> (f64, f64, f64) {
     let axis = target.rotation * Vector3::z();
     let d = truth.translation.vector - target.translation.vector;
     let axial = d.dot(&axis);
@@ -147,7 +148,7 @@ pub fn execute(
             let r = plate.repeatability_mm;
             pose.translation.vector +=
                 Vector3::new(rng.random_range(-r..=r), rng.random_range(-r..=r), rng.random_range(-r..=r));
-            let (lateral, axial, angle) = errors(&pose, &target);
+            let (lateral, axial, angle) = errors_of(&pose, &target);
             ok &= lateral < plate.clearance_mm && angle < plate.angle_tol_deg;
             ex.lateral_max_mm = ex.lateral_max_mm.max(lateral);
             ex.axial_max_mm = ex.axial_max_mm.max(axial.abs());

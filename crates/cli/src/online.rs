@@ -329,3 +329,89 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
     ));
     Ok((s, ok))
 }
+
+/// A cell of three processes (virtual robot, tracker simulator, controller) started from this
+/// binary, as `truepose demo` and the benchmarks run it.
+#[derive(Debug)]
+pub struct CellRun {
+    /// The controller's report.
+    pub report: truepose_controller::RunReport,
+    /// The controller's summary line(s).
+    pub summary: String,
+    /// Ground truth: (stamp, tool pose) per robot cycle.
+    pub truth: Vec<(u64, Pose)>,
+}
+
+fn terminate(child: &mut std::process::Child) {
+    // SAFETY: signalling our own child.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let _ = child.wait();
+}
+
+/// Runs `program` on a fresh domain: starts `virtual-robot` and `tracker-sim` (1 kHz), then
+/// `run`, waits for it, stops the others, and reads the report and the ground truth.
+pub fn run_cell(
+    dir: &std::path::Path,
+    tag: &str,
+    calibration: &std::path::Path,
+    program: &std::path::Path,
+    feedback: bool,
+) -> Result<CellRun> {
+    let exe = std::env::current_exe()?;
+    let domain = format!("c{}{tag}", std::process::id());
+    let truth_path = dir.join(format!("truth-{tag}.csv"));
+    let report_path = dir.join(format!("run-{tag}.json"));
+    let quiet = || std::process::Stdio::null();
+    let mut robot = std::process::Command::new(&exe)
+        .args(["virtual-robot", "--domain", &domain, "--truth-log"])
+        .arg(&truth_path)
+        .stdout(quiet())
+        .spawn()
+        .context("starting virtual-robot")?;
+    let mut tracker = std::process::Command::new(&exe)
+        .args(["tracker-sim", "--domain", &domain, "--rate-hz", "1000"])
+        .stdout(quiet())
+        .spawn()
+        .context("starting tracker-sim")?;
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut cmd = std::process::Command::new(&exe);
+    cmd.args(["run", "--domain", &domain, "--branch", "right,up,noflip", "--calibration"])
+        .arg(calibration)
+        .arg("--program")
+        .arg(program)
+        .arg("--report-json")
+        .arg(&report_path);
+    if !feedback {
+        cmd.arg("--no-feedback");
+    }
+    let out = cmd.output().context("running the controller")?;
+    terminate(&mut tracker);
+    terminate(&mut robot);
+    let summary = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    let text =
+        std::fs::read_to_string(&report_path).with_context(|| format!("{}: no report", report_path.display()))?;
+    let report: truepose_controller::RunReport = serde_json::from_str(&text)?;
+    let truth = std::fs::read_to_string(&truth_path)?
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
+            (f.len() == 8).then(|| {
+                let q = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(f[4], f[5], f[6], f[7]));
+                (f[0] as u64, Pose::from_parts(Vector3::new(f[1], f[2], f[3]).into(), q.to_rotation_matrix()))
+            })
+        })
+        .collect();
+    Ok(CellRun { report, summary, truth })
+}
+
+impl CellRun {
+    /// The true tool pose just before target `index` was finished.
+    pub fn truth_at_target(&self, index: usize) -> Option<Pose> {
+        let done = self.report.targets.iter().find(|t| t.index == index)?.done_ns;
+        self.truth.iter().filter(|(s, _)| *s < done).max_by_key(|(s, _)| *s).map(|(_, p)| *p)
+    }
+}

@@ -1,7 +1,7 @@
 //! The controller's logic, free of I/O (see the crate docs).
 
 use nalgebra::{Quaternion, Rotation3, SVector, UnitQuaternion, Vector3, Vector6};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use truepose_bus::{TrackerSample, status};
 use truepose_ik::{Branch, IkError, Solver};
 use truepose_model::Pose;
@@ -96,7 +96,7 @@ pub enum Fault {
 }
 
 /// What happened to one target.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TargetReport {
     /// Index in the program.
     pub index: usize,
@@ -106,10 +106,10 @@ pub struct TargetReport {
     pub converged: bool,
     /// Feedback was frozen (stale or dead tracker) while at this target.
     pub frozen: bool,
-    /// Last tracker-averaged tool position error (mm); NaN without a measurement.
-    pub error_mm: f64,
+    /// Last tracker-averaged tool position error (mm); absent without a measurement.
+    pub error_mm: Option<f64>,
     /// Last tracker-averaged tool orientation error (deg).
-    pub error_deg: f64,
+    pub error_deg: Option<f64>,
     /// When the target was finished (CLOCK_MONOTONIC ns).
     pub done_ns: u64,
     /// Correction applied at the end: translation (mm).
@@ -214,7 +214,7 @@ pub struct Controller<'a> {
     cycle_flags: u32,
     /// The target finished in this cycle.
     finished: Option<TargetReport>,
-    last_error: (f64, f64),
+    last_error: Option<(f64, f64)>,
 }
 
 fn clamp_vec(v: Vector3<f64>, max: f64) -> (Vector3<f64>, bool) {
@@ -261,7 +261,7 @@ impl<'a> Controller<'a> {
             flags: 0,
             cycle_flags: 0,
             finished: None,
-            last_error: (f64::NAN, f64::NAN),
+            last_error: None,
         }
     }
 
@@ -377,15 +377,15 @@ impl<'a> Controller<'a> {
             rounds: self.round,
             converged,
             frozen: self.frozen,
-            error_mm: self.last_error.0,
-            error_deg: self.last_error.1,
+            error_mm: self.last_error.map(|e| e.0),
+            error_deg: self.last_error.map(|e| e.1),
             done_ns: now_ns,
             correction_mm: [self.correction[0], self.correction[1], self.correction[2]],
         };
         self.index += 1;
         self.round = 0;
         self.frozen = false;
-        self.last_error = (f64::NAN, f64::NAN);
+        self.last_error = None;
         if self.index >= self.program.len() {
             self.phase = Phase::Done;
             self.flags |= status::DONE;
@@ -490,7 +490,7 @@ impl<'a> Controller<'a> {
                     let tool = marker * self.marker_from_tool;
                     let e = pose_error(&self.program[self.index], &tool);
                     let (ep, er) = (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm().to_degrees());
-                    self.last_error = (ep, er);
+                    self.last_error = Some((ep, er));
                     if ep <= self.cfg.converge_mm && er <= self.cfg.converge_deg {
                         event = self.finish_target(now_ns, true);
                     } else if self.round + 1 >= self.cfg.max_rounds {

@@ -6,7 +6,7 @@ use crate::control::{Controller, Event, Fault, TargetReport};
 use crossbeam::channel::{Receiver, TrySendError, bounded};
 use hdrhistogram::Histogram;
 use nalgebra::SVector;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use truepose_bus::{
@@ -89,7 +89,7 @@ impl RobotLink for IceoryxLink {
 }
 
 /// Percentiles of one histogram (µs).
-#[derive(Debug, Clone, Copy, Serialize, Default)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, Default)]
 pub struct Percentiles {
     /// Samples.
     pub count: u64,
@@ -109,7 +109,7 @@ fn percentiles(h: &Histogram<u64>) -> Percentiles {
 }
 
 /// How a run ended and what it measured.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunReport {
     /// `done`, `fault: …`, `stopped`, `robot link: …`.
     pub outcome: String,

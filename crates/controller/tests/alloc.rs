@@ -1,0 +1,103 @@
+//! Counts heap allocations over 10 000 controller cycles (feeds plus tick, with correction rounds
+//! and IK solves): none.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use nalgebra::{SVector, UnitQuaternion};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use truepose_bus::TrackerSample;
+use truepose_controller::{Config, Controller, Event};
+use truepose_ik::{Branch, Elbow, Shoulder, Solver, UrGeometry, Wrist};
+use truepose_model::{Kinematics, NominalFrames, Point, Pose, builtin};
+use truepose_sim::robot::{NonGeometric, VirtualRobot};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    static ARMED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if ARMED.with(|a| a.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// A closed loop in one thread: controller → virtual robot → noiseless tracker → controller.
+/// `measure(c, true/false)` brackets the controller's own calls of cycle `c`.
+pub fn closed_loop(cycles: usize, mut measure: impl FnMut(usize, bool)) -> (usize, usize) {
+    let robot = builtin::ur10();
+    let frames = NominalFrames::paper();
+    let truth_errors = truepose_sim::with_tilts(truepose_sim::paper_errors(6), &[(3, 0.1), (4, -0.1)]);
+    let calibrated = Kinematics::<6>::new(&robot, &frames, &truth_errors).unwrap();
+    let q0 = SVector::<f64, 6>::from([0.2, -1.3, 1.5, -1.8, 1.57, 0.0]);
+    let mut vr = VirtualRobot::new(&robot, &frames, &truth_errors, NonGeometric::default(), q0, 1).unwrap();
+    let program: Vec<Pose> =
+        (0..200).map(|i| calibrated.tracker_from_tool(&(q0 + SVector::repeat(0.002 * (i % 20) as f64)))).collect();
+    let solver = Solver::new(&calibrated, Point::Tool, UrGeometry::from_robot(&robot));
+    let marker_from_tool = calibrated.flange_from_marker().inverse() * calibrated.flange_from_tool();
+    let branch = Branch { shoulder: Shoulder::Right, elbow: Elbow::Up, wrist: Wrist::NoFlip };
+    let cfg = Config { samples_per_round: 5, ..Config::default() };
+    let mut ctl = Controller::new(cfg, solver, Some(branch), &program, marker_from_tool);
+    let (mut done, mut seq) = (0, 0u64);
+    let mut t = 1_000_000_000u64;
+    for c in 0..cycles {
+        t += 2_000_000;
+        vr.step(0.002); // the simulator itself may allocate (it rebuilds its thermal geometry)
+        let m = vr.tracker_from_marker();
+        let q = UnitQuaternion::from_rotation_matrix(&m.rotation);
+        seq += 1;
+        let s = TrackerSample {
+            seq,
+            exposure_ns: t,
+            publish_ns: t,
+            position_mm: m.translation.vector.into(),
+            quaternion: [q.w, q.i, q.j, q.k],
+            valid: 1,
+            reserved: 0,
+        };
+        measure(c, true);
+        ctl.on_joint_state(t, vr.joints(), vr.velocities());
+        ctl.on_tracker(&s, t + 100_000);
+        let tick = ctl.tick(t + 200_000);
+        measure(c, false);
+        if let Some(q) = tick.command {
+            vr.command(q);
+        }
+        if tick.finished.is_some() {
+            done += 1;
+        }
+        if matches!(tick.event, Some(Event::Faulted(_))) {
+            panic!("fault");
+        }
+    }
+    (done, cycles)
+}
+
+#[test]
+fn ten_thousand_cycles_do_not_allocate() {
+    let before = ALLOCS.load(Ordering::Relaxed);
+    // Cycles 1000..11000 are counted (the first ones include the first IK solve of the program).
+    let (done, _) = closed_loop(11_000, |c, armed| ARMED.with(|a| a.set(armed && c >= 1000)));
+    let after = ALLOCS.load(Ordering::Relaxed);
+    assert!(done >= 20, "the loop should finish targets, finished {done}");
+    assert_eq!(after - before, 0, "allocations in 10 000 controller cycles");
+    ARMED.with(|a| a.set(true));
+    let v = std::hint::black_box(vec![0u8; 8]);
+    ARMED.with(|a| a.set(false));
+    assert!(ALLOCS.load(Ordering::Relaxed) > after && v.len() == 8, "the counter counts");
+}
