@@ -90,6 +90,19 @@ fn run_cell(
     tracker_extra: &[&str],
     kill_tracker_after: Option<Duration>,
 ) -> Outcome {
+    run_cell_with(dir, tag, program, run_extra, tracker_extra, kill_tracker_after, None)
+}
+
+/// As [`run_cell`]; `interrupt_after` sends SIGINT to the controller.
+fn run_cell_with(
+    dir: &Path,
+    tag: &str,
+    program: &Path,
+    run_extra: &[&str],
+    tracker_extra: &[&str],
+    kill_tracker_after: Option<Duration>,
+    interrupt_after: Option<Duration>,
+) -> Outcome {
     let domain = format!("e{}{}", std::process::id(), tag);
     let truth = dir.join(format!("truth-{tag}.csv"));
     let report = dir.join(format!("report-{tag}.json"));
@@ -121,6 +134,14 @@ fn run_cell(
         std::thread::sleep(after);
         let _ = tracker.0.kill(); // SIGKILL: a dead publisher, no goodbye
         let _ = tracker.0.wait();
+    }
+    if let Some(after) = interrupt_after {
+        std::thread::sleep(after);
+        // SAFETY: signalling our own child.
+        #[allow(unsafe_code)]
+        unsafe {
+            libc::kill(ctl.0.id() as libc::pid_t, libc::SIGINT);
+        }
     }
     let ok = ctl.wait(Duration::from_secs(150));
     tracker.terminate();
@@ -261,6 +282,12 @@ fn faults_are_handled_as_specified() {
     for t in o.report["targets"].as_array().unwrap() {
         assert!(t["error_mm"].as_f64().unwrap() < 0.1, "{t}");
     }
+
+    // SIGINT stops the stream cleanly: the report is written, the outcome says so.
+    let o = run_cell_with(&dir, "sigint", &dir.join("holes.csv"), &[], &[], None, Some(Duration::from_millis(1500)));
+    assert!(!o.ok);
+    assert_eq!(o.report["outcome"], "stopped");
+    assert!(o.report["targets"].as_array().unwrap().len() < 80);
 
     // An unreachable target: IK fault, last command held, program stopped, non-zero exit.
     let mut rows = all[..6].to_vec();

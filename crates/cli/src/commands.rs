@@ -420,8 +420,9 @@ pub fn demo(dir: &Path, seed: u64, poses: usize, online: bool) -> Result<String>
     s.push_str("\n5. online: virtual-robot + tracker-sim + run over shared memory, the same program\n");
     let mut rows = Vec::new();
     for (name, feedback) in [("offline (calibrated model only)", false), ("online (tracker feedback)", true)] {
-        let cell_run =
-            crate::online::run_cell(dir, if feedback { "online" } else { "offline" }, &cal, &targets, feedback)?;
+        let exe = std::env::current_exe()?;
+        let extra: &[&str] = if feedback { &[] } else { &["--no-feedback"] };
+        let cell_run = crate::online::run_cell(&exe, dir, if feedback { "online" } else { "offline" }, &cal, &targets, extra)?;
         let (mut worst, mut sum, mut worst_deg, mut ok, mut n) = (0.0f64, 0.0, 0.0f64, 0, 0);
         for h in 0..holes.len() {
             let mut hole_ok = true;

@@ -170,6 +170,15 @@ enum Command {
         /// Write the run report (per target, latency percentiles) as JSON.
         #[arg(long)]
         report_json: Option<PathBuf>,
+        /// Spin this long before each cycle's deadline instead of sleeping (µs; burns CPU, cuts jitter).
+        #[arg(long, default_value_t = 0)]
+        spin_us: u64,
+        /// Real-time hardening: mlockall, SCHED_FIFO at this priority (reported when refused).
+        #[arg(long)]
+        rt_priority: Option<i32>,
+        /// Pin the loop to this CPU (with --rt-priority).
+        #[arg(long)]
+        rt_cpu: Option<usize>,
     },
     /// Simulation studies on the virtual cell.
     Simulate {
@@ -375,6 +384,9 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             clamp_deg,
             max_sample_age_ms,
             report_json,
+            spin_us,
+            rt_priority,
+            rt_cpu,
         } => {
             let branch = match branch {
                 Some(b) => Some(
@@ -407,6 +419,8 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 config,
                 report_json,
                 connect_timeout_s: 10.0,
+                spin_us,
+                realtime: rt_priority.map(|p| (p, rt_cpu)),
             })?;
             if ok { Ok(text) } else { Err(anyhow::anyhow!("{text}")) }
         }

@@ -276,6 +276,10 @@ pub struct RunArgs {
     pub report_json: Option<PathBuf>,
     /// Wait this long for the robot's first state (s).
     pub connect_timeout_s: f64,
+    /// Spin this long before each deadline instead of sleeping (µs).
+    pub spin_us: u64,
+    /// Real-time hardening: SCHED_FIFO priority and CPU (mlockall too).
+    pub realtime: Option<(i32, Option<usize>)>,
 }
 
 /// `truepose run`: the online controller.
@@ -306,14 +310,21 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
     let mut ctl = Controller::new(args.config, solver, args.branch, &program, marker_from_point);
-    let report = truepose_controller::run(&mut ctl, &mut link, &bus, &tracker, &status_out, args.rate_hz, &stop);
+    let mut hardening = String::new();
+    if let Some((prio, cpu)) = args.realtime {
+        for line in truepose_controller::harden(prio, cpu) {
+            hardening.push_str(&format!("  real-time: {line}\n"));
+        }
+    }
+    let report = truepose_controller::run(&mut ctl, &mut link, &bus, &tracker, &status_out, args.rate_hz, args.spin_us, &stop);
     if let Some(p) = &args.report_json {
         truepose_io::write_atomic(p, (serde_json::to_string_pretty(&report)? + "\n").as_bytes())
             .with_context(|| format!("{}: cannot write", p.display()))?;
     }
     let ok = report.outcome == "done";
     let converged = report.targets.iter().filter(|t| t.converged).count();
-    let mut s = format!(
+    let mut s = hardening;
+    s.push_str(&format!(
         "truepose run: {} — {} of {} targets done ({} converged), {} cycles, {} overruns, telemetry dropped {}\n",
         report.outcome,
         report.targets.len(),
@@ -322,7 +333,7 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         report.cycles,
         report.overruns,
         report.telemetry_dropped
-    );
+    ));
     s.push_str(&format!(
         "  cycle compute p50 {:.2} µs p99.9 {:.2} µs; period jitter p50 {:.1} µs p99.9 {:.1} µs; exposure→command p50 {:.0} µs\n",
         report.compute.p50_us, report.compute.p999_us, report.period_jitter.p50_us, report.period_jitter.p999_us, report.exposure_to_command.p50_us
@@ -351,42 +362,41 @@ fn terminate(child: &mut std::process::Child) {
     let _ = child.wait();
 }
 
-/// Runs `program` on a fresh domain: starts `virtual-robot` and `tracker-sim` (1 kHz), then
-/// `run`, waits for it, stops the others, and reads the report and the ground truth.
+/// Runs `program` on a fresh domain: starts `exe virtual-robot` and `exe tracker-sim` (1 kHz),
+/// then `exe run` with `run_extra`, waits for it, stops the others, and reads the report and the
+/// ground truth. `exe` is the `truepose` binary.
 pub fn run_cell(
+    exe: &std::path::Path,
     dir: &std::path::Path,
     tag: &str,
     calibration: &std::path::Path,
     program: &std::path::Path,
-    feedback: bool,
+    run_extra: &[&str],
 ) -> Result<CellRun> {
-    let exe = std::env::current_exe()?;
     let domain = format!("c{}{tag}", std::process::id());
     let truth_path = dir.join(format!("truth-{tag}.csv"));
     let report_path = dir.join(format!("run-{tag}.json"));
     let quiet = || std::process::Stdio::null();
-    let mut robot = std::process::Command::new(&exe)
+    let mut robot = std::process::Command::new(exe)
         .args(["virtual-robot", "--domain", &domain, "--truth-log"])
         .arg(&truth_path)
         .stdout(quiet())
         .spawn()
         .context("starting virtual-robot")?;
-    let mut tracker = std::process::Command::new(&exe)
+    let mut tracker = std::process::Command::new(exe)
         .args(["tracker-sim", "--domain", &domain, "--rate-hz", "1000"])
         .stdout(quiet())
         .spawn()
         .context("starting tracker-sim")?;
     std::thread::sleep(std::time::Duration::from_millis(300));
-    let mut cmd = std::process::Command::new(&exe);
+    let mut cmd = std::process::Command::new(exe);
     cmd.args(["run", "--domain", &domain, "--branch", "right,up,noflip", "--calibration"])
         .arg(calibration)
         .arg("--program")
         .arg(program)
         .arg("--report-json")
         .arg(&report_path);
-    if !feedback {
-        cmd.arg("--no-feedback");
-    }
+    cmd.args(run_extra);
     let out = cmd.output().context("running the controller")?;
     terminate(&mut tracker);
     terminate(&mut robot);

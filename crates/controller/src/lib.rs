@@ -22,4 +22,4 @@ pub mod control;
 pub mod runner;
 
 pub use control::{Config, Controller, Event, Fault, Mode, TargetReport, Tick};
-pub use runner::{LinkError, RobotLink, RunReport, run};
+pub use runner::{LinkError, RobotLink, RunReport, harden, run};

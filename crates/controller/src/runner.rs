@@ -173,20 +173,51 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
     t
 }
 
-fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
+/// Sleeps until `spin_ns` before the deadline, then spins: the wake-up latency of a sleeping
+/// (virtual) CPU is paid before the deadline instead of after it.
+fn sleep_until(deadline_ns: u64, spin_ns: u64) {
+    let wake = deadline_ns.saturating_sub(spin_ns);
+    let ts = libc::timespec { tv_sec: (wake / 1_000_000_000) as libc::time_t, tv_nsec: (wake % 1_000_000_000) as libc::c_long };
     // SAFETY: clock_nanosleep reads the timespec we own; a null remainder is allowed with TIMER_ABSTIME.
     #[allow(unsafe_code)]
     unsafe {
         libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut());
     }
+    while now_ns() < deadline_ns {
+        std::hint::spin_loop();
+    }
+}
+
+/// Real-time hardening of the calling thread: lock memory, SCHED_FIFO, pin to `cpu`.
+/// Returns one line per step saying whether it took effect (unprivileged runs are refused).
+pub fn harden(priority: i32, cpu: Option<usize>) -> Vec<String> {
+    let mut out = Vec::new();
+    // SAFETY: plain syscalls on the current process and thread with valid arguments; the
+    // cpu_set_t is zero-initialised as the C API expects.
+    #[allow(unsafe_code)]
+    unsafe {
+        let r = libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE);
+        out.push(if r == 0 { "mlockall: locked".into() } else { format!("mlockall: refused ({})", std::io::Error::last_os_error()) });
+        let param = libc::sched_param { sched_priority: priority };
+        let r = libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param);
+        out.push(if r == 0 {
+            format!("SCHED_FIFO priority {priority}: set")
+        } else {
+            format!("SCHED_FIFO: refused ({})", std::io::Error::from_raw_os_error(r))
+        });
+        if let Some(c) = cpu {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(c, &mut set);
+            let r = libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+            out.push(if r == 0 { format!("pinned to CPU {c}") } else { format!("affinity: refused ({})", std::io::Error::last_os_error()) });
+        }
+    }
+    out
 }
 
 /// Runs the controller until the program is done, faults, the link fails or `stop` is set.
 /// `on_target` is called (outside the loop's timing) with every finished target, for progress.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     ctl: &mut Controller<'_>,
     link: &mut dyn RobotLink,
@@ -194,6 +225,7 @@ pub fn run(
     tracker: &Subscriber<TrackerSample>,
     status_out: &Publisher<ControllerStatus>,
     rate_hz: f64,
+    spin_us: u64,
     stop: &Arc<AtomicBool>,
 ) -> RunReport {
     let period_ns = (1e9 / rate_hz) as u64;
@@ -206,7 +238,7 @@ pub fn run(
     let mut last_cleanup = 0u64;
     let mut last_q: Option<SVector<f64, 6>> = None;
     let outcome: String = loop {
-        sleep_until(deadline);
+        sleep_until(deadline, spin_us * 1000);
         let start = now_ns();
         if start > deadline + period_ns {
             overruns += 1;
