@@ -14,14 +14,26 @@ fn main() {
     assert!(exe.exists(), "build the truepose binary first: cargo build --release -p truepose-cli");
     let dir = std::env::temp_dir().join(format!("truepose-bench-online-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
-    let demo = std::process::Command::new(&exe).args(["demo", "--skip-online", "--dir"]).arg(&dir).output().expect("demo");
+    let demo =
+        std::process::Command::new(&exe).args(["demo", "--skip-online", "--dir"]).arg(&dir).output().expect("demo");
     assert!(demo.status.success());
     println!("truepose bench online — {} — 80-target multi-hole program, static mode with feedback", machine());
-    for (name, extra) in [("plain", vec![]), ("hardened", vec!["--spin-us", "200", "--rt-priority", "80", "--rt-cpu", "1"])] {
-        let r = truepose_cli::online::run_cell(&exe, &dir, name, &dir.join("cal.json"), &dir.join("holes.csv"), &extra).expect("run");
-        let p = |x: &truepose_controller::runner::Percentiles| format!("p50 {:>8.2} µs  p99 {:>8.2} µs  p99.9 {:>8.2} µs  max {:>8.2} µs  (n = {})", x.p50_us, x.p99_us, x.p999_us, x.max_us, x.count);
+    for (name, extra) in
+        [("plain", vec![]), ("hardened", vec!["--spin-us", "200", "--rt-priority", "80", "--rt-cpu", "1"])]
+    {
+        let r = truepose_cli::online::run_cell(&exe, &dir, name, &dir.join("cal.json"), &dir.join("holes.csv"), &extra)
+            .expect("run");
+        let p = |x: &truepose_controller::runner::Percentiles| {
+            format!(
+                "p50 {:>8.2} µs  p99 {:>8.2} µs  p99.9 {:>8.2} µs  max {:>8.2} µs  (n = {})",
+                x.p50_us, x.p99_us, x.p999_us, x.max_us, x.count
+            )
+        };
         let rep = &r.report;
-        println!("  {name}: {} — {} cycles, {} overruns, telemetry dropped {}", rep.outcome, rep.cycles, rep.overruns, rep.telemetry_dropped);
+        println!(
+            "  {name}: {} — {} cycles, {} overruns, telemetry dropped {}",
+            rep.outcome, rep.cycles, rep.overruns, rep.telemetry_dropped
+        );
         println!("    compute per cycle     {}", p(&rep.compute));
         println!("    period jitter         {}", p(&rep.period_jitter));
         println!("    sample age when used  {}", p(&rep.sample_age));

@@ -316,7 +316,8 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
             hardening.push_str(&format!("  real-time: {line}\n"));
         }
     }
-    let report = truepose_controller::run(&mut ctl, &mut link, &bus, &tracker, &status_out, args.rate_hz, args.spin_us, &stop);
+    let report =
+        truepose_controller::run(&mut ctl, &mut link, &bus, &tracker, &status_out, args.rate_hz, args.spin_us, &stop);
     if let Some(p) = &args.report_json {
         truepose_io::write_atomic(p, (serde_json::to_string_pretty(&report)? + "\n").as_bytes())
             .with_context(|| format!("{}: cannot write", p.display()))?;

@@ -4,6 +4,7 @@
 
 use crate::control::{Controller, Event, Fault, TargetReport};
 use crossbeam::channel::{Receiver, TrySendError, bounded};
+// (TryRecvError is named in full where the consumer polls.)
 use hdrhistogram::Histogram;
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
@@ -153,7 +154,17 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
             .unwrap_or_else(|_| Histogram::new(3).unwrap_or_else(|_| unreachable!()))
     };
     let mut t = Telemetry { compute: h(), jitter: h(), age: h(), latency: h(), targets: Vec::new() };
-    for r in rx {
+    // Poll rather than block: a blocked receiver makes every `try_send` of the real-time thread
+    // a futex wake-up (a syscall in the loop); polling every 5 ms keeps the sender syscall-free.
+    loop {
+        let r = match rx.try_recv() {
+            Ok(r) => r,
+            Err(crossbeam::channel::TryRecvError::Empty) => {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+                continue;
+            }
+            Err(crossbeam::channel::TryRecvError::Disconnected) => break,
+        };
         match r {
             Record::Cycle { compute_ns, period_ns, age_ns, latency_ns } => {
                 t.compute.saturating_record(compute_ns.max(1));
@@ -177,7 +188,10 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
 /// (virtual) CPU is paid before the deadline instead of after it.
 fn sleep_until(deadline_ns: u64, spin_ns: u64) {
     let wake = deadline_ns.saturating_sub(spin_ns);
-    let ts = libc::timespec { tv_sec: (wake / 1_000_000_000) as libc::time_t, tv_nsec: (wake % 1_000_000_000) as libc::c_long };
+    let ts = libc::timespec {
+        tv_sec: (wake / 1_000_000_000) as libc::time_t,
+        tv_nsec: (wake % 1_000_000_000) as libc::c_long,
+    };
     // SAFETY: clock_nanosleep reads the timespec we own; a null remainder is allowed with TIMER_ABSTIME.
     #[allow(unsafe_code)]
     unsafe {
@@ -197,7 +211,11 @@ pub fn harden(priority: i32, cpu: Option<usize>) -> Vec<String> {
     #[allow(unsafe_code)]
     unsafe {
         let r = libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE);
-        out.push(if r == 0 { "mlockall: locked".into() } else { format!("mlockall: refused ({})", std::io::Error::last_os_error()) });
+        out.push(if r == 0 {
+            "mlockall: locked".into()
+        } else {
+            format!("mlockall: refused ({})", std::io::Error::last_os_error())
+        });
         let param = libc::sched_param { sched_priority: priority };
         let r = libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param);
         out.push(if r == 0 {
@@ -209,7 +227,11 @@ pub fn harden(priority: i32, cpu: Option<usize>) -> Vec<String> {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
             libc::CPU_SET(c, &mut set);
             let r = libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-            out.push(if r == 0 { format!("pinned to CPU {c}") } else { format!("affinity: refused ({})", std::io::Error::last_os_error()) });
+            out.push(if r == 0 {
+                format!("pinned to CPU {c}")
+            } else {
+                format!("affinity: refused ({})", std::io::Error::last_os_error())
+            });
         }
     }
     out
