@@ -286,6 +286,17 @@ fn sim_args(o: &SimOptions) -> anyhow::Result<SimulateArgs> {
     })
 }
 
+/// `--branch shoulder,elbow,wrist`.
+fn parse_branch(branch: Option<String>) -> anyhow::Result<Option<truepose_ik::Branch>> {
+    branch
+        .map(|b| {
+            truepose_ik::Branch::parse(&b).ok_or_else(|| {
+                anyhow::anyhow!("--branch `{b}`: expected shoulder,elbow,wrist as left|right,up|down,noflip|flip")
+            })
+        })
+        .transpose()
+}
+
 fn run(cli: Cli) -> anyhow::Result<String> {
     match cli.command {
         Command::Calibrate { robot, cell, data, out, no_robust } => {
@@ -298,12 +309,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
         }
         Command::Demo { dir, seed, poses, skip_online } => commands::demo(&dir, seed, poses, !skip_online),
         Command::Compensate { calibration, targets, out, frame, point, branch, keep_going } => {
-            let branch = match branch {
-                Some(b) => Some(truepose_ik::Branch::parse(&b).ok_or_else(|| {
-                    anyhow::anyhow!("--branch `{b}`: expected shoulder,elbow,wrist as left|right,up|down,noflip|flip")
-                })?),
-                None => None,
-            };
+            let branch = parse_branch(branch)?;
             truepose_cli::compensate::compensate(&CompensateArgs {
                 calibration,
                 targets,
@@ -388,13 +394,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             rt_priority,
             rt_cpu,
         } => {
-            let branch = match branch {
-                Some(b) => Some(
-                    truepose_ik::Branch::parse(&b)
-                        .ok_or_else(|| anyhow::anyhow!("--branch `{b}`: expected left|right,up|down,noflip|flip"))?,
-                ),
-                None => None,
-            };
+            let branch = parse_branch(branch)?;
             let config = truepose_controller::Config {
                 feedback: !no_feedback,
                 max_rounds: rounds.max(1),

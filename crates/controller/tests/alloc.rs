@@ -4,42 +4,21 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use nalgebra::{SVector, UnitQuaternion};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use truepose_bus::TrackerSample;
 use truepose_controller::{Config, Controller, Event};
 use truepose_ik::{Branch, Elbow, Shoulder, Solver, UrGeometry, Wrist};
 use truepose_model::{Kinematics, NominalFrames, Point, Pose, builtin};
 use truepose_sim::robot::{NonGeometric, VirtualRobot};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-thread_local! {
-    static ARMED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(|a| a.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+#[path = "../../../tests/support/alloc_counter.rs"]
+mod alloc_counter;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc_counter::Counting = alloc_counter::Counting;
 
 /// A closed loop in one thread: controller → virtual robot → noiseless tracker → controller.
 /// `measure(c, true/false)` brackets the controller's own calls of cycle `c`.
-pub fn closed_loop(cycles: usize, mut measure: impl FnMut(usize, bool)) -> (usize, usize) {
+fn closed_loop(cycles: usize, mut measure: impl FnMut(usize, bool)) -> (usize, usize) {
     let robot = builtin::ur10();
     let frames = NominalFrames::paper();
     let truth_errors = truepose_sim::with_tilts(truepose_sim::paper_errors(6), &[(3, 0.1), (4, -0.1)]);
@@ -90,14 +69,11 @@ pub fn closed_loop(cycles: usize, mut measure: impl FnMut(usize, bool)) -> (usiz
 
 #[test]
 fn ten_thousand_cycles_do_not_allocate() {
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = alloc_counter::count();
     // Cycles 1000..11000 are counted (the first ones include the first IK solve of the program).
-    let (done, _) = closed_loop(11_000, |c, armed| ARMED.with(|a| a.set(armed && c >= 1000)));
-    let after = ALLOCS.load(Ordering::Relaxed);
+    let (done, _) = closed_loop(11_000, |c, armed| alloc_counter::arm(armed && c >= 1000));
+    let allocs = alloc_counter::count() - before;
     assert!(done >= 20, "the loop should finish targets, finished {done}");
-    assert_eq!(after - before, 0, "allocations in 10 000 controller cycles");
-    ARMED.with(|a| a.set(true));
-    let v = std::hint::black_box(vec![0u8; 8]);
-    ARMED.with(|a| a.set(false));
-    assert!(ALLOCS.load(Ordering::Relaxed) > after && v.len() == 8, "the counter counts");
+    assert_eq!(allocs, 0, "allocations in 10 000 controller cycles");
+    alloc_counter::self_check();
 }

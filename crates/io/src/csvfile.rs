@@ -178,6 +178,23 @@ fn number(
     Ok(v)
 }
 
+/// The rotation of a `qw,qx,qy,qz` quaternion, refused when its norm is off by more than
+/// [`QUATERNION_NORM_TOL`].
+fn rotation(path: &Path, line: u64, row: usize, [w, x, y, z]: [f64; 4]) -> Result<nalgebra::Rotation3<f64>, CsvError> {
+    let quat = Quaternion::new(w, x, y, z);
+    let n = quat.norm();
+    if (n - 1.0).abs() > QUATERNION_NORM_TOL {
+        return Err(CsvError::Field {
+            path: path.to_owned(),
+            line,
+            row,
+            column: "qw,qx,qy,qz".into(),
+            message: format!("quaternion norm {n:.6} is not 1 (tolerance {QUATERNION_NORM_TOL})"),
+        });
+    }
+    Ok(UnitQuaternion::new_normalize(quat).to_rotation_matrix())
+}
+
 fn read_bytes(path: &Path) -> Result<Vec<u8>, CsvError> {
     std::fs::read(path).map_err(|source| CsvError::Io { path: path.to_owned(), source })
 }
@@ -214,18 +231,7 @@ pub fn read_measurements<const N: usize>(path: &Path) -> Result<Dataset<N>, CsvE
         let position = Vector3::new(num(px)?, num(py)?, num(pz)?);
         let m = match cols.quat {
             Some([w, x, y, z]) => {
-                let quat = Quaternion::new(num(w)?, num(x)?, num(y)?, num(z)?);
-                let n = quat.norm();
-                if (n - 1.0).abs() > QUATERNION_NORM_TOL {
-                    return Err(CsvError::Field {
-                        path: path.to_owned(),
-                        line,
-                        row,
-                        column: "qw,qx,qy,qz".into(),
-                        message: format!("quaternion norm {n:.6} is not 1 (tolerance {QUATERNION_NORM_TOL})"),
-                    });
-                }
-                let r = UnitQuaternion::new_normalize(quat).to_rotation_matrix();
+                let r = rotation(path, line, row, [num(w)?, num(x)?, num(y)?, num(z)?])?;
                 Measurement { q, position, rotation: Some(r) }
             }
             None => Measurement::position(q, position),
@@ -327,18 +333,7 @@ pub fn read_poses(path: &Path) -> Result<Vec<(Pose, u64)>, CsvError> {
         for (k, &c) in cols.iter().enumerate() {
             v[k] = number(path, &rec, line, row, &headers, c)?;
         }
-        let quat = Quaternion::new(v[3], v[4], v[5], v[6]);
-        let n = quat.norm();
-        if (n - 1.0).abs() > QUATERNION_NORM_TOL {
-            return Err(CsvError::Field {
-                path: path.to_owned(),
-                line,
-                row,
-                column: "qw,qx,qy,qz".into(),
-                message: format!("quaternion norm {n:.6} is not 1 (tolerance {QUATERNION_NORM_TOL})"),
-            });
-        }
-        let r = UnitQuaternion::new_normalize(quat).to_rotation_matrix();
+        let r = rotation(path, line, row, [v[3], v[4], v[5], v[6]])?;
         out.push((Pose::from_parts(Vector3::new(v[0], v[1], v[2]).into(), r), line));
     }
     if out.is_empty() {
