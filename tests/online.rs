@@ -269,16 +269,22 @@ fn faults_are_handled_as_specified() {
     assert!(o.report["targets"].as_array().unwrap().iter().any(|t| t["frozen"].as_bool().unwrap()));
 
     // A 5 mm outlier burst: rejected, and the targets still converge.
+    let hdr = dir.join("loop.hlog");
     let o = run_cell(
         &dir,
         "outlier",
         &short,
-        &[],
+        &["--hdr-log", s(&hdr)],
         &["--outlier-at-s", "3.0", "--outlier-mm", "5", "--outlier-count", "1000"],
         None,
     );
     assert!(o.ok, "{}", o.report);
     assert!(flags(&o) & OUTLIER != 0);
+    // The HdrHistogram interval log: a header and tagged, base64-encoded interval histograms.
+    let log = std::fs::read_to_string(&hdr).unwrap();
+    assert!(log.contains("#[StartTime:"), "{log}");
+    assert!(log.lines().filter(|l| l.starts_with("Tag=compute,")).count() >= 2, "{log}");
+    assert!(log.lines().any(|l| l.starts_with("Tag=exposure_to_command,") && l.contains("HISTF")));
     for t in o.report["targets"].as_array().unwrap() {
         assert!(t["error_mm"].as_f64().unwrap() < 0.1, "{t}");
     }

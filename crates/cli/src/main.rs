@@ -179,6 +179,9 @@ enum Command {
         /// Pin the loop to this CPU (with --rt-priority).
         #[arg(long)]
         rt_cpu: Option<usize>,
+        /// Write an HdrHistogram interval log (1 s intervals: compute, exposure→command; ns).
+        #[arg(long)]
+        hdr_log: Option<PathBuf>,
     },
     /// Simulation studies on the virtual cell.
     Simulate {
@@ -393,6 +396,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             spin_us,
             rt_priority,
             rt_cpu,
+            hdr_log,
         } => {
             let branch = parse_branch(branch)?;
             let config = truepose_controller::Config {
@@ -421,6 +425,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 connect_timeout_s: 10.0,
                 spin_us,
                 realtime: rt_priority.map(|p| (p, rt_cpu)),
+                hdr_log,
             })?;
             if ok { Ok(text) } else { Err(anyhow::anyhow!("{text}")) }
         }

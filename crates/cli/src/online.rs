@@ -280,6 +280,8 @@ pub struct RunArgs {
     pub spin_us: u64,
     /// Real-time hardening: SCHED_FIFO priority and CPU (mlockall too).
     pub realtime: Option<(i32, Option<usize>)>,
+    /// Write an HdrHistogram interval log here (1 s intervals, compute and exposure→command).
+    pub hdr_log: Option<PathBuf>,
 }
 
 /// `truepose run`: the online controller.
@@ -316,8 +318,17 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
             hardening.push_str(&format!("  real-time: {line}\n"));
         }
     }
-    let report =
-        truepose_controller::run(&mut ctl, &mut link, &bus, &tracker, &status_out, args.rate_hz, args.spin_us, &stop);
+    let report = truepose_controller::run(
+        &mut ctl,
+        &mut link,
+        &bus,
+        &tracker,
+        &status_out,
+        args.rate_hz,
+        args.spin_us,
+        &stop,
+        args.hdr_log.as_deref(),
+    );
     if let Some(p) = &args.report_json {
         truepose_io::write_atomic(p, (serde_json::to_string_pretty(&report)? + "\n").as_bytes())
             .with_context(|| format!("{}: cannot write", p.display()))?;

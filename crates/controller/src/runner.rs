@@ -146,6 +146,36 @@ struct Telemetry {
     age: Histogram<u64>,
     latency: Histogram<u64>,
     targets: Vec<TargetReport>,
+    /// Per-second interval histograms (offset from the start, compute, exposure→command).
+    intervals: Vec<(std::time::Duration, Histogram<u64>, Histogram<u64>)>,
+}
+
+/// Length of one interval of the HdrHistogram interval log.
+const INTERVAL: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Writes the interval log (one compute and one exposure→command histogram per interval, tagged).
+fn write_interval_log(path: &std::path::Path, start: std::time::SystemTime, t: &Telemetry) -> std::io::Result<()> {
+    use hdrhistogram::serialization::V2DeflateSerializer;
+    use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+    let mut buf = Vec::new();
+    let mut ser = V2DeflateSerializer::new();
+    {
+        let mut w = IntervalLogWriterBuilder::new()
+            .add_comment("truepose run: controller loop, values in ns")
+            .with_start_time(start)
+            .with_max_value_divisor(1000.0)
+            .begin_log_with(&mut buf, &mut ser)
+            .map_err(std::io::Error::other)?;
+        for (offset, compute, latency) in &t.intervals {
+            for (h, tag) in [(compute, "compute"), (latency, "exposure_to_command")] {
+                let tag = Tag::new(tag);
+                w.write_histogram(h, *offset, INTERVAL, tag).map_err(|e| std::io::Error::other(format!("{e:?}")))?;
+            }
+        }
+    }
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, &buf)?;
+    std::fs::rename(&tmp, path)
 }
 
 fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
@@ -153,7 +183,10 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
         Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
             .unwrap_or_else(|_| Histogram::new(3).unwrap_or_else(|_| unreachable!()))
     };
-    let mut t = Telemetry { compute: h(), jitter: h(), age: h(), latency: h(), targets: Vec::new() };
+    let mut t =
+        Telemetry { compute: h(), jitter: h(), age: h(), latency: h(), targets: Vec::new(), intervals: Vec::new() };
+    let started = std::time::Instant::now();
+    let (mut ic, mut il, mut interval_start) = (h(), h(), std::time::Duration::ZERO);
     // Poll rather than block: a blocked receiver makes every `try_send` of the real-time thread
     // a futex wake-up (a syscall in the loop); polling every 5 ms keeps the sender syscall-free.
     loop {
@@ -167,6 +200,19 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
         };
         match r {
             Record::Cycle { compute_ns, period_ns, age_ns, latency_ns } => {
+                let now = started.elapsed();
+                if now - interval_start >= INTERVAL {
+                    t.intervals.push((
+                        interval_start,
+                        std::mem::replace(&mut ic, h()),
+                        std::mem::replace(&mut il, h()),
+                    ));
+                    interval_start = now;
+                }
+                ic.saturating_record(compute_ns.max(1));
+                if latency_ns > 0 {
+                    il.saturating_record(latency_ns);
+                }
                 t.compute.saturating_record(compute_ns.max(1));
                 if period_ns > 0 {
                     t.jitter.saturating_record(period_ns.abs_diff(nominal_period_ns).max(1));
@@ -181,6 +227,7 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
             Record::Target(r) => t.targets.push(r),
         }
     }
+    t.intervals.push((interval_start, ic, il));
     t
 }
 
@@ -249,7 +296,9 @@ pub fn run(
     rate_hz: f64,
     spin_us: u64,
     stop: &Arc<AtomicBool>,
+    hdr_log: Option<&std::path::Path>,
 ) -> RunReport {
+    let wall_start = std::time::SystemTime::now();
     let period_ns = (1e9 / rate_hz) as u64;
     let (tx, rx) = bounded::<Record>(4096);
     let dropped = Arc::new(AtomicU64::new(0));
@@ -349,7 +398,14 @@ pub fn run(
         age: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
         latency: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
         targets: Vec::new(),
+        intervals: Vec::new(),
     });
+    let mut outcome = outcome;
+    if let Some(p) = hdr_log
+        && let Err(e) = write_interval_log(p, wall_start, &t)
+    {
+        outcome = format!("{outcome} (hdr log {}: {e})", p.display());
+    }
     RunReport {
         outcome,
         targets: t.targets,
