@@ -10,10 +10,11 @@ use truepose_model::pose::pose_error;
 /// Joint-state history kept for matching tracker exposures (1 s at 1 kHz).
 pub const HISTORY: usize = 1024;
 
-/// Static targets (converge, settle, proceed) or continuous path correction.
+/// How targets are corrected. Only static targets exist so far; continuous *path* correction
+/// while moving is not implemented yet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Mode {
-    /// Correction rounds per target.
+    /// Correction rounds per target: converge, settle, proceed (insertion).
     Static,
 }
 

@@ -13,7 +13,7 @@ use crate::design::Design;
 use crate::metrics::PerAxis;
 use faer::prelude::Solve;
 use faer::{Mat, Side};
-use nalgebra::{Matrix3, SVector, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use truepose_model::params::{ParamId, active_params};
 use truepose_model::{
@@ -576,9 +576,4 @@ pub fn identify<const N: usize>(
         after: PerAxis::against_measurements(&model, &inliers),
     };
     Ok(Identification { frames, base_source, errors, estimates, covariance, analysis, fit })
-}
-
-/// Convenience: the configurations of a dataset.
-pub fn configurations<const N: usize>(data: &[Measurement<N>]) -> Vec<SVector<f64, N>> {
-    data.iter().map(|m| m.q).collect()
 }

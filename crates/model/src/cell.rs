@@ -221,12 +221,13 @@ impl CellDescription {
         self.tracker_from_base.as_ref().and_then(|p| p.to_pose().ok())
     }
 
-    /// Nominal `flange_from_marker`.
+    /// Nominal `flange_from_marker` (of a validated description; identity if the entry is invalid).
     pub fn flange_from_marker(&self) -> Pose {
         self.flange_from_marker.to_pose().unwrap_or_else(|_| Pose::identity())
     }
 
-    /// The tool frame and its parent; the flange itself when the file gives none.
+    /// The tool frame and its parent; the flange itself when the file gives none (or, in an
+    /// unvalidated description, when the entry is invalid).
     pub fn tool(&self) -> (ToolParent, Pose) {
         match &self.tool {
             Some(t) => (t.relative_to, t.pose.to_pose().unwrap_or_else(|_| Pose::identity())),
