@@ -156,7 +156,7 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         rounds: u32,
         /// Tracker samples averaged per round.
-        #[arg(long, default_value_t = 50)]
+        #[arg(long, default_value_t = 100)]
         samples: u32,
         /// Largest correction, translation (mm).
         #[arg(long, default_value_t = 2.0)]

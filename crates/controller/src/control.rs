@@ -61,7 +61,7 @@ impl Default for Config {
             mode: Mode::Static,
             feedback: true,
             max_rounds: 5,
-            samples_per_round: 50,
+            samples_per_round: 100,
             settle_rad: 5e-6,
             settle_velocity_rad_s: 2e-3,
             converge_mm: 0.03,

@@ -13,6 +13,9 @@ use serde::{Deserialize, Serialize};
 use truepose_model::params::{ParamId, ParamKind};
 use truepose_model::{ErrorParams, Kinematics, KinematicsError, NominalFrames, Pose, RobotDescription};
 
+/// A move this large (rad, largest joint) re-draws the whole repeatability offset.
+pub const REPEATABILITY_MOVE_RAD: f64 = 0.01;
+
 /// Non-geometric effects.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct NonGeometric {
@@ -107,11 +110,17 @@ impl VirtualRobot {
         })
     }
 
-    /// Sets the joint command; a new target (moved more than 1e-4 rad) draws a new repeatability offset.
+    /// Sets the joint command. Moving draws a new repeatability offset in proportion to the move:
+    /// a move of [`REPEATABILITY_MOVE_RAD`] or more lands anywhere in the repeatability band, a
+    /// small corrective move of a few µrad barely disturbs where the robot sits (friction and
+    /// backlash are taken up by the approach, not by the touch-up).
     pub fn command(&mut self, q: SVector<f64, 6>) {
-        if (q - self.command).amax() > 1e-4 {
-            let r = self.effects.repeatability_rad;
-            self.offset = SVector::from_fn(|_, _| if r > 0.0 { self.rng.random_range(-r..=r) } else { 0.0 });
+        let moved = (q - self.command).amax();
+        let r = self.effects.repeatability_rad;
+        if moved > 0.0 && r > 0.0 {
+            let share = (moved / REPEATABILITY_MOVE_RAD).min(1.0);
+            let fresh: SVector<f64, 6> = SVector::from_fn(|_, _| self.rng.random_range(-r..=r));
+            self.offset = self.offset * (1.0 - share) + fresh * share;
         }
         self.command = q;
     }
