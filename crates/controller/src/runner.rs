@@ -140,6 +140,12 @@ enum Record {
     Target(TargetReport),
 }
 
+/// A histogram for 1 ns … 60 s at 3 significant digits (fixed bounds: recording never allocates).
+fn histogram() -> Histogram<u64> {
+    Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
+        .unwrap_or_else(|_| Histogram::new(3).unwrap_or_else(|_| unreachable!("3 significant digits are valid")))
+}
+
 struct Telemetry {
     compute: Histogram<u64>,
     jitter: Histogram<u64>,
@@ -148,6 +154,13 @@ struct Telemetry {
     targets: Vec<TargetReport>,
     /// Per-second interval histograms (offset from the start, compute, exposure→command).
     intervals: Vec<(std::time::Duration, Histogram<u64>, Histogram<u64>)>,
+}
+
+impl Telemetry {
+    fn empty() -> Self {
+        let h = histogram;
+        Telemetry { compute: h(), jitter: h(), age: h(), latency: h(), targets: Vec::new(), intervals: Vec::new() }
+    }
 }
 
 /// Length of one interval of the HdrHistogram interval log.
@@ -179,12 +192,8 @@ fn write_interval_log(path: &std::path::Path, start: std::time::SystemTime, t: &
 }
 
 fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
-    let h = || {
-        Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
-            .unwrap_or_else(|_| Histogram::new(3).unwrap_or_else(|_| unreachable!()))
-    };
-    let mut t =
-        Telemetry { compute: h(), jitter: h(), age: h(), latency: h(), targets: Vec::new(), intervals: Vec::new() };
+    let h = histogram;
+    let mut t = Telemetry::empty();
     let started = std::time::Instant::now();
     let (mut ic, mut il, mut interval_start) = (h(), h(), std::time::Duration::ZERO);
     // Poll rather than block: a blocked receiver makes every `try_send` of the real-time thread
@@ -392,14 +401,7 @@ pub fn run(
         let _ = link.stop(&q);
     }
     drop(tx);
-    let t = consumer.join().unwrap_or_else(|_| Telemetry {
-        compute: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
-        jitter: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
-        age: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
-        latency: Histogram::new(3).unwrap_or_else(|_| unreachable!()),
-        targets: Vec::new(),
-        intervals: Vec::new(),
-    });
+    let t = consumer.join().unwrap_or_else(|_| Telemetry::empty());
     let mut outcome = outcome;
     if let Some(p) = hdr_log
         && let Err(e) = write_interval_log(p, wall_start, &t)
