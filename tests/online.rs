@@ -90,19 +90,41 @@ fn run_cell(
     tracker_extra: &[&str],
     kill_tracker_after: Option<Duration>,
 ) -> Outcome {
-    run_cell_with(dir, tag, program, run_extra, tracker_extra, kill_tracker_after, None)
+    run_spec(dir, &Spec { tag, program, run_extra, tracker_extra, kill_tracker_after, ..Spec::default() })
 }
 
-/// As [`run_cell`]; `interrupt_after` sends SIGINT to the controller.
-fn run_cell_with(
-    dir: &Path,
-    tag: &str,
-    program: &Path,
-    run_extra: &[&str],
-    tracker_extra: &[&str],
+/// What one run does besides the defaults.
+struct Spec<'a> {
+    tag: &'a str,
+    program: &'a Path,
+    /// Stream the program with `truepose send-program` instead of `--program`.
+    streamed: bool,
+    run_extra: &'a [&'a str],
+    tracker_extra: &'a [&'a str],
     kill_tracker_after: Option<Duration>,
+    /// SIGKILL the virtual robot after this long.
+    kill_robot_after: Option<Duration>,
+    /// SIGINT the controller after this long.
     interrupt_after: Option<Duration>,
-) -> Outcome {
+}
+
+impl Default for Spec<'_> {
+    fn default() -> Self {
+        Spec {
+            tag: "",
+            program: Path::new(""),
+            streamed: false,
+            run_extra: &[],
+            tracker_extra: &[],
+            kill_tracker_after: None,
+            kill_robot_after: None,
+            interrupt_after: None,
+        }
+    }
+}
+
+fn run_spec(dir: &Path, spec: &Spec<'_>) -> Outcome {
+    let Spec { tag, program, run_extra, tracker_extra, kill_tracker_after, interrupt_after, .. } = *spec;
     let domain = format!("e{}{}", std::process::id(), tag);
     let truth = dir.join(format!("truth-{tag}.csv"));
     let report = dir.join(format!("report-{tag}.json"));
@@ -121,15 +143,29 @@ fn run_cell_with(
         &domain,
         "--calibration",
         s(&cal),
-        "--program",
-        s(program),
         "--branch",
         "right,up,noflip",
         "--report-json",
         s(&report),
     ];
+    if spec.streamed {
+        rargs.push("--program-service");
+    } else {
+        rargs.extend_from_slice(&["--program", s(program)]);
+    }
     rargs.extend_from_slice(run_extra);
     let mut ctl = Proc::spawn(&rargs, &dir.join(format!("run-{tag}.log")));
+    let mut sender = spec.streamed.then(|| {
+        Proc::spawn(
+            &["send-program", "--domain", &domain, "--program", s(program)],
+            &dir.join(format!("send-{tag}.log")),
+        )
+    });
+    if let Some(after) = spec.kill_robot_after {
+        std::thread::sleep(after);
+        let _ = robot.0.kill();
+        let _ = robot.0.wait();
+    }
     if let Some(after) = kill_tracker_after {
         std::thread::sleep(after);
         let _ = tracker.0.kill(); // SIGKILL: a dead publisher, no goodbye
@@ -144,6 +180,9 @@ fn run_cell_with(
         }
     }
     let ok = ctl.wait(Duration::from_secs(150));
+    if let Some(sender) = sender.as_mut() {
+        assert!(sender.wait(Duration::from_secs(10)), "send-program failed");
+    }
     tracker.terminate();
     robot.terminate();
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
@@ -290,7 +329,11 @@ fn faults_are_handled_as_specified() {
     }
 
     // SIGINT stops the stream cleanly: the report is written, the outcome says so.
-    let o = run_cell_with(&dir, "sigint", &dir.join("holes.csv"), &[], &[], None, Some(Duration::from_millis(1500)));
+    let holes = dir.join("holes.csv");
+    let o = run_spec(
+        &dir,
+        &Spec { tag: "sigint", program: &holes, interrupt_after: Some(Duration::from_millis(1500)), ..Spec::default() },
+    );
     assert!(!o.ok);
     assert_eq!(o.report["outcome"], "stopped");
     assert!(o.report["targets"].as_array().unwrap().len() < 80);
@@ -303,4 +346,98 @@ fn faults_are_handled_as_specified() {
     assert!(!o.ok);
     assert!(o.report["outcome"].as_str().unwrap().contains("IK failed at target 3"), "{}", o.report["outcome"]);
     assert_eq!(o.report["targets"].as_array().unwrap().len(), 3);
+}
+
+fn write_targets(path: &Path, rows: &[[f64; 7]]) {
+    let mut t = String::from("x_mm,y_mm,z_mm,qw,qx,qy,qz\n");
+    for r in rows {
+        t.push_str(&r.iter().map(|v| format!("{v:.9}")).collect::<Vec<_>>().join(","));
+        t.push('\n');
+    }
+    std::fs::write(path, t).unwrap();
+}
+
+/// Distance of `p` from the polyline `path` (positions, mm).
+fn off_path(p: &[f64; 3], path: &[[f64; 7]]) -> f64 {
+    let p = nalgebra::Vector3::from(*p);
+    path.windows(2)
+        .map(|w| {
+            let (a, b) =
+                (nalgebra::Vector3::new(w[0][0], w[0][1], w[0][2]), nalgebra::Vector3::new(w[1][0], w[1][1], w[1][2]));
+            let t = ((p - a).dot(&(b - a)) / (b - a).norm_squared()).clamp(0.0, 1.0);
+            (p - (a + (b - a) * t)).norm()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn streamed_programs_path_mode_and_a_dead_robot() {
+    let dir = scratch("stream");
+    prepare(&dir);
+    let all = read_targets(&dir.join("holes.csv"));
+
+    // A program streamed over the targets service by another process: same result as the file.
+    let short = dir.join("short.csv");
+    write_targets(&short, &all[..8]);
+    let o = run_spec(&dir, &Spec { tag: "stream", program: &short, streamed: true, ..Spec::default() });
+    assert!(o.ok, "{}", o.report);
+    let reports = o.report["targets"].as_array().unwrap();
+    assert_eq!(reports.len(), 8);
+    for (i, t) in reports.iter().enumerate() {
+        let (pos, _, _) = truth_error(&o, &all[i], t["done_ns"].as_u64().unwrap());
+        assert!(pos <= 0.05, "streamed target {i}: true error {pos} mm");
+    }
+
+    // Path mode: a straight 80 mm line above the plate (waypoints every 2 mm), once with the
+    // calibrated model only and once with continuous correction; the true tool's distance from
+    // the line after the first 20 mm.
+    let (a, b) = (all[0], all[16]);
+    let n = 41;
+    let line: Vec<[f64; 7]> = (0..n)
+        .map(|i| {
+            let t = i as f64 / (n - 1) as f64;
+            std::array::from_fn(|k| if k < 3 { a[k] + (b[k] - a[k]) * t } else { a[k] })
+        })
+        .collect();
+    let length = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt();
+    assert!(length > 50.0, "{length}");
+    let path = dir.join("line.csv");
+    write_targets(&path, &line);
+    let mut worst = [0.0f64; 2];
+    for (k, (tag, extra)) in
+        [("path-open", &["--mode", "path", "--no-feedback"][..]), ("path", &["--mode", "path"][..])].iter().enumerate()
+    {
+        let o = run_spec(&dir, &Spec { tag, program: &path, run_extra: extra, ..Spec::default() });
+        assert!(o.ok, "{}", o.report);
+        assert_eq!(o.report["targets"].as_array().unwrap().len(), n);
+        let reports = o.report["targets"].as_array().unwrap();
+        let (start, end) = (reports[0]["done_ns"].as_u64().unwrap(), reports[n - 2]["done_ns"].as_u64().unwrap());
+        let from = start + ((end - start) as f64 * 20.0 / length) as u64;
+        for (stamp, t) in &o.truth {
+            if *stamp > from && *stamp < end {
+                worst[k] = worst[k].max(off_path(&[t[0], t[1], t[2]], &line));
+            }
+        }
+    }
+    eprintln!(
+        "path mode, worst distance from the line: model only {:.3} mm, with feedback {:.3} mm",
+        worst[0], worst[1]
+    );
+    assert!(worst[0] >= 0.1, "the non-geometric errors should show off the path: {}", worst[0]);
+    assert!(worst[1] <= 0.05, "path feedback should hold the line within 0.05 mm: {}", worst[1]);
+
+    // The robot dies mid-program: the controller stops with a fault naming it, non-zero exit.
+    let holes = dir.join("holes.csv");
+    let o = run_spec(
+        &dir,
+        &Spec {
+            tag: "robot-dead",
+            program: &holes,
+            kill_robot_after: Some(Duration::from_millis(1500)),
+            ..Spec::default()
+        },
+    );
+    assert!(!o.ok);
+    assert!(o.report["outcome"].as_str().unwrap().contains("no joint state"), "{}", o.report["outcome"]);
+    assert!(flags(&o) & 128 != 0, "ROBOT_DEAD not raised: {}", o.report["flags_seen"]);
 }

@@ -108,12 +108,38 @@ pub struct ControllerStatus {
     pub round: u32,
     /// [`status`] bits.
     pub flags: u32,
-    /// Padding.
-    pub reserved: u32,
+    /// Targets received so far (a streamed program's flow control).
+    pub program_len: u32,
     /// Current correction, translation (mm) and rotation vector (rad), tracker frame.
     pub correction: [f64; 6],
     /// Last measured tool position error (mm) and orientation error (deg).
     pub error_mm_deg: [f64; 2],
+}
+
+/// One target of a program streamed to the controller (`truepose send-program` → `truepose run
+/// --program-service`): a tool (or marker) pose in the tracker frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("truepose::Target")]
+#[repr(C)]
+pub struct Target {
+    /// Position in the program, from 0; the controller faults on a gap.
+    pub index: u64,
+    /// Identifies the program: when the sender first heard the controller (CLOCK_MONOTONIC ns). A controller ignores
+    /// programs sent before it started (the service's history) and faults on a second sender.
+    pub program_id: u64,
+    /// Position (mm).
+    pub position_mm: [f64; 3],
+    /// Orientation, unit quaternion `[w, x, y, z]`.
+    pub quaternion: [f64; 4],
+    /// [`Target::LAST`].
+    pub flags: u32,
+    /// Padding.
+    pub reserved: u32,
+}
+
+impl Target {
+    /// The program's last target.
+    pub const LAST: u32 = 1;
 }
 
 /// Bits of [`ControllerStatus::flags`].
@@ -149,6 +175,9 @@ pub enum Service {
     Truth,
     /// Controller status: one publisher, 64-deep queues.
     Status,
+    /// A streamed program: one publisher, 512-deep queue; the sender keeps at most 256 targets
+    /// ahead of what the controller reports received ([`ControllerStatus::program_len`]).
+    Targets,
 }
 
 impl Service {
@@ -160,14 +189,21 @@ impl Service {
             Service::State => "truepose/joint_state",
             Service::Truth => "truepose/ground_truth",
             Service::Status => "truepose/controller_status",
+            Service::Targets => "truepose/targets",
         }
+    }
+
+    /// Services whose publisher also notifies an event service of the same name (at most every
+    /// [`NOTIFY_EVERY_NS`]), so that a watcher can put a deadline on it ([`Bus::watch`]).
+    pub fn notifies(self) -> bool {
+        matches!(self, Service::Tracker)
     }
 
     fn buffer(self) -> usize {
         match self {
             Service::Tracker | Service::Status => 64,
             Service::Command => 8,
-            Service::State | Service::Truth => 512,
+            Service::State | Service::Truth | Service::Targets => 512,
         }
     }
 }
@@ -208,10 +244,17 @@ pub fn config(domain: &str) -> Result<Config, BusError> {
     Ok(cfg)
 }
 
+/// A notifying publisher notifies at most this often (ns): 50 Hz, far inside any sensible deadline.
+pub const NOTIFY_EVERY_NS: u64 = 20_000_000;
+
+/// Event id of a dead notifier (emitted by the dead-node cleanup).
+const DEAD_EVENT: usize = 7;
+
 /// A process's node on the bus.
 #[derive(Debug)]
 pub struct Bus {
     node: Node<ipc::Service>,
+    domain: String,
 }
 
 impl Bus {
@@ -225,7 +268,7 @@ impl Bus {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(e("node"))?;
-        Ok(Self { node })
+        Ok(Self { node, domain: domain.to_owned() })
     }
 
     fn service<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
@@ -251,7 +294,76 @@ impl Bus {
     ) -> Result<Publisher<T>, BusError> {
         let svc = self.service::<T>(s)?;
         let port = svc.publisher_builder().create().map_err(e("publisher"))?;
-        Ok(Publisher { port, service: svc })
+        let notifier =
+            if s.notifies() { Some(self.event(s)?.notifier_builder().create().map_err(e("notifier"))?) } else { None };
+        Ok(Publisher { port, notifier, last_notify_ns: std::cell::Cell::new(0), service: svc })
+    }
+
+    /// The event service beside `s`'s data (same name): "a sample was sent", and the event of a
+    /// dead notifier once its node is cleaned up.
+    fn event(&self, s: Service) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, BusError> {
+        self.node
+            .service_builder(&ServiceName::new(s.name()).map_err(e("service name"))?)
+            .event()
+            .max_notifiers(2)
+            .max_listeners(8)
+            .notifier_dead_event(EventId::new(DEAD_EVENT))
+            .open_or_create()
+            .map_err(e(s.name()))
+    }
+
+    /// Watches the publishers of `s` (a [`Service::notifies`] service) until `stop` is set:
+    /// a wait set puts `deadline` on the service's notifications; when it passes in silence, dead
+    /// nodes are cleaned up and `alive(false)` is called if no publisher is left (a publisher that
+    /// is silent but alive is not dead: its samples' age tells). A notification after that calls
+    /// `alive(true)`. Blocks; run it on a thread of its own, never on the real-time one.
+    pub fn watch<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        s: Service,
+        deadline: std::time::Duration,
+        stop: &std::sync::atomic::AtomicBool,
+        mut alive: impl FnMut(bool),
+    ) -> Result<(), BusError> {
+        let data = self.service::<T>(s)?;
+        let listener = self.event(s)?.listener_builder().create().map_err(e("listener"))?;
+        let ws = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(e("waitset"))?;
+        let guard = ws.attach_deadline(&listener, deadline).map_err(e("waitset deadline"))?;
+        let mut dead = false;
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            let mut missed = false;
+            let mut notified = false;
+            ws.wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_missed_deadline(&guard) {
+                        missed = true;
+                    }
+                    if id.has_event_from(&guard) {
+                        let _ = listener.try_wait(|ev| {
+                            if ev.id.as_value() != DEAD_EVENT {
+                                notified = true;
+                            }
+                        });
+                    }
+                    CallbackProgression::Continue
+                },
+                deadline,
+            )
+            .map_err(e("waitset wait"))?;
+            if notified && dead {
+                dead = false;
+                alive(true);
+            } else if (missed || !notified) && !dead {
+                self.node.try_cleanup_dead_nodes();
+                if data.dynamic_config().number_of_publishers() == 0 {
+                    dead = true;
+                    alive(false);
+                }
+            }
+        }
+        Ok(())
     }
 
     /// A subscriber on `s`, with the service's queue depth and the last sample as history.
@@ -264,6 +376,11 @@ impl Bus {
         Ok(Subscriber { port, service: svc })
     }
 
+    /// The domain this node joined.
+    pub fn domain(&self) -> &str {
+        &self.domain
+    }
+
     /// Removes the resources of dead processes; returns how many were cleaned up.
     pub fn cleanup_dead(&self) -> u64 {
         self.node.try_cleanup_dead_nodes().cleanups
@@ -274,6 +391,8 @@ impl Bus {
 #[derive(Debug)]
 pub struct Publisher<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> {
     port: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
+    notifier: Option<iceoryx2::port::notifier::Notifier<ipc::Service>>,
+    last_notify_ns: std::cell::Cell<u64>,
     #[allow(dead_code)]
     service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
 }
@@ -284,7 +403,17 @@ impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
     /// # Real-time
     /// Non-blocking (safe overflow), allocation-free.
     pub fn send(&self, v: T) -> Result<(), BusError> {
-        self.port.send_copy(v).map(|_| ()).map_err(e("send"))
+        self.port.send_copy(v).map_err(e("send"))?;
+        if let Some(n) = &self.notifier {
+            // A heartbeat, not a wake-up per sample: a listener woken at 1 kHz would compete with
+            // the real-time thread that polls the data.
+            let now = now_ns();
+            if now.saturating_sub(self.last_notify_ns.get()) >= NOTIFY_EVERY_NS {
+                self.last_notify_ns.set(now);
+                n.notify().map_err(e("notify"))?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -334,5 +463,42 @@ mod tests {
         }
         assert_eq!(got, (0..10).collect::<Vec<_>>());
         assert!(config("bad domain!").is_err());
+    }
+
+    #[test]
+    fn watch_reports_a_publisher_that_goes_and_comes_back() {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        use std::sync::{Arc, Mutex};
+        let domain = format!("w{}", std::process::id());
+        let bus = Bus::new(&domain, "test").unwrap();
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let watcher = {
+            let (domain, seen, stop) = (domain.clone(), seen.clone(), stop.clone());
+            std::thread::spawn(move || {
+                let bus = Bus::new(&domain, "watch").unwrap();
+                bus.watch::<TrackerSample>(Service::Tracker, std::time::Duration::from_millis(30), &stop, |alive| {
+                    seen.lock().unwrap().push(alive)
+                })
+            })
+        };
+        let sample = TrackerSample { valid: 1, ..Default::default() };
+        let publ = bus.publisher::<TrackerSample>(Service::Tracker).unwrap();
+        for _ in 0..20 {
+            publ.send(sample).unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert!(seen.lock().unwrap().is_empty(), "a publishing publisher is alive");
+        drop(publ);
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        assert_eq!(*seen.lock().unwrap(), vec![false]);
+        let publ = bus.publisher::<TrackerSample>(Service::Tracker).unwrap();
+        for _ in 0..10 {
+            publ.send(sample).unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        stop.store(true, Ordering::Relaxed);
+        watcher.join().unwrap().unwrap();
+        assert_eq!(*seen.lock().unwrap(), vec![false, true]);
     }
 }

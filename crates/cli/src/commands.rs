@@ -422,8 +422,15 @@ pub fn demo(dir: &Path, seed: u64, poses: usize, online: bool) -> Result<String>
     for (name, feedback) in [("offline (calibrated model only)", false), ("online (tracker feedback)", true)] {
         let exe = std::env::current_exe()?;
         let extra: &[&str] = if feedback { &[] } else { &["--no-feedback"] };
-        let cell_run =
-            crate::online::run_cell(&exe, dir, if feedback { "online" } else { "offline" }, &cal, &targets, extra)?;
+        let cell_run = crate::online::run_cell(
+            &exe,
+            dir,
+            if feedback { "online" } else { "offline" },
+            &cal,
+            &targets,
+            extra,
+            &[],
+        )?;
         let (mut worst, mut sum, mut worst_deg, mut ok, mut n) = (0.0f64, 0.0, 0.0f64, 0, 0);
         for h in 0..holes.len() {
             let mut hole_ok = true;

@@ -94,6 +94,9 @@ enum Command {
         /// Stop after this many seconds (0: on SIGINT/SIGTERM).
         #[arg(long, default_value_t = 0.0)]
         duration_s: f64,
+        /// Pin the process to this CPU.
+        #[arg(long)]
+        cpu: Option<usize>,
     },
     /// The simulated tracker as its own process: publishes marker samples of the virtual cell.
     TrackerSim {
@@ -129,6 +132,20 @@ enum Command {
         /// Stop after this many seconds (0: on SIGINT/SIGTERM).
         #[arg(long, default_value_t = 0.0)]
         duration_s: f64,
+        /// Pin the process to this CPU.
+        #[arg(long)]
+        cpu: Option<usize>,
+    },
+    /// Stream a program (targets CSV) to a controller started with `run --program-service`.
+    SendProgram {
+        #[command(flatten)]
+        bus: BusOptions,
+        /// Targets CSV (x_mm,y_mm,z_mm,qw,qx,qy,qz) in the tracker frame.
+        #[arg(long)]
+        program: PathBuf,
+        /// Wait this long for the controller (s).
+        #[arg(long, default_value_t = 10.0)]
+        timeout_s: f64,
     },
     /// The online controller: calibrated IK plus tracker feedback, at the robot's rate.
     Run {
@@ -138,8 +155,33 @@ enum Command {
         #[arg(long)]
         calibration: PathBuf,
         /// Program: targets CSV (x_mm,y_mm,z_mm,qw,qx,qy,qz) in the tracker frame.
+        #[arg(long, required_unless_present = "program_service", conflicts_with = "program_service")]
+        program: Option<PathBuf>,
+        /// Take the program from the targets service instead (streamed by `truepose send-program`).
         #[arg(long)]
-        program: PathBuf,
+        program_service: bool,
+        /// Room for a streamed program (targets; allocated before the loop starts).
+        #[arg(long, default_value_t = 100_000)]
+        program_capacity: usize,
+        /// static: converge at every target (insertion); path: follow the targets as a path,
+        /// correcting continuously.
+        #[arg(long, value_enum, default_value = "static")]
+        mode: RunMode,
+        /// Path mode: speed along the path (mm/s).
+        #[arg(long, default_value_t = 20.0)]
+        path_speed_mm_s: f64,
+        /// Path mode: rotation speed along the path (deg/s).
+        #[arg(long, default_value_t = 5.0)]
+        path_speed_deg_s: f64,
+        /// Path mode: time constant of the correction filter (ms).
+        #[arg(long, default_value_t = 200.0)]
+        path_tau_ms: f64,
+        /// No joint state for this long stops the program (ms).
+        #[arg(long, default_value_t = 100.0)]
+        robot_timeout_ms: f64,
+        /// No progress line per target on standard error.
+        #[arg(long)]
+        quiet: bool,
         /// Point the targets refer to.
         #[arg(long, value_enum, default_value = "tool")]
         point: TargetPoint,
@@ -203,6 +245,20 @@ enum Command {
         #[arg(long)]
         skip_online: bool,
     },
+}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy)]
+enum RunMode {
+    Static,
+    Path,
+}
+
+/// Pins the process to `cpu` (the simulators, to keep a CPU for the controller).
+fn pin(cpu: Option<usize>) -> anyhow::Result<()> {
+    if let Some(c) = cpu {
+        truepose_controller::runner::pin_to_cpu(c).map_err(|e| anyhow::anyhow!("--cpu {c}: {e}"))?;
+    }
+    Ok(())
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -323,7 +379,11 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 keep_going,
             })
         }
-        Command::VirtualRobot { bus, seed, rate_hz, start_deg, compliance, thermal_k, truth_log, duration_s } => {
+        Command::SendProgram { bus, program, timeout_s } => {
+            truepose_cli::online::send_program(&bus.domain, &program, timeout_s)
+        }
+        Command::VirtualRobot { bus, seed, rate_hz, start_deg, compliance, thermal_k, truth_log, duration_s, cpu } => {
+            pin(cpu)?;
             let v: Vec<f64> = start_deg
                 .split(',')
                 .map(|x| x.trim().parse::<f64>())
@@ -361,7 +421,9 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             outlier_mm,
             outlier_count,
             duration_s,
+            cpu,
         } => {
+            pin(cpu)?;
             if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
                 anyhow::bail!("--rate-hz: 0 < rate ≤ 1000");
             }
@@ -383,6 +445,14 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             bus,
             calibration,
             program,
+            program_service: _,
+            program_capacity,
+            mode,
+            path_speed_mm_s,
+            path_speed_deg_s,
+            path_tau_ms,
+            robot_timeout_ms,
+            quiet,
             point,
             branch,
             rate_hz,
@@ -399,7 +469,29 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             hdr_log,
         } => {
             let branch = parse_branch(branch)?;
+            if !(1.0..=1000.0).contains(&rate_hz) {
+                anyhow::bail!("--rate-hz {rate_hz}: 1 … 1000 Hz (the robot's rate: 125, 500 or 1000)");
+            }
+            for (name, v) in [
+                ("--path-speed-mm-s", path_speed_mm_s),
+                ("--path-speed-deg-s", path_speed_deg_s),
+                ("--path-tau-ms", path_tau_ms),
+                ("--robot-timeout-ms", robot_timeout_ms),
+                ("--max-sample-age-ms", max_sample_age_ms),
+            ] {
+                if !(v > 0.0 && v.is_finite()) {
+                    anyhow::bail!("{name} {v}: must be positive");
+                }
+            }
             let config = truepose_controller::Config {
+                mode: match mode {
+                    RunMode::Static => truepose_controller::Mode::Static,
+                    RunMode::Path => truepose_controller::Mode::Path,
+                },
+                path_speed_mm_s,
+                path_speed_deg_s,
+                path_tau_ns: (path_tau_ms * 1e6) as u64,
+                robot_timeout_ns: (robot_timeout_ms * 1e6) as u64,
                 feedback: !no_feedback,
                 max_rounds: rounds.max(1),
                 samples_per_round: samples.max(1),
@@ -417,6 +509,8 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 domain: bus.domain,
                 calibration,
                 program,
+                program_capacity,
+                progress: !quiet,
                 point,
                 branch,
                 rate_hz,

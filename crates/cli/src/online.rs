@@ -9,7 +9,9 @@ use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use truepose_bus::{Bus, ControllerStatus, GroundTruth, JointCommand, JointState, Service, TrackerSample, now_ns};
+use truepose_bus::{
+    Bus, ControllerStatus, GroundTruth, JointCommand, JointState, Service, Target, TrackerSample, now_ns,
+};
 use truepose_controller::runner::IceoryxLink;
 use truepose_controller::{Config, Controller};
 use truepose_ik::{Branch, Solver, UrGeometry};
@@ -262,8 +264,13 @@ pub struct RunArgs {
     pub domain: String,
     /// Calibration file.
     pub calibration: PathBuf,
-    /// Program: tool (or marker) targets in the tracker frame (the targets CSV of `compensate`).
-    pub program: PathBuf,
+    /// Program: tool (or marker) targets in the tracker frame (the targets CSV of `compensate`);
+    /// `None`: the program is streamed over the targets service (`truepose send-program`).
+    pub program: Option<PathBuf>,
+    /// Room for a streamed program (targets).
+    pub program_capacity: usize,
+    /// One line per finished target on standard error.
+    pub progress: bool,
     /// Point the targets refer to.
     pub point: Point,
     /// IK branch.
@@ -289,7 +296,10 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
     let stop = install_signal_handlers();
     let cal = CalibrationFile::load(&args.calibration)?;
     let model: Kinematics<6> = cal.model().map_err(|e| anyhow!("{}: {e}", args.calibration.display()))?;
-    let program: Vec<Pose> = truepose_io::read_poses(&args.program)?.into_iter().map(|(p, _)| p).collect();
+    let program: Option<Vec<Pose>> = match &args.program {
+        Some(p) => Some(truepose_io::read_poses(p)?.into_iter().map(|(p, _)| p).collect()),
+        None => None,
+    };
     let solver = Solver::new(&model, args.point, UrGeometry::from_robot(&cal.robot_description));
     let marker_from_point = match args.point {
         Point::Tool => model.flange_from_marker().inverse() * model.flange_from_tool(),
@@ -300,6 +310,7 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
     let mut link = IceoryxLink::new(&bus)?;
     let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
     let status_out = bus.publisher::<ControllerStatus>(Service::Status)?;
+    let targets = if program.is_none() { Some(bus.subscriber::<Target>(Service::Targets)?) } else { None };
     // Wait for the robot.
     let t0 = now_ns();
     let mut seen = false;
@@ -311,24 +322,24 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         }
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
-    let mut ctl = Controller::new(args.config, solver, args.branch, &program, marker_from_point);
+    let mut ctl = match &program {
+        Some(p) => Controller::new(args.config, solver, args.branch, p, marker_from_point),
+        None => Controller::streaming(args.config, solver, args.branch, args.program_capacity, marker_from_point),
+    };
     let mut hardening = String::new();
     if let Some((prio, cpu)) = args.realtime {
         for line in truepose_controller::harden(prio, cpu) {
             hardening.push_str(&format!("  real-time: {line}\n"));
         }
     }
-    let report = truepose_controller::run(
-        &mut ctl,
-        &mut link,
-        &bus,
-        &tracker,
-        &status_out,
-        args.rate_hz,
-        args.spin_us,
-        &stop,
-        args.hdr_log.as_deref(),
-    );
+    let opts = truepose_controller::RunOptions {
+        rate_hz: args.rate_hz,
+        spin_us: args.spin_us,
+        hdr_log: args.hdr_log.as_deref(),
+        progress: args.progress,
+    };
+    let report =
+        truepose_controller::run(&mut ctl, &mut link, &bus, &tracker, targets.as_ref(), &status_out, &opts, &stop);
     if let Some(p) = &args.report_json {
         truepose_io::write_atomic(p, (serde_json::to_string_pretty(&report)? + "\n").as_bytes())
             .with_context(|| format!("{}: cannot write", p.display()))?;
@@ -340,7 +351,7 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         "truepose run: {} — {} of {} targets done ({} converged), {} cycles, {} overruns, telemetry dropped {}\n",
         report.outcome,
         report.targets.len(),
-        program.len(),
+        ctl.program_len(),
         converged,
         report.cycles,
         report.overruns,
@@ -376,7 +387,7 @@ fn terminate(child: &mut std::process::Child) {
 
 /// Runs `program` on a fresh domain: starts `exe virtual-robot` and `exe tracker-sim` (1 kHz),
 /// then `exe run` with `run_extra`, waits for it, stops the others, and reads the report and the
-/// ground truth. `exe` is the `truepose` binary.
+/// ground truth. `exe` is the `truepose` binary; `sim_extra` goes to both simulators.
 pub fn run_cell(
     exe: &std::path::Path,
     dir: &std::path::Path,
@@ -384,6 +395,7 @@ pub fn run_cell(
     calibration: &std::path::Path,
     program: &std::path::Path,
     run_extra: &[&str],
+    sim_extra: &[&str],
 ) -> Result<CellRun> {
     let domain = format!("c{}{tag}", std::process::id());
     let truth_path = dir.join(format!("truth-{tag}.csv"));
@@ -392,17 +404,19 @@ pub fn run_cell(
     let mut robot = std::process::Command::new(exe)
         .args(["virtual-robot", "--domain", &domain, "--truth-log"])
         .arg(&truth_path)
+        .args(sim_extra)
         .stdout(quiet())
         .spawn()
         .context("starting virtual-robot")?;
     let mut tracker = std::process::Command::new(exe)
         .args(["tracker-sim", "--domain", &domain, "--rate-hz", "1000"])
+        .args(sim_extra)
         .stdout(quiet())
         .spawn()
         .context("starting tracker-sim")?;
     std::thread::sleep(std::time::Duration::from_millis(300));
     let mut cmd = std::process::Command::new(exe);
-    cmd.args(["run", "--domain", &domain, "--branch", "right,up,noflip", "--calibration"])
+    cmd.args(["run", "--quiet", "--domain", &domain, "--branch", "right,up,noflip", "--calibration"])
         .arg(calibration)
         .arg("--program")
         .arg(program)
@@ -437,3 +451,58 @@ impl CellRun {
         self.truth.iter().filter(|(s, _)| *s < done).max_by_key(|(s, _)| *s).map(|(_, p)| *p)
     }
 }
+
+/// `truepose send-program`: streams a targets CSV to the controller over the targets service,
+/// keeping at most [`SEND_AHEAD`] targets ahead of what the controller reports received.
+pub fn send_program(domain: &str, program: &std::path::Path, timeout_s: f64) -> Result<String> {
+    let stop = install_signal_handlers();
+    let poses = truepose_io::read_poses(program)?;
+    if poses.is_empty() {
+        bail!("{}: no targets", program.display());
+    }
+    let bus = Bus::new(domain, "send-program")?;
+    let out = bus.publisher::<Target>(Service::Targets)?;
+    let status = bus.subscriber::<ControllerStatus>(Service::Status)?;
+    // The program's id is the time the controller was first heard: after the controller's start,
+    // which is how it tells this program from an older one in the service's history.
+    let mut program_id = 0;
+    let t0 = now_ns();
+    let (mut sent, mut received) = (0usize, None::<usize>);
+    while sent < poses.len() {
+        if stop.load(Ordering::Relaxed) {
+            bail!("stopped after sending {sent} of {} targets", poses.len());
+        }
+        while let Some(s) = status.try_recv()? {
+            if s.stamp_ns > t0 {
+                received = Some(s.program_len as usize);
+            }
+        }
+        if received.is_some() && program_id == 0 {
+            program_id = now_ns();
+        }
+        let Some(have) = received else {
+            if (now_ns() - t0) as f64 * 1e-9 > timeout_s {
+                bail!("no controller on domain `{domain}` within {timeout_s} s");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+            continue;
+        };
+        while sent < poses.len() && sent < have + SEND_AHEAD {
+            let (p, _) = &poses[sent];
+            out.send(Target {
+                index: sent as u64,
+                program_id,
+                position_mm: p.translation.vector.into(),
+                quaternion: quat(p),
+                flags: if sent + 1 == poses.len() { Target::LAST } else { 0 },
+                reserved: 0,
+            })?;
+            sent += 1;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    Ok(format!("send-program: {sent} targets sent to domain `{domain}`\n"))
+}
+
+/// Targets `send-program` keeps in flight (half the targets service's queue).
+pub const SEND_AHEAD: usize = 256;

@@ -10,12 +10,16 @@ use truepose_model::pose::pose_error;
 /// Joint-state history kept for matching tracker exposures (1 s at 1 kHz).
 pub const HISTORY: usize = 1024;
 
-/// How targets are corrected. Only static targets exist so far; continuous *path* correction
-/// while moving is not implemented yet.
+/// How targets are corrected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Mode {
     /// Correction rounds per target: converge, settle, proceed (insertion).
     Static,
+    /// The targets are waypoints of a path: the first is approached as a static target, then the
+    /// path is followed at constant speed (linear in position, slerp in orientation) while every
+    /// tracker sample updates the correction through a first-order filter; the last waypoint is
+    /// again a static target.
+    Path,
 }
 
 /// Controller settings. Units in the names.
@@ -53,6 +57,14 @@ pub struct Config {
     pub max_step_rad: f64,
     /// The robot must settle within this after a new goal (ns), else the program faults.
     pub settle_timeout_ns: u64,
+    /// Path mode: speed along the path, translation (mm/s) …
+    pub path_speed_mm_s: f64,
+    /// … and rotation (deg/s); a segment takes the longer of the two.
+    pub path_speed_deg_s: f64,
+    /// Path mode: time constant of the correction filter (ns).
+    pub path_tau_ns: u64,
+    /// No joint state for this long: the robot link is dead, the program stops (ns; used by the runner).
+    pub robot_timeout_ns: u64,
 }
 
 impl Default for Config {
@@ -74,6 +86,10 @@ impl Default for Config {
             outlier_mm: 1.0,
             max_step_rad: 0.004,
             settle_timeout_ns: 5_000_000_000,
+            path_speed_mm_s: 20.0,
+            path_speed_deg_s: 5.0,
+            path_tau_ns: 200_000_000,
+            robot_timeout_ns: 100_000_000,
         }
     }
 }
@@ -96,20 +112,33 @@ pub enum Fault {
     },
 }
 
+/// [`Controller::push_target`] refused a target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PushError {
+    /// The program buffer is full (its capacity was fixed at creation, so the loop never allocates).
+    #[error("the program buffer is full ({0} targets)")]
+    Full(usize),
+    /// The program was already complete.
+    #[error("the program is already complete")]
+    Complete,
+}
+
 /// What happened to one target.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TargetReport {
     /// Index in the program.
     pub index: usize,
-    /// Correction rounds run (0 without feedback).
+    /// Correction rounds run (0 without feedback, and for waypoints passed in path mode).
     pub rounds: u32,
     /// Error within tolerance at the end.
     pub converged: bool,
     /// Feedback was frozen (stale or dead tracker) while at this target.
     pub frozen: bool,
-    /// Last tracker-averaged tool position error (mm); absent without a measurement.
+    /// Last tracker-averaged tool position error (mm); absent without a measurement. For a
+    /// waypoint passed in path mode: the tool error the correction did not hold at the last
+    /// sample (measured tool against the corrected model at the robot's joints at exposure).
     pub error_mm: Option<f64>,
-    /// Last tracker-averaged tool orientation error (deg).
+    /// As `error_mm`, orientation (deg).
     pub error_deg: Option<f64>,
     /// When the target was finished (CLOCK_MONOTONIC ns).
     pub done_ns: u64,
@@ -145,8 +174,14 @@ pub struct Tick {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
+    /// Going to a static goal.
     Moving,
+    /// Settled at a static goal, averaging tracker samples.
     Measuring,
+    /// Path mode: following the segment from `index` to `index + 1`.
+    Tracking,
+    /// The streamed program has no further target yet: holding.
+    Waiting,
     Done,
     Faulted,
 }
@@ -165,6 +200,28 @@ impl StateRing {
         self.q[self.head] = q;
         self.head = (self.head + 1) % HISTORY;
         self.len = (self.len + 1).min(HISTORY);
+    }
+
+    /// The joints at `t`, interpolated linearly between the states around it; `None` when `t` is
+    /// outside the history (older than its oldest entry, or more than `ahead_ns` after the newest).
+    fn interpolated(&self, t: u64, ahead_ns: u64) -> Option<SVector<f64, 6>> {
+        let mut newer: Option<usize> = None;
+        for k in 0..self.len {
+            let i = (self.head + HISTORY - 1 - k) % HISTORY;
+            if self.stamps[i] <= t {
+                return Some(match newer {
+                    None if t - self.stamps[i] <= ahead_ns => self.q[i],
+                    None => return None,
+                    Some(j) => {
+                        let span = (self.stamps[j] - self.stamps[i]).max(1) as f64;
+                        let w = (t - self.stamps[i]) as f64 / span;
+                        self.q[i] + (self.q[j] - self.q[i]) * w
+                    }
+                });
+            }
+            newer = Some(i);
+        }
+        None
     }
 
     /// The state nearest to `t` and its distance in time (ns).
@@ -189,9 +246,15 @@ pub struct Controller<'a> {
     cfg: Config,
     solver: Solver<'a>,
     branch: Option<Branch>,
-    program: &'a [Pose],
+    program: Vec<Pose>,
+    /// No more targets will be pushed.
+    complete: bool,
     marker_from_tool: Pose,
     index: usize,
+    /// Path mode: position along the current segment (0 … 1).
+    along: f64,
+    /// Time of the previous tick (ns).
+    last_tick_ns: u64,
     round: u32,
     phase: Phase,
     correction: Vector6<f64>,
@@ -231,16 +294,35 @@ impl<'a> Controller<'a> {
         cfg: Config,
         solver: Solver<'a>,
         branch: Option<Branch>,
-        program: &'a [Pose],
+        program: &[Pose],
+        marker_from_tool: Pose,
+    ) -> Self {
+        let mut c = Self::streaming(cfg, solver, branch, program.len(), marker_from_tool);
+        c.program.extend_from_slice(program);
+        c.complete = true;
+        c
+    }
+
+    /// A controller whose program arrives while it runs ([`Controller::push_target`]), with room
+    /// for `capacity` targets (allocated here, never in the loop). It holds the robot while the
+    /// next target has not arrived.
+    pub fn streaming(
+        cfg: Config,
+        solver: Solver<'a>,
+        branch: Option<Branch>,
+        capacity: usize,
         marker_from_tool: Pose,
     ) -> Self {
         Self {
             cfg,
             solver,
             branch,
-            program,
+            program: Vec::with_capacity(capacity),
+            complete: false,
             marker_from_tool,
             index: 0,
+            along: 0.0,
+            last_tick_ns: 0,
             round: 0,
             phase: Phase::Moving,
             correction: Vector6::zeros(),
@@ -274,6 +356,37 @@ impl<'a> Controller<'a> {
     /// Index of the current target.
     pub fn target_index(&self) -> usize {
         self.index
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// Targets received so far.
+    pub fn program_len(&self) -> usize {
+        self.program.len()
+    }
+
+    /// Appends a target to a streamed program; `last` marks the program complete.
+    ///
+    /// # Real-time
+    /// Allocation-free: the capacity was fixed by [`Controller::streaming`].
+    pub fn push_target(&mut self, target: Pose, last: bool) -> Result<(), PushError> {
+        if self.complete {
+            return Err(PushError::Complete);
+        }
+        if self.program.len() == self.program.capacity() {
+            return Err(PushError::Full(self.program.capacity()));
+        }
+        self.program.push(target);
+        self.complete = last;
+        Ok(())
+    }
+
+    /// Marks a streamed program complete (no target follows).
+    pub fn finish_program(&mut self) {
+        self.complete = true;
     }
 
     /// Current correction round.
@@ -310,6 +423,10 @@ impl<'a> Controller<'a> {
             return; // stale or repeated: never used
         }
         self.last_fresh_ns = now_ns;
+        if self.phase == Phase::Tracking {
+            self.path_feedback(s);
+            return;
+        }
         if self.phase != Phase::Measuring || s.exposure_ns < self.measuring_since_ns {
             return;
         }
@@ -344,8 +461,51 @@ impl<'a> Controller<'a> {
         self.used_this_cycle_ns = s.exposure_ns;
     }
 
-    fn corrected_target(&self) -> Pose {
-        let t = &self.program[self.index];
+    /// Path mode: one sample updates the correction towards the model error it shows
+    /// (first-order filter with time constant `path_tau_ns`, bounded, outliers rejected).
+    fn path_feedback(&mut self, s: &TrackerSample) {
+        if !self.cfg.feedback {
+            return;
+        }
+        // The robot moves: the joints at the exposure, interpolated between joint states.
+        let Some(q) = self.history.interpolated(s.exposure_ns, 3_000_000) else { return };
+        let model_tool = self.solver.model().tracker_from_marker(&q) * self.marker_from_tool;
+        let [w, x, y, z] = s.quaternion;
+        let measured = Pose::from_parts(
+            Vector3::from(s.position_mm).into(),
+            UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)).to_rotation_matrix(),
+        ) * self.marker_from_tool;
+        // The correction that would make this sample right, and how far it is from the current one.
+        let e = pose_error(&model_tool, &measured);
+        let innovation = e - self.correction;
+        let (ip, ir) = (innovation.fixed_rows::<3>(0).norm(), innovation.fixed_rows::<3>(3).norm().to_degrees());
+        if ip > self.cfg.outlier_mm {
+            self.cycle_flags |= status::OUTLIER_REJECTED;
+            return;
+        }
+        let dt = if self.last_used_exposure_ns == 0 {
+            self.cfg.path_tau_ns
+        } else {
+            (s.exposure_ns - self.last_used_exposure_ns).min(self.cfg.path_tau_ns)
+        };
+        let alpha = 1.0 - (-(dt as f64) / self.cfg.path_tau_ns.max(1) as f64).exp();
+        self.set_correction(self.correction + innovation * alpha);
+        self.last_error = Some((ip, ir));
+        self.last_used_exposure_ns = s.exposure_ns;
+        self.used_this_cycle_ns = s.exposure_ns;
+    }
+
+    /// Sets the correction within its clamp (raising [`status::CLAMPED`] when it bites).
+    fn set_correction(&mut self, c: Vector6<f64>) {
+        let (cp, a) = clamp_vec(Vector3::new(c[0], c[1], c[2]), self.cfg.clamp_mm);
+        let (cr, b) = clamp_vec(Vector3::new(c[3], c[4], c[5]), self.cfg.clamp_deg.to_radians());
+        if a || b {
+            self.cycle_flags |= status::CLAMPED;
+        }
+        self.correction = Vector6::new(cp.x, cp.y, cp.z, cr.x, cr.y, cr.z);
+    }
+
+    fn corrected(&self, t: &Pose) -> Pose {
         let c = &self.correction;
         let mut out = *t;
         out.translation.vector += Vector3::new(c[0], c[1], c[2]);
@@ -353,8 +513,23 @@ impl<'a> Controller<'a> {
         out
     }
 
-    fn solve_goal(&mut self, now_ns: u64) -> Result<(), IkError> {
-        let target = self.corrected_target();
+    /// Path mode: the reference on the current segment.
+    fn path_reference(&self) -> Pose {
+        let (a, b) = (&self.program[self.index], &self.program[self.index + 1]);
+        let p = a.translation.vector.lerp(&b.translation.vector, self.along);
+        Pose::from_parts(p.into(), a.rotation.slerp(&b.rotation, self.along))
+    }
+
+    /// Path mode: time the segment from `i` to `i + 1` takes (s).
+    fn segment_duration_s(&self, i: usize) -> f64 {
+        let (a, b) = (&self.program[i], &self.program[i + 1]);
+        let l = (b.translation.vector - a.translation.vector).norm();
+        let angle = (b.rotation * a.rotation.inverse()).angle().to_degrees();
+        (l / self.cfg.path_speed_mm_s).max(angle / self.cfg.path_speed_deg_s)
+    }
+
+    fn solve_to(&mut self, target: &Pose, now_ns: u64) -> Result<(), IkError> {
+        let target = self.corrected(target);
         let sol = match (self.q_sent, self.branch) {
             // Warm start from the current goal (the robot's own joints before the first solve).
             (Some(_), b) => self
@@ -370,6 +545,63 @@ impl<'a> Controller<'a> {
         Ok(())
     }
 
+    fn solve_goal(&mut self, now_ns: u64) -> Result<(), IkError> {
+        let target = self.program[self.index];
+        self.solve_to(&target, now_ns)
+    }
+
+    fn ik_fault(&mut self, error: IkError) -> Option<Event> {
+        self.phase = Phase::Faulted;
+        self.flags |= status::IK_FAULT;
+        Some(Event::Faulted(Fault::Ik { target: self.index, error }))
+    }
+
+    /// Path mode: advances along the path by the time since the last tick (at most one waypoint
+    /// per cycle) and solves the corrected reference; returns the event of this cycle.
+    fn track(&mut self, now_ns: u64, dt: f64, feedback_ok: bool) -> Option<Event> {
+        if !feedback_ok {
+            self.frozen |= self.cfg.feedback;
+        }
+        let mut event = None;
+        if self.index + 1 < self.program.len() {
+            let d = self.segment_duration_s(self.index);
+            self.along = if d > 0.0 { self.along + dt / d } else { 1.0 };
+            if self.along >= 1.0 {
+                self.along = 0.0;
+                self.index += 1;
+                let report = TargetReport {
+                    index: self.index,
+                    rounds: 0,
+                    converged: feedback_ok,
+                    frozen: self.frozen,
+                    error_mm: self.last_error.map(|e| e.0),
+                    error_deg: self.last_error.map(|e| e.1),
+                    done_ns: now_ns,
+                    correction_mm: [self.correction[0], self.correction[1], self.correction[2]],
+                };
+                self.frozen = false;
+                if self.index + 1 >= self.program.len() && self.complete {
+                    // The last waypoint: a static target again (settle, and converge with feedback).
+                    self.phase = Phase::Moving;
+                    self.round = 0;
+                    self.last_error = None;
+                    return match self.solve_goal(now_ns) {
+                        Ok(()) => None,
+                        Err(e) => self.ik_fault(e),
+                    };
+                }
+                self.finished = Some(report);
+                event = Some(Event::TargetDone(report));
+            }
+        }
+        let reference =
+            if self.index + 1 < self.program.len() { self.path_reference() } else { self.program[self.index] };
+        match self.solve_to(&reference, now_ns) {
+            Ok(()) => event,
+            Err(e) => self.ik_fault(e),
+        }
+    }
+
     /// Finishes the current target (its report goes out with this tick) and moves on; returns
     /// the fault if the next target cannot be solved.
     fn finish_target(&mut self, now_ns: u64, converged: bool) -> Option<Event> {
@@ -383,11 +615,20 @@ impl<'a> Controller<'a> {
             done_ns: now_ns,
             correction_mm: [self.correction[0], self.correction[1], self.correction[2]],
         };
-        self.index += 1;
         self.round = 0;
         self.frozen = false;
         self.last_error = None;
-        if self.index >= self.program.len() {
+        if self.cfg.mode == Mode::Path && self.index == 0 && (self.program.len() > 1 || !self.complete) {
+            // The path's start reached: follow the path from here.
+            self.phase = Phase::Tracking;
+            self.along = 0.0;
+            self.finished = Some(report);
+            return Some(Event::TargetDone(report));
+        }
+        self.index += 1;
+        if self.index >= self.program.len() && !self.complete {
+            self.phase = Phase::Waiting;
+        } else if self.index >= self.program.len() {
             self.phase = Phase::Done;
             self.flags |= status::DONE;
         } else {
@@ -420,7 +661,18 @@ impl<'a> Controller<'a> {
             self.flags |= status::TRACKER_STALE;
         }
         let feedback_ok = self.cfg.feedback && !self.tracker_dead && !stale;
+        let previous_tick_ns = std::mem::replace(&mut self.last_tick_ns, now_ns);
         if self.q_sent.is_none() {
+            if self.program.is_empty() && !self.complete {
+                // Streaming: hold until the first target arrives (nothing to command yet).
+                return Tick {
+                    command: None,
+                    flags: self.flags,
+                    event: None,
+                    used_exposure_ns: 0,
+                    finished: self.finished.take(),
+                };
+            }
             if self.program.is_empty() {
                 self.phase = Phase::Done;
                 self.flags |= status::DONE;
@@ -457,6 +709,22 @@ impl<'a> Controller<'a> {
             }
         }
         match self.phase {
+            Phase::Waiting => {
+                if self.index < self.program.len() {
+                    self.phase = Phase::Moving;
+                    if let Err(e) = self.solve_goal(now_ns) {
+                        event = self.ik_fault(e);
+                    }
+                } else if self.complete {
+                    self.phase = Phase::Done;
+                    self.flags |= status::DONE;
+                    event = Some(Event::Done);
+                }
+            }
+            Phase::Tracking => {
+                let dt_s = now_ns.saturating_sub(previous_tick_ns).min(50_000_000) as f64 * 1e-9;
+                event = self.track(now_ns, dt_s, feedback_ok);
+            }
             Phase::Moving => {
                 let settled = self.q_state.is_some_and(|q| (q - self.q_goal).amax() <= self.cfg.settle_rad)
                     && self.qd_state.amax() <= self.cfg.settle_velocity_rad_s
@@ -499,13 +767,8 @@ impl<'a> Controller<'a> {
                         event = self.finish_target(now_ns, false);
                     } else {
                         self.round += 1;
-                        let c = self.correction + e * self.cfg.gain;
-                        let (cp, a) = clamp_vec(Vector3::new(c[0], c[1], c[2]), self.cfg.clamp_mm);
-                        let (cr, b) = clamp_vec(Vector3::new(c[3], c[4], c[5]), self.cfg.clamp_deg.to_radians());
-                        if a || b {
-                            self.flags |= status::CLAMPED;
-                        }
-                        self.correction = Vector6::new(cp.x, cp.y, cp.z, cr.x, cr.y, cr.z);
+                        self.set_correction(self.correction + e * self.cfg.gain);
+                        self.flags |= std::mem::take(&mut self.cycle_flags) & status::CLAMPED;
                         self.phase = Phase::Moving;
                         if let Err(err) = self.solve_goal(now_ns) {
                             self.phase = Phase::Faulted;

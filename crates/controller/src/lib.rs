@@ -21,5 +21,5 @@
 pub mod control;
 pub mod runner;
 
-pub use control::{Config, Controller, Event, Fault, Mode, TargetReport, Tick};
-pub use runner::{LinkError, RobotLink, RunReport, harden, run};
+pub use control::{Config, Controller, Event, Fault, Mode, PushError, TargetReport, Tick};
+pub use runner::{LinkError, RobotLink, RunOptions, RunReport, harden, run};

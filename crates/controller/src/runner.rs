@@ -11,9 +11,10 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use truepose_bus::{
-    Bus, BusError, ControllerStatus, JointCommand, JointState, Publisher, Service, Subscriber, TrackerSample, now_ns,
-    status,
+    Bus, BusError, ControllerStatus, JointCommand, JointState, Publisher, Service, Subscriber, Target, TrackerSample,
+    now_ns, status,
 };
+use truepose_model::Pose;
 
 /// Why the robot link failed.
 #[derive(Debug, Clone, thiserror::Error)]
@@ -122,8 +123,12 @@ pub struct RunReport {
     pub overruns: u64,
     /// Telemetry records dropped because the consumer lagged.
     pub telemetry_dropped: u64,
-    /// Compute time per cycle.
+    /// Compute time per cycle: wake-up to joint command sent (inputs, controller, command).
     pub compute: Percentiles,
+    /// Of which: the controller's own tick (feedback law, IK), without any IPC.
+    pub tick: Percentiles,
+    /// Of which: reading the joint states and tracker samples (IPC receive).
+    pub inputs: Percentiles,
     /// Deviation of the cycle period from nominal (|actual − nominal|).
     pub period_jitter: Percentiles,
     /// Age of a tracker sample when used (exposure to use).
@@ -134,9 +139,22 @@ pub struct RunReport {
     pub flags_seen: u32,
 }
 
+/// How [`run`] runs the loop.
+#[derive(Debug, Clone, Copy)]
+pub struct RunOptions<'a> {
+    /// Loop rate (Hz).
+    pub rate_hz: f64,
+    /// Spin this long before each deadline instead of sleeping (µs).
+    pub spin_us: u64,
+    /// Write an HdrHistogram interval log here.
+    pub hdr_log: Option<&'a std::path::Path>,
+    /// Print one line per finished target on standard error (from the telemetry thread).
+    pub progress: bool,
+}
+
 #[derive(Debug, Clone, Copy)]
 enum Record {
-    Cycle { compute_ns: u64, period_ns: u64, age_ns: u64, latency_ns: u64 },
+    Cycle { compute_ns: u64, tick_ns: u64, inputs_ns: u64, period_ns: u64, age_ns: u64, latency_ns: u64 },
     Target(TargetReport),
 }
 
@@ -148,6 +166,8 @@ fn histogram() -> Histogram<u64> {
 
 struct Telemetry {
     compute: Histogram<u64>,
+    tick: Histogram<u64>,
+    inputs: Histogram<u64>,
     jitter: Histogram<u64>,
     age: Histogram<u64>,
     latency: Histogram<u64>,
@@ -159,7 +179,16 @@ struct Telemetry {
 impl Telemetry {
     fn empty() -> Self {
         let h = histogram;
-        Telemetry { compute: h(), jitter: h(), age: h(), latency: h(), targets: Vec::new(), intervals: Vec::new() }
+        Telemetry {
+            compute: h(),
+            tick: h(),
+            inputs: h(),
+            jitter: h(),
+            age: h(),
+            latency: h(),
+            targets: Vec::new(),
+            intervals: Vec::new(),
+        }
     }
 }
 
@@ -191,7 +220,48 @@ fn write_interval_log(path: &std::path::Path, start: std::time::SystemTime, t: &
     std::fs::rename(&tmp, path)
 }
 
-fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
+/// Returns the calling thread to normal scheduling on every CPU: a thread inherits SCHED_FIFO and
+/// the affinity of the real-time thread that spawned it, and must not compete with it.
+fn unharden() {
+    // SAFETY: plain syscalls on the current thread with valid, zero-initialised arguments.
+    #[allow(unsafe_code)]
+    unsafe {
+        let param = libc::sched_param { sched_priority: 0 };
+        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for c in 0..std::thread::available_parallelism().map_or(1, |n| n.get()) {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+fn progress_line(r: &TargetReport, total: Option<usize>) -> String {
+    let total = total.map_or("?".to_owned(), |t| t.to_string());
+    let err = match (r.error_mm, r.error_deg) {
+        (Some(p), Some(d)) => format!("error {p:.3} mm {d:.4}°"),
+        _ => "no measurement".to_owned(),
+    };
+    let c = r.correction_mm;
+    let how = if r.converged {
+        "converged"
+    } else if r.frozen {
+        "feedback frozen"
+    } else {
+        "not converged"
+    };
+    format!(
+        "truepose run: target {}/{total}: {how}, {} rounds, {err}, correction [{:.3}, {:.3}, {:.3}] mm",
+        r.index + 1,
+        r.rounds,
+        c[0],
+        c[1],
+        c[2]
+    )
+}
+
+fn consume(rx: Receiver<Record>, nominal_period_ns: u64, progress: Option<Option<usize>>) -> Telemetry {
+    unharden();
     let h = histogram;
     let mut t = Telemetry::empty();
     let started = std::time::Instant::now();
@@ -208,7 +278,7 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
             Err(crossbeam::channel::TryRecvError::Disconnected) => break,
         };
         match r {
-            Record::Cycle { compute_ns, period_ns, age_ns, latency_ns } => {
+            Record::Cycle { compute_ns, tick_ns, inputs_ns, period_ns, age_ns, latency_ns } => {
                 let now = started.elapsed();
                 if now - interval_start >= INTERVAL {
                     t.intervals.push((
@@ -223,6 +293,8 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
                     il.saturating_record(latency_ns);
                 }
                 t.compute.saturating_record(compute_ns.max(1));
+                t.tick.saturating_record(tick_ns.max(1));
+                t.inputs.saturating_record(inputs_ns.max(1));
                 if period_ns > 0 {
                     t.jitter.saturating_record(period_ns.abs_diff(nominal_period_ns).max(1));
                 }
@@ -233,11 +305,47 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64) -> Telemetry {
                     t.latency.saturating_record(latency_ns);
                 }
             }
-            Record::Target(r) => t.targets.push(r),
+            Record::Target(r) => {
+                if let Some(total) = progress {
+                    eprintln!("{}", progress_line(&r, total));
+                }
+                t.targets.push(r);
+            }
         }
     }
     t.intervals.push((interval_start, ic, il));
     t
+}
+
+/// Moves every streamed target that has arrived into the controller's program.
+fn take_targets(
+    ctl: &mut Controller<'_>,
+    sub: &Subscriber<Target>,
+    next: &mut u64,
+    program_id: &mut u64,
+    started_ns: u64,
+) -> Result<(), String> {
+    while let Some(t) = sub.try_recv().map_err(|e| e.to_string())? {
+        if *next == 0 {
+            if t.program_id < started_ns || t.index != 0 {
+                continue; // the history of a program sent before this run
+            }
+            *program_id = t.program_id;
+        } else if t.program_id != *program_id {
+            return Err(format!("target {} belongs to another program (a second sender?)", t.index));
+        }
+        if t.index != *next {
+            return Err(format!("target {} arrived after {}: targets were lost", t.index, *next - 1));
+        }
+        let [w, x, y, z] = t.quaternion;
+        let q = nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(w, x, y, z), 1e-6)
+            .filter(|_| t.position_mm.iter().all(|v| v.is_finite()))
+            .ok_or_else(|| format!("target {}: not a pose (position or quaternion invalid)", t.index))?;
+        let pose = Pose::from_parts(nalgebra::Vector3::from(t.position_mm).into(), q.to_rotation_matrix());
+        ctl.push_target(pose, t.flags & Target::LAST != 0).map_err(|e| format!("target {}: {e}", t.index))?;
+        *next += 1;
+    }
+    Ok(())
 }
 
 /// Sleeps until `spin_ns` before the deadline, then spins: the wake-up latency of a sleeping
@@ -255,6 +363,21 @@ fn sleep_until(deadline_ns: u64, spin_ns: u64) {
     }
     while now_ns() < deadline_ns {
         std::hint::spin_loop();
+    }
+}
+
+/// Pins the calling thread (and the threads it creates later) to `cpu`.
+pub fn pin_to_cpu(cpu: usize) -> std::io::Result<()> {
+    // SAFETY: sched_setaffinity on the calling thread with a zero-initialised cpu_set_t.
+    #[allow(unsafe_code)]
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
     }
 }
 
@@ -294,31 +417,49 @@ pub fn harden(priority: i32, cpu: Option<usize>) -> Vec<String> {
 }
 
 /// Runs the controller until the program is done, faults, the link fails or `stop` is set.
-/// `on_target` is called (outside the loop's timing) with every finished target, for progress.
+/// With `targets`, the program is streamed: targets are appended as they arrive (a gap faults).
+/// A watcher thread puts a deadline on the tracker's notifications and marks the tracker dead
+/// when its publisher is gone; no joint state for [`Config::robot_timeout_ns`] ends the run.
+///
+/// [`Config::robot_timeout_ns`]: crate::Config::robot_timeout_ns
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     ctl: &mut Controller<'_>,
     link: &mut dyn RobotLink,
     bus: &Bus,
     tracker: &Subscriber<TrackerSample>,
+    targets: Option<&Subscriber<Target>>,
     status_out: &Publisher<ControllerStatus>,
-    rate_hz: f64,
-    spin_us: u64,
+    opts: &RunOptions<'_>,
     stop: &Arc<AtomicBool>,
-    hdr_log: Option<&std::path::Path>,
 ) -> RunReport {
     let wall_start = std::time::SystemTime::now();
-    let period_ns = (1e9 / rate_hz) as u64;
+    let period_ns = (1e9 / opts.rate_hz) as u64;
     let (tx, rx) = bounded::<Record>(4096);
     let dropped = Arc::new(AtomicU64::new(0));
-    let consumer = std::thread::spawn(move || consume(rx, period_ns));
+    let total = targets.is_none().then(|| ctl.program_len());
+    let progress = opts.progress.then_some(total);
+    let consumer = std::thread::spawn(move || consume(rx, period_ns, progress));
+    let watching = Arc::new(AtomicBool::new(false));
+    let tracker_dead = Arc::new(AtomicBool::new(false));
+    let watcher = {
+        let (domain, quit, dead) = (bus.domain().to_owned(), watching.clone(), tracker_dead.clone());
+        let deadline = std::time::Duration::from_nanos(ctl.config().tracker_timeout_ns.max(10_000_000));
+        std::thread::spawn(move || {
+            unharden();
+            let bus = Bus::new(&domain, "controller-watch")?;
+            bus.watch::<TrackerSample>(Service::Tracker, deadline, &quit, |alive| dead.store(!alive, Ordering::Relaxed))
+        })
+    };
+    let robot_timeout_ns = ctl.config().robot_timeout_ns;
     let mut deadline = now_ns() + period_ns;
     let (mut cycles, mut overruns, mut flags_seen) = (0u64, 0u64, 0u32);
     let mut last_start = 0u64;
-    let mut last_cleanup = 0u64;
+    let mut last_state_ns = now_ns();
     let mut last_q: Option<SVector<f64, 6>> = None;
+    let (mut next_target, mut program_id, run_started_ns) = (0u64, 0u64, now_ns());
     let outcome: String = loop {
-        sleep_until(deadline, spin_us * 1000);
+        sleep_until(deadline, opts.spin_us * 1000);
         let start = now_ns();
         if start > deadline + period_ns {
             overruns += 1;
@@ -328,8 +469,23 @@ pub fn run(
         if stop.load(Ordering::Relaxed) {
             break "stopped".into();
         }
-        if let Err(e) = link.poll(&mut |t, q, qd| ctl.on_joint_state(t, q, qd)) {
+        let mut got_state = false;
+        if let Err(e) = link.poll(&mut |t, q, qd| {
+            ctl.on_joint_state(t, q, qd);
+            got_state = true;
+        }) {
             break e.to_string();
+        }
+        if got_state {
+            last_state_ns = start;
+        } else if start.saturating_sub(last_state_ns) > robot_timeout_ns {
+            flags_seen |= status::ROBOT_DEAD;
+            break format!("robot link: no joint state for {} ms", robot_timeout_ns / 1_000_000);
+        }
+        if let Some(sub) = targets
+            && let Err(e) = take_targets(ctl, sub, &mut next_target, &mut program_id, run_started_ns)
+        {
+            break format!("fault: targets stream: {e}");
         }
         let mut newest_age = 0;
         loop {
@@ -342,14 +498,10 @@ pub fn run(
                 Err(_) => break,
             }
         }
+        let inputs_done = now_ns();
+        ctl.set_tracker_dead(tracker_dead.load(Ordering::Relaxed));
         let tick = ctl.tick(start);
-        // A silent tracker may be dead: clean up dead nodes (file-system work, so at most 5 Hz,
-        // and only while the tracker is silent) and count its publishers.
-        if tick.flags & (status::TRACKER_STALE | status::TRACKER_DEAD) != 0 && start - last_cleanup > 200_000_000 {
-            last_cleanup = start;
-            bus.cleanup_dead();
-            ctl.set_tracker_dead(tracker.publishers() == 0);
-        }
+        let tick_done = now_ns();
         flags_seen |= tick.flags;
         if let Some(q) = tick.command {
             if let Err(e) = link.send(&q) {
@@ -365,13 +517,15 @@ pub fn run(
             target_index: ctl.target_index() as u32,
             round: ctl.round(),
             flags: tick.flags,
-            reserved: 0,
+            program_len: ctl.program_len() as u32,
             correction: [c[0], c[1], c[2], c[3], c[4], c[5]],
             error_mm_deg: [0.0, 0.0],
         });
         let latency = if tick.used_exposure_ns > 0 { sent.saturating_sub(tick.used_exposure_ns) } else { 0 };
         let rec = Record::Cycle {
             compute_ns: sent - start,
+            tick_ns: tick_done - inputs_done,
+            inputs_ns: inputs_done - start,
             period_ns: if last_start > 0 { start - last_start } else { 0 },
             age_ns: newest_age,
             latency_ns: latency,
@@ -401,9 +555,15 @@ pub fn run(
         let _ = link.stop(&q);
     }
     drop(tx);
+    watching.store(true, Ordering::Relaxed);
     let t = consumer.join().unwrap_or_else(|_| Telemetry::empty());
     let mut outcome = outcome;
-    if let Some(p) = hdr_log
+    match watcher.join() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => outcome = format!("{outcome} (tracker watch: {e})"),
+        Err(_) => outcome = format!("{outcome} (tracker watch panicked)"),
+    }
+    if let Some(p) = opts.hdr_log
         && let Err(e) = write_interval_log(p, wall_start, &t)
     {
         outcome = format!("{outcome} (hdr log {}: {e})", p.display());
@@ -415,6 +575,8 @@ pub fn run(
         overruns,
         telemetry_dropped: dropped.load(Ordering::Relaxed),
         compute: percentiles(&t.compute),
+        tick: percentiles(&t.tick),
+        inputs: percentiles(&t.inputs),
         period_jitter: percentiles(&t.jitter),
         sample_age: percentiles(&t.age),
         exposure_to_command: percentiles(&t.latency),

@@ -1,0 +1,198 @@
+//! Path mode and streamed programs, closed in one thread: controller → virtual robot (true
+//! geometry plus compliance, thermal growth, servo lag) → tracker with noise → controller.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use nalgebra::{SVector, UnitQuaternion, Vector3};
+use rand_distr::Distribution;
+use truepose_bus::{TrackerSample, status};
+use truepose_controller::{Config, Controller, Event, Mode, PushError};
+use truepose_ik::{Branch, Elbow, Shoulder, Solver, UrGeometry, Wrist};
+use truepose_model::{Kinematics, NominalFrames, Point, Pose, builtin};
+use truepose_sim::robot::{NonGeometric, VirtualRobot};
+
+const BRANCH: Branch = Branch { shoulder: Shoulder::Right, elbow: Elbow::Up, wrist: Wrist::NoFlip };
+
+struct Cell {
+    model: Kinematics<6>,
+    robot: VirtualRobot,
+    q0: SVector<f64, 6>,
+}
+
+/// The calibrated model equals the true geometry: what is left is non-geometric.
+fn cell() -> Cell {
+    let robot = builtin::ur10();
+    let frames = NominalFrames::paper();
+    let errors = truepose_sim::paper_errors(6);
+    let model = Kinematics::<6>::new(&robot, &frames, &errors).unwrap();
+    let q0 = SVector::<f64, 6>::from([0.2, -1.3, 1.5, -1.8, 1.57, 0.0]);
+    let vr = VirtualRobot::new(&robot, &frames, &errors, NonGeometric::default(), q0, 1).unwrap();
+    Cell { model, robot: vr, q0 }
+}
+
+/// A straight line of `n` waypoints `step_mm` apart along tracker x, starting at the tool pose of `q0`.
+fn line(model: &Kinematics<6>, q0: &SVector<f64, 6>, n: usize, step_mm: f64) -> Vec<Pose> {
+    let start = model.tracker_from_tool(q0);
+    (0..n)
+        .map(|i| {
+            let mut p = start;
+            p.translation.vector += Vector3::new(step_mm * i as f64, 0.0, 0.0);
+            p
+        })
+        .collect()
+}
+
+/// Distance of `p` from the line through `a` along x.
+fn cross_track(p: &Vector3<f64>, a: &Vector3<f64>) -> f64 {
+    let d = p - a;
+    (d.y * d.y + d.z * d.z).sqrt()
+}
+
+struct Cell2<'a> {
+    model: &'a Kinematics<6>,
+    robot: VirtualRobot,
+    q0: SVector<f64, 6>,
+}
+
+struct Outcome {
+    /// (x along the path, cross-track error) of the true tool, every cycle while tracking.
+    track: Vec<(f64, f64)>,
+    /// True tool error at the end (mm).
+    final_error_mm: f64,
+    done: bool,
+    reports: usize,
+    flags: u32,
+}
+
+/// Runs `ctl` against the cell at 500 Hz with a 1 kHz-ish tracker (one sample per cycle,
+/// exposure = the state's stamp, 0.03 mm noise per axis) for at most `max_cycles`.
+fn run(
+    ctl: &mut Controller<'_>,
+    robot: &mut VirtualRobot,
+    program: &[Pose],
+    max_cycles: usize,
+    mut each: impl FnMut(usize, &mut Controller<'_>),
+) -> Outcome {
+    let mut rng = truepose_sim::rng(7);
+    let noise = rand_distr::Normal::new(0.0, 0.03).unwrap();
+    let mut t = 1_000_000_000u64;
+    let (mut track, mut reports, mut flags, mut done) = (Vec::new(), 0, 0, false);
+    for c in 0..max_cycles {
+        each(c, ctl);
+        t += 2_000_000;
+        robot.step(0.002);
+        ctl.on_joint_state(t, robot.joints(), robot.velocities());
+        let m = robot.tracker_from_marker();
+        let q = UnitQuaternion::from_rotation_matrix(&m.rotation);
+        let n = Vector3::new(noise.sample(&mut rng), noise.sample(&mut rng), noise.sample(&mut rng));
+        let s = TrackerSample {
+            seq: c as u64 + 1,
+            exposure_ns: t,
+            publish_ns: t + 1_000_000,
+            position_mm: (m.translation.vector + n).into(),
+            quaternion: [q.w, q.i, q.j, q.k],
+            valid: 1,
+            reserved: 0,
+        };
+        ctl.on_tracker(&s, t + 1_000_000);
+        let tick = ctl.tick(t + 1_100_000);
+        flags |= tick.flags;
+        if let Some(q) = tick.command {
+            robot.command(q);
+        }
+        if tick.finished.is_some() {
+            reports += 1;
+        }
+        if ctl.target_index() > 0 && ctl.target_index() + 1 < program.len() {
+            let p = robot.tracker_from_tool().translation.vector;
+            track.push((p.x - program[0].translation.vector.x, cross_track(&p, &program[0].translation.vector)));
+        }
+        match tick.event {
+            Some(Event::Done) => {
+                done = true;
+                break;
+            }
+            Some(Event::Faulted(f)) => panic!("fault {f:?}"),
+            _ => {}
+        }
+    }
+    let truth = robot.tracker_from_tool();
+    let last = program.last().unwrap();
+    Outcome { track, final_error_mm: (truth.translation.vector - last.translation.vector).norm(), done, reports, flags }
+}
+
+fn path_run(feedback: bool) -> Outcome {
+    let Cell { model, robot, q0 } = cell();
+    let mut cell = Cell2 { model: &model, robot, q0 };
+    let program = line(cell.model, &cell.q0, 41, 2.5); // 100 mm
+    let solver = Solver::new(cell.model, Point::Tool, UrGeometry::from_robot(&builtin::ur10()));
+    let marker_from_tool = cell.model.flange_from_marker().inverse() * cell.model.flange_from_tool();
+    let cfg = Config { mode: Mode::Path, feedback, path_speed_mm_s: 20.0, ..Config::default() };
+    let mut ctl = Controller::new(cfg, solver, Some(BRANCH), &program, marker_from_tool);
+    run(&mut ctl, &mut cell.robot, &program, 20_000, |_, _| {})
+}
+
+#[test]
+fn path_mode_holds_the_line_that_the_model_alone_misses() {
+    let open = path_run(false);
+    let closed = path_run(true);
+    assert!(open.done && closed.done);
+    // Every waypoint is reported once.
+    assert_eq!(closed.reports, 41);
+    // Skip the first 20 mm (the filter settles from the start's correction onwards).
+    let worst = |o: &Outcome| o.track.iter().filter(|(x, _)| *x > 20.0).map(|(_, e)| *e).fold(0.0, f64::max);
+    let (wo, wc) = (worst(&open), worst(&closed));
+    println!("cross-track worst: model only {wo:.3} mm, with path feedback {wc:.3} mm");
+    println!("final error: model only {:.3} mm, with feedback {:.3} mm", open.final_error_mm, closed.final_error_mm);
+    assert!(wo > 0.1, "the non-geometric errors should show without feedback: {wo}");
+    assert!(wc < 0.05, "path feedback should hold the line within 0.05 mm: {wc}");
+    assert!(closed.final_error_mm < 0.05, "{}", closed.final_error_mm);
+}
+
+#[test]
+fn a_streamed_program_waits_for_its_targets_and_ends_on_the_last() {
+    let Cell { model, robot, q0 } = cell();
+    let mut cell = Cell2 { model: &model, robot, q0 };
+    let program = line(cell.model, &cell.q0, 6, 5.0);
+    let solver = Solver::new(cell.model, Point::Tool, UrGeometry::from_robot(&builtin::ur10()));
+    let marker_from_tool = cell.model.flange_from_marker().inverse() * cell.model.flange_from_tool();
+    let cfg = Config { samples_per_round: 20, ..Config::default() };
+    let mut ctl = Controller::streaming(cfg, solver, Some(BRANCH), 6, marker_from_tool);
+    // Nothing to do before the first target: no command.
+    assert!(ctl.tick(1).command.is_none());
+    // Targets 0..3 at once, 3..6 after 3 s (cycle 1500); the run must wait in between.
+    let (first, rest) = program.split_at(3);
+    let mut waited = 0;
+    let out = run(&mut ctl, &mut cell.robot, &program, 20_000, |c, ctl| {
+        if c == 0 {
+            for p in first {
+                ctl.push_target(*p, false).unwrap();
+            }
+        }
+        if c < 1500 && ctl.target_index() == 3 {
+            waited += 1;
+        }
+        if c == 1500 {
+            for (i, p) in rest.iter().enumerate() {
+                ctl.push_target(*p, i + 1 == rest.len()).unwrap();
+            }
+        }
+    });
+    assert!(out.done, "the program should end after its last target");
+    assert!(waited > 100, "the controller should have held at the end of the received targets ({waited} cycles)");
+    assert_eq!(out.reports, 6);
+    assert!(out.final_error_mm < 0.05, "{}", out.final_error_mm);
+    assert_eq!(out.flags & status::IK_FAULT, 0);
+    assert_eq!(ctl.push_target(program[0], false), Err(PushError::Complete));
+}
+
+#[test]
+fn a_full_program_buffer_is_refused() {
+    let c = cell();
+    let solver = Solver::new(&c.model, Point::Tool, UrGeometry::from_robot(&builtin::ur10()));
+    let mut ctl = Controller::streaming(Config::default(), solver, Some(BRANCH), 2, Pose::identity());
+    let p = c.model.tracker_from_tool(&c.q0);
+    ctl.push_target(p, false).unwrap();
+    ctl.push_target(p, false).unwrap();
+    assert_eq!(ctl.push_target(p, false), Err(PushError::Full(2)));
+}
