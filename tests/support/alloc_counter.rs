@@ -1,17 +1,15 @@
 //! A counting global allocator for the zero-allocation tests: only allocations made while the
-//! current thread is armed count (the test harness allocates on its own threads).
+//! current thread is armed count, and each thread counts its own (tests run in parallel threads).
 //! Included by each crate's `tests/alloc.rs` with `#[path]`.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Forwards to the system allocator and counts armed allocations.
 pub struct Counting;
 
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
 thread_local! {
     static ARMED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    static ALLOCS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
 
 // SAFETY: forwards every call to the system allocator unchanged; only counts.
@@ -19,7 +17,7 @@ thread_local! {
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         if ARMED.with(|a| a.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
+            ALLOCS.with(|n| n.set(n.get() + 1));
         }
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
@@ -35,9 +33,9 @@ pub fn arm(on: bool) {
     ARMED.with(|a| a.set(on));
 }
 
-/// Allocations counted so far.
+/// Allocations counted so far on this thread.
 pub fn count() -> usize {
-    ALLOCS.load(Ordering::Relaxed)
+    ALLOCS.with(|n| n.get())
 }
 
 /// Allocations made by `f` on this thread.

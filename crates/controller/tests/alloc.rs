@@ -5,7 +5,7 @@
 
 use nalgebra::{SVector, UnitQuaternion};
 use truepose_bus::TrackerSample;
-use truepose_controller::{Config, Controller, Event};
+use truepose_controller::{Config, Controller, Event, Mode};
 use truepose_ik::{Branch, Elbow, Shoulder, Solver, UrGeometry, Wrist};
 use truepose_model::{Kinematics, NominalFrames, Point, Pose, builtin};
 use truepose_sim::robot::{NonGeometric, VirtualRobot};
@@ -18,7 +18,7 @@ static GLOBAL: alloc_counter::Counting = alloc_counter::Counting;
 
 /// A closed loop in one thread: controller → virtual robot → noiseless tracker → controller.
 /// `measure(c, true/false)` brackets the controller's own calls of cycle `c`.
-fn closed_loop(cycles: usize, mut measure: impl FnMut(usize, bool)) -> (usize, usize) {
+fn closed_loop(mode: Mode, cycles: usize, mut measure: impl FnMut(usize, bool)) -> (usize, usize) {
     let robot = builtin::ur10();
     let frames = NominalFrames::paper();
     let truth_errors = truepose_sim::with_tilts(truepose_sim::paper_errors(6), &[(3, 0.1), (4, -0.1)]);
@@ -30,7 +30,7 @@ fn closed_loop(cycles: usize, mut measure: impl FnMut(usize, bool)) -> (usize, u
     let solver = Solver::new(&calibrated, Point::Tool, UrGeometry::from_robot(&robot));
     let marker_from_tool = calibrated.flange_from_marker().inverse() * calibrated.flange_from_tool();
     let branch = Branch { shoulder: Shoulder::Right, elbow: Elbow::Up, wrist: Wrist::NoFlip };
-    let cfg = Config { samples_per_round: 5, ..Config::default() };
+    let cfg = Config { mode, samples_per_round: 5, path_speed_mm_s: 100.0, ..Config::default() };
     let mut ctl = Controller::new(cfg, solver, Some(branch), &program, marker_from_tool);
     let (mut done, mut seq) = (0, 0u64);
     let mut t = 1_000_000_000u64;
@@ -71,9 +71,18 @@ fn closed_loop(cycles: usize, mut measure: impl FnMut(usize, bool)) -> (usize, u
 fn ten_thousand_cycles_do_not_allocate() {
     let before = alloc_counter::count();
     // Cycles 1000..11000 are counted (the first ones include the first IK solve of the program).
-    let (done, _) = closed_loop(11_000, |c, armed| alloc_counter::arm(armed && c >= 1000));
+    let (done, _) = closed_loop(Mode::Static, 11_000, |c, armed| alloc_counter::arm(armed && c >= 1000));
     let allocs = alloc_counter::count() - before;
     assert!(done >= 20, "the loop should finish targets, finished {done}");
     assert_eq!(allocs, 0, "allocations in 10 000 controller cycles");
     alloc_counter::self_check();
+}
+
+#[test]
+fn ten_thousand_path_mode_cycles_do_not_allocate() {
+    let before = alloc_counter::count();
+    let (done, _) = closed_loop(Mode::Path, 11_000, |c, armed| alloc_counter::arm(armed && c >= 1000));
+    let allocs = alloc_counter::count() - before;
+    assert!(done >= 20, "the path should pass waypoints, passed {done}");
+    assert_eq!(allocs, 0, "allocations in 10 000 path-mode cycles");
 }
