@@ -97,6 +97,23 @@ enum Command {
         /// Pin the process to this CPU.
         #[arg(long)]
         cpu: Option<usize>,
+        /// Also be a Universal Robots controller: RTDE, dashboard and script ports; commands then
+        /// come over RTDE (truepose's servo program) instead of the bus.
+        #[arg(long)]
+        ur: bool,
+        /// Address the UR servers bind to.
+        #[arg(long, default_value = "127.0.0.1", requires = "ur")]
+        host: String,
+        /// RTDE port; the dashboard is RTDE − 5 and the script ports RTDE − 3 … − 1, as on a real
+        /// controller (30004: 29999, 30001–30003).
+        #[arg(long, default_value_t = 30004, requires = "ur")]
+        rtde_port: u16,
+        /// Controller version: 3.x is a CB3 (125 Hz), 5.x an e-Series (500 Hz).
+        #[arg(long, default_value = "5.11.1.108318", requires = "ur")]
+        ur_version: String,
+        /// Fault injection (tests): close every RTDE connection this many seconds after start.
+        #[arg(long, requires = "ur")]
+        drop_clients_after_s: Option<f64>,
     },
     /// The simulated tracker as its own process: publishes marker samples of the virtual cell.
     TrackerSim {
@@ -182,6 +199,10 @@ enum Command {
         /// No progress line per target on standard error.
         #[arg(long)]
         quiet: bool,
+        /// The robot: a UR controller at ur://HOST[:RTDE_PORT] (RTDE, dashboard, servo program);
+        /// the bus (`virtual-robot` on --domain) when absent.
+        #[arg(long)]
+        robot: Option<String>,
         /// Point the targets refer to.
         #[arg(long, value_enum, default_value = "tool")]
         point: TargetPoint,
@@ -382,8 +403,42 @@ fn run(cli: Cli) -> anyhow::Result<String> {
         Command::SendProgram { bus, program, timeout_s } => {
             truepose_cli::online::send_program(&bus.domain, &program, timeout_s)
         }
-        Command::VirtualRobot { bus, seed, rate_hz, start_deg, compliance, thermal_k, truth_log, duration_s, cpu } => {
+        Command::VirtualRobot {
+            bus,
+            seed,
+            rate_hz,
+            start_deg,
+            compliance,
+            thermal_k,
+            truth_log,
+            duration_s,
+            cpu,
+            ur,
+            host,
+            rtde_port,
+            ur_version,
+            drop_clients_after_s,
+        } => {
             pin(cpu)?;
+            let ur = if ur {
+                let v: Vec<u32> = ur_version.split('.').map(|x| x.parse::<u32>()).collect::<Result<_, _>>().map_err(
+                    |_| anyhow::anyhow!("--ur-version `{ur_version}`: expected MAJOR.MINOR.BUGFIX[.BUILD]"),
+                )?;
+                if !(3..=3).contains(&v.len()) && v.len() != 4 || !(v[0] == 3 || v[0] == 5) {
+                    anyhow::bail!("--ur-version `{ur_version}`: a CB3 (3.x) or an e-Series (5.x), MAJOR.MINOR.BUGFIX[.BUILD]");
+                }
+                if rtde_port < 6 {
+                    anyhow::bail!("--rtde-port {rtde_port}: the dashboard and script ports sit below it");
+                }
+                Some(truepose_cli::online::UrServe {
+                    host,
+                    rtde_port,
+                    version: [v[0], v[1], v[2], v.get(3).copied().unwrap_or(0)],
+                    drop_clients_after_s,
+                })
+            } else {
+                None
+            };
             let v: Vec<f64> = start_deg
                 .split(',')
                 .map(|x| x.trim().parse::<f64>())
@@ -407,6 +462,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 effects,
                 truth_log,
                 duration_s,
+                ur,
             })
         }
         Command::TrackerSim {
@@ -453,6 +509,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             path_tau_ms,
             robot_timeout_ms,
             quiet,
+            robot,
             point,
             branch,
             rate_hz,
@@ -511,6 +568,9 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 program,
                 program_capacity,
                 progress: !quiet,
+                robot: robot
+                    .map(|r| truepose_controller::UrAddress::parse(&r).map_err(|e| anyhow::anyhow!("--robot {e}")))
+                    .transpose()?,
                 point,
                 branch,
                 rate_hz,

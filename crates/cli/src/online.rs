@@ -73,6 +73,159 @@ pub struct RobotArgs {
     pub truth_log: Option<PathBuf>,
     /// Stop after this many seconds (0: on SIGINT/SIGTERM only).
     pub duration_s: f64,
+    /// Also be a UR controller (RTDE, dashboard, script ports); commands then come over RTDE.
+    pub ur: Option<UrServe>,
+}
+
+/// Where and as what `virtual-robot --ur` serves.
+#[derive(Debug, Clone)]
+pub struct UrServe {
+    /// Address to bind.
+    pub host: String,
+    /// RTDE port; dashboard = RTDE − 5, script ports = RTDE − 3 … − 1 (as on a real controller).
+    pub rtde_port: u16,
+    /// Controller version (major, minor, bugfix, build): 3.x is a CB3 at 125 Hz, 5.x an e-Series at 500 Hz.
+    pub version: [u32; 4],
+    /// Fault injection: close every RTDE connection this many seconds after start.
+    pub drop_clients_after_s: Option<f64>,
+}
+
+/// The UR side of the virtual robot: RTDE, dashboard and script servers, and the servo
+/// program's semantics (targets from registers, watchdog, stop).
+struct UrSide {
+    rtde: Arc<truepose_rtde::server::Controller>,
+    dashboard: Arc<std::sync::Mutex<truepose_rtde::dashboard::State>>,
+    program: Arc<std::sync::Mutex<Option<String>>>,
+    stop: Arc<AtomicBool>,
+    running: bool,
+    started_at: std::time::Instant,
+    cycles: u64,
+    period_s: f64,
+    drop_at: Option<f64>,
+    nominal: Kinematics<6>,
+    programs_run: u64,
+}
+
+impl UrSide {
+    fn start(ur: &UrServe) -> Result<Self> {
+        use std::net::TcpListener;
+        let rtde = truepose_rtde::server::Controller::new(ur.version);
+        let v = ur.version;
+        let dashboard = Arc::new(std::sync::Mutex::new(truepose_rtde::dashboard::State::new(&format!(
+            "{}.{}.{}.{}",
+            v[0], v[1], v[2], v[3]
+        ))));
+        let program = Arc::new(std::sync::Mutex::new(None::<String>));
+        let stop = Arc::new(AtomicBool::new(false));
+        let bind = |port: u16| {
+            TcpListener::bind((ur.host.as_str(), port)).with_context(|| format!("virtual-robot --ur: bind {}:{port}", ur.host))
+        };
+        let l = bind(ur.rtde_port)?;
+        let r = rtde.clone();
+        std::thread::spawn(move || r.serve(l));
+        let l = bind(ur.rtde_port - 5)?;
+        let (d, st) = (dashboard.clone(), stop.clone());
+        std::thread::spawn(move || truepose_rtde::dashboard::serve(l, d, st));
+        for off in [3u16, 2, 1] {
+            let l = bind(ur.rtde_port - off)?;
+            let p = program.clone();
+            let f: Arc<dyn Fn(String) + Send + Sync> = Arc::new(move |text: String| {
+                if let Ok(mut slot) = p.lock() {
+                    *slot = Some(text);
+                }
+            });
+            let st = stop.clone();
+            std::thread::spawn(move || truepose_rtde::server::serve_scripts(l, st, f));
+        }
+        let nominal = Kinematics::<6>::new(
+            &truepose_model::builtin::ur10(),
+            &NominalFrames::paper(),
+            &truepose_model::ErrorParams::zeros(6),
+        )?;
+        Ok(Self {
+            rtde,
+            dashboard,
+            program,
+            stop,
+            running: false,
+            started_at: std::time::Instant::now(),
+            cycles: 0,
+            period_s: 1.0 / rtde.rate_hz(),
+            drop_at: ur.drop_clients_after_s,
+            nominal,
+            programs_run: 0,
+        })
+    }
+
+    /// One control cycle: the servo program's semantics, then the outputs.
+    fn cycle(&mut self, robot: &mut VirtualRobot) {
+        use truepose_rtde::Value;
+        use truepose_rtde::dashboard::{robot_mode, runtime_state};
+        let mut dash = self.dashboard.lock().unwrap_or_else(|p| p.into_inner());
+        if std::mem::take(&mut dash.stop_requested) && self.running {
+            self.running = false;
+            robot.command(robot.joints());
+        }
+        if let Some(text) = self.program.lock().ok().and_then(|mut p| p.take()) {
+            // A new program replaces the running one, as on a real controller.
+            let ours = text.contains("def truepose_servo():");
+            self.running = ours && dash.robot_mode == robot_mode::RUNNING;
+            if self.running {
+                self.programs_run += 1;
+            } else {
+                robot.command(robot.joints());
+            }
+        }
+        let watchdog_ok = self.rtde.since_last_input().is_some_and(|d| d < std::time::Duration::from_millis(100));
+        let rtde = self.rtde.clone();
+        let running = &mut self.running;
+        if self.drop_at.is_some_and(|t| self.started_at.elapsed().as_secs_f64() >= t) {
+            self.drop_at = None;
+            self.rtde.drop_clients();
+        }
+        // The controller's clock advances by one period per control cycle.
+        self.cycles += 1;
+        let t = self.cycles as f64 * self.period_s;
+        rtde.cycle(|f| {
+            if *running {
+                let cmd = f.i32("input_int_register_25");
+                if !watchdog_ok || cmd == 2 {
+                    // The watchdog ("stop") or the program's own end: hold where the arm is.
+                    *running = false;
+                    robot.command(robot.joints());
+                } else if cmd == 1 {
+                    let q: [f64; 6] = std::array::from_fn(|i| f.f64(&format!("input_double_register_{}", 24 + i)));
+                    if q.iter().all(|v| v.is_finite()) {
+                        robot.command(SVector::from(q));
+                    }
+                }
+            }
+            dash.runtime_state = if *running { runtime_state::PLAYING } else { runtime_state::STOPPED };
+            let q = robot.joints();
+            let flange = self.nominal.base_from_flange(&q);
+            let rv = nalgebra::Rotation3::from_matrix_unchecked(*flange.rotation.matrix()).scaled_axis();
+            let p = flange.translation.vector / 1000.0;
+            f.set("timestamp", Value::Double(t));
+            f.set("actual_q", Value::Vector6d(q.into()));
+            f.set("actual_qd", Value::Vector6d(robot.velocities().into()));
+            f.set("target_q", Value::Vector6d(robot.target().into()));
+            f.set("actual_TCP_pose", Value::Vector6d([p.x, p.y, p.z, rv.x, rv.y, rv.z]));
+            f.set("robot_mode", Value::Int32(dash.robot_mode));
+            f.set("safety_mode", Value::Int32(dash.safety_mode));
+            f.set("runtime_state", Value::Uint32(dash.runtime_state));
+            f.set("safety_status_bits", Value::Uint32(u32::from(dash.safety_mode == 1)));
+            let powered = dash.robot_mode != robot_mode::POWER_OFF;
+            f.set("robot_status_bits", Value::Uint32(u32::from(powered) | (u32::from(*running) << 1)));
+            f.set("output_int_register_24", Value::Int32(i32::from(*running)));
+        });
+    }
+}
+
+impl Drop for UrSide {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        self.rtde.shutdown();
+    }
 }
 
 /// The default start: elbow up, tool pointing down, above the multi-hole plate.
@@ -88,6 +241,8 @@ pub fn virtual_robot(args: &RobotArgs) -> Result<String> {
     let frames = NominalFrames::from_cell(&sc.cell, NominalFrames::paper().tracker_from_base);
     let mut robot = VirtualRobot::new(&sc.truth_robot, &frames, &sc.truth_errors, args.effects, args.start, args.seed)?;
     let bus = Bus::new(&args.domain, "virtual-robot")?;
+    let mut ur = args.ur.as_ref().map(UrSide::start).transpose()?;
+    let rate_hz = ur.as_ref().map_or(args.rate_hz, |u| u.rtde.rate_hz());
     let commands = bus.subscriber::<JointCommand>(Service::Command)?;
     let states = bus.publisher::<JointState>(Service::State)?;
     let truth = bus.publisher::<GroundTruth>(Service::Truth)?;
@@ -100,8 +255,8 @@ pub fn virtual_robot(args: &RobotArgs) -> Result<String> {
         }
         None => None,
     };
-    let period = (1e9 / args.rate_hz) as u64;
-    let dt = 1.0 / args.rate_hz;
+    let period = (1e9 / rate_hz) as u64;
+    let dt = 1.0 / rate_hz;
     let t0 = now_ns();
     let mut deadline = t0;
     let (mut seq, mut cmd_seq) = (0u64, 0u64);
@@ -109,6 +264,9 @@ pub fn virtual_robot(args: &RobotArgs) -> Result<String> {
         deadline += period;
         sleep_until(deadline);
         while let Some(c) = commands.try_recv()? {
+            if ur.is_some() {
+                continue; // a UR takes its commands over RTDE only
+            }
             cmd_seq = c.seq;
             if c.flags & JointCommand::STOP != 0 {
                 let q = robot.joints();
@@ -118,6 +276,9 @@ pub fn virtual_robot(args: &RobotArgs) -> Result<String> {
             }
         }
         robot.step(dt);
+        if let Some(u) = ur.as_mut() {
+            u.cycle(&mut robot);
+        }
         let stamp = now_ns();
         seq += 1;
         states.send(JointState {
@@ -145,7 +306,10 @@ pub fn virtual_robot(args: &RobotArgs) -> Result<String> {
     if let Some(mut w) = log {
         w.flush()?;
     }
-    Ok(format!("virtual-robot: stopped after {seq} cycles\n"))
+    let programs = ur.as_ref().map_or(String::new(), |u| {
+        format!(", {} servo programs run, {} RTDE packages sent", u.programs_run, u.rtde.sent.load(Ordering::Relaxed))
+    });
+    Ok(format!("virtual-robot: stopped after {seq} cycles{programs}\n"))
 }
 
 /// Options of `truepose tracker-sim`.
@@ -271,6 +435,8 @@ pub struct RunArgs {
     pub program_capacity: usize,
     /// One line per finished target on standard error.
     pub progress: bool,
+    /// A UR controller to command over RTDE; `None`: the robot on the bus.
+    pub robot: Option<truepose_controller::UrAddress>,
     /// Point the targets refer to.
     pub point: Point,
     /// IK branch.
@@ -307,7 +473,13 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         Point::Flange => model.flange_from_marker().inverse(),
     };
     let bus = Bus::new(&args.domain, "controller")?;
-    let mut link = IceoryxLink::new(&bus)?;
+    let mut link: Box<dyn truepose_controller::RobotLink> = match &args.robot {
+        Some(addr) => Box::new(
+            truepose_controller::RtdeLink::connect(addr, std::time::Duration::from_secs_f64(args.connect_timeout_s))
+                .map_err(|e| anyhow!("{}: {e}", addr.rtde()))?,
+        ),
+        None => Box::new(IceoryxLink::new(&bus)?),
+    };
     let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
     let status_out = bus.publisher::<ControllerStatus>(Service::Status)?;
     let targets = if program.is_none() { Some(bus.subscriber::<Target>(Service::Targets)?) } else { None };
@@ -315,7 +487,6 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
     let t0 = now_ns();
     let mut seen = false;
     while !seen {
-        use truepose_controller::RobotLink;
         link.poll(&mut |_, _, _| seen = true)?;
         if (now_ns() - t0) as f64 * 1e-9 > args.connect_timeout_s {
             bail!("no joint state from the robot on domain `{}` within {} s", args.domain, args.connect_timeout_s);
@@ -339,7 +510,7 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         progress: args.progress,
     };
     let report =
-        truepose_controller::run(&mut ctl, &mut link, &bus, &tracker, targets.as_ref(), &status_out, &opts, &stop);
+        truepose_controller::run(&mut ctl, link.as_mut(), &bus, &tracker, targets.as_ref(), &status_out, &opts, &stop);
     if let Some(p) = &args.report_json {
         truepose_io::write_atomic(p, (serde_json::to_string_pretty(&report)? + "\n").as_bytes())
             .with_context(|| format!("{}: cannot write", p.display()))?;
@@ -356,6 +527,10 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         report.cycles,
         report.overruns,
         report.telemetry_dropped
+    ));
+    s.push_str(&format!(
+        "  robot link: {} states received, {} lost on the wire; state → command p50 {:.1} µs p99.9 {:.1} µs\n",
+        report.link.states_received, report.link.states_lost, report.state_to_command.p50_us, report.state_to_command.p999_us
     ));
     s.push_str(&format!(
         "  cycle compute p50 {:.2} µs p99.9 {:.2} µs; period jitter p50 {:.1} µs p99.9 {:.1} µs; exposure→command p50 {:.0} µs\n",

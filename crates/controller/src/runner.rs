@@ -42,6 +42,28 @@ pub trait RobotLink {
     fn send(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError>;
     /// Ends the command stream (the robot holds).
     fn stop(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError>;
+    /// The robot is the clock: the loop waits for its next state ([`RobotLink::wait_state`])
+    /// instead of sleeping to a deadline.
+    fn paces(&self) -> bool {
+        false
+    }
+    /// Waits up to `timeout_ns` for the next state (only called when [`RobotLink::paces`]).
+    fn wait_state(&mut self, _timeout_ns: u64) {}
+    /// What the link counted.
+    fn stats(&self) -> LinkStats {
+        LinkStats::default()
+    }
+}
+
+/// What a robot link counted.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq)]
+pub struct LinkStats {
+    /// Joint states received.
+    pub states_received: u64,
+    /// Controller cycles whose state never arrived (gaps in the controller's timestamps or sequence numbers).
+    pub states_lost: u64,
+    /// The robot's cycle (ns; 0 when unknown).
+    pub period_ns: u64,
 }
 
 /// The robot over iceoryx2 (`truepose virtual-robot`, or any process serving the services).
@@ -50,21 +72,40 @@ pub struct IceoryxLink {
     command: Publisher<JointCommand>,
     state: Subscriber<JointState>,
     seq: u64,
+    received: u64,
+    lost: u64,
+    last_state_seq: u64,
 }
 
 impl IceoryxLink {
     /// Opens the command and state services on `bus`.
     pub fn new(bus: &Bus) -> Result<Self, LinkError> {
-        Ok(Self { command: bus.publisher(Service::Command)?, state: bus.subscriber(Service::State)?, seq: 0 })
+        Ok(Self {
+            command: bus.publisher(Service::Command)?,
+            state: bus.subscriber(Service::State)?,
+            seq: 0,
+            received: 0,
+            lost: 0,
+            last_state_seq: 0,
+        })
     }
 }
 
 impl RobotLink for IceoryxLink {
     fn poll(&mut self, f: &mut dyn FnMut(u64, SVector<f64, 6>, SVector<f64, 6>)) -> Result<(), LinkError> {
         while let Some(s) = self.state.try_recv()? {
+            if self.last_state_seq > 0 && s.seq > self.last_state_seq + 1 {
+                self.lost += s.seq - self.last_state_seq - 1;
+            }
+            self.last_state_seq = s.seq;
+            self.received += 1;
             f(s.stamp_ns, SVector::from(s.q_rad), SVector::from(s.qd_rad_s));
         }
         Ok(())
+    }
+
+    fn stats(&self) -> LinkStats {
+        LinkStats { states_received: self.received, states_lost: self.lost, period_ns: 0 }
     }
 
     fn send(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError> {
@@ -135,6 +176,11 @@ pub struct RunReport {
     pub sample_age: Percentiles,
     /// Tracker exposure to the command sent in the same cycle.
     pub exposure_to_command: Percentiles,
+    /// Newest joint state's arrival to the command sent in the same cycle (the robot round trip
+    /// on this side of the wire).
+    pub state_to_command: Percentiles,
+    /// What the robot link counted (states received, cycles lost on the wire).
+    pub link: LinkStats,
     /// Status flags seen during the run (OR of all cycles).
     pub flags_seen: u32,
 }
@@ -154,7 +200,7 @@ pub struct RunOptions<'a> {
 
 #[derive(Debug, Clone, Copy)]
 enum Record {
-    Cycle { compute_ns: u64, tick_ns: u64, inputs_ns: u64, period_ns: u64, age_ns: u64, latency_ns: u64 },
+    Cycle { compute_ns: u64, tick_ns: u64, inputs_ns: u64, period_ns: u64, age_ns: u64, latency_ns: u64, state_ns: u64 },
     Target(TargetReport),
 }
 
@@ -171,6 +217,7 @@ struct Telemetry {
     jitter: Histogram<u64>,
     age: Histogram<u64>,
     latency: Histogram<u64>,
+    state: Histogram<u64>,
     targets: Vec<TargetReport>,
     /// Per-second interval histograms (offset from the start, compute, exposure→command).
     intervals: Vec<(std::time::Duration, Histogram<u64>, Histogram<u64>)>,
@@ -186,6 +233,7 @@ impl Telemetry {
             jitter: h(),
             age: h(),
             latency: h(),
+            state: h(),
             targets: Vec::new(),
             intervals: Vec::new(),
         }
@@ -278,7 +326,10 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64, progress: Option<Option
             Err(crossbeam::channel::TryRecvError::Disconnected) => break,
         };
         match r {
-            Record::Cycle { compute_ns, tick_ns, inputs_ns, period_ns, age_ns, latency_ns } => {
+            Record::Cycle { compute_ns, tick_ns, inputs_ns, period_ns, age_ns, latency_ns, state_ns } => {
+                if state_ns > 0 {
+                    t.state.saturating_record(state_ns);
+                }
                 let now = started.elapsed();
                 if now - interval_start >= INTERVAL {
                     t.intervals.push((
@@ -459,7 +510,11 @@ pub fn run(
     let mut last_q: Option<SVector<f64, 6>> = None;
     let (mut next_target, mut program_id, run_started_ns) = (0u64, 0u64, now_ns());
     let outcome: String = loop {
-        sleep_until(deadline, opts.spin_us * 1000);
+        if link.paces() {
+            link.wait_state(2 * period_ns);
+        } else {
+            sleep_until(deadline, opts.spin_us * 1000);
+        }
         let start = now_ns();
         if start > deadline + period_ns {
             overruns += 1;
@@ -470,9 +525,11 @@ pub fn run(
             break "stopped".into();
         }
         let mut got_state = false;
+        let mut newest_state = 0u64;
         if let Err(e) = link.poll(&mut |t, q, qd| {
             ctl.on_joint_state(t, q, qd);
             got_state = true;
+            newest_state = t;
         }) {
             break e.to_string();
         }
@@ -529,6 +586,7 @@ pub fn run(
             period_ns: if last_start > 0 { start - last_start } else { 0 },
             age_ns: newest_age,
             latency_ns: latency,
+            state_ns: if newest_state > 0 && tick.command.is_some() { sent.saturating_sub(newest_state) } else { 0 },
         };
         last_start = start;
         if let Err(TrySendError::Full(_)) = tx.try_send(rec) {
@@ -580,6 +638,8 @@ pub fn run(
         period_jitter: percentiles(&t.jitter),
         sample_age: percentiles(&t.age),
         exposure_to_command: percentiles(&t.latency),
+        state_to_command: percentiles(&t.state),
+        link: link.stats(),
         flags_seen,
     }
 }

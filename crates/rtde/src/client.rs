@@ -136,21 +136,18 @@ impl Reader {
 pub struct Writer {
     stream: TcpStream,
     buf: Vec<u8>,
+    pkg: Vec<u8>,
 }
 
 impl Writer {
-    /// Sends one input package of `recipe` with `values` (all of its fields).
+    /// Sends one input package of `recipe` with `values` (all of its fields). Reuses its buffers:
+    /// no allocation once they have grown to the recipe's size.
     pub fn send_inputs(&mut self, recipe: &Recipe, values: &[Value]) -> Result<(), ClientError> {
         self.buf.clear();
-        let mut fields = std::mem::take(&mut self.buf);
-        let r = recipe.pack(values, &mut fields).map_err(ClientError::Protocol);
-        let mut pkg = Vec::with_capacity(fields.len() + 4);
-        if r.is_ok() {
-            codec::encode_data(recipe.id, &fields, &mut pkg);
-        }
-        self.buf = fields;
-        r?;
-        self.stream.write_all(&pkg).map_err(io("write"))
+        recipe.pack(values, &mut self.buf).map_err(ClientError::Protocol)?;
+        self.pkg.clear();
+        codec::encode_data(recipe.id, &self.buf, &mut self.pkg);
+        self.stream.write_all(&self.pkg).map_err(io("write"))
     }
 
     /// Sends raw bytes (a whole package).
@@ -185,7 +182,8 @@ impl Client {
         let stream = TcpStream::connect_timeout(&addr, timeout).map_err(io("connect"))?;
         stream.set_nodelay(true).map_err(io("socket"))?;
         stream.set_write_timeout(Some(timeout)).map_err(io("socket"))?;
-        let writer = Writer { stream: stream.try_clone().map_err(io("socket"))?, buf: Vec::new() };
+        let writer =
+            Writer { stream: stream.try_clone().map_err(io("socket"))?, buf: Vec::with_capacity(512), pkg: Vec::with_capacity(512) };
         let mut c = Client { reader: Reader::new(stream), writer, version: [0; 4], timeout, output: None };
         match c.request(&Request::ProtocolVersion(2), kind::PROTOCOL_VERSION)? {
             Reply::ProtocolVersion(true) => {}

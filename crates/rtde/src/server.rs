@@ -70,6 +70,9 @@ pub struct Controller {
     stop: AtomicBool,
     /// Output packages sent, over all sessions.
     pub sent: AtomicU64,
+    /// When the last input package arrived (ns since `epoch`; 0: never).
+    last_input_ns: AtomicU64,
+    epoch: std::time::Instant,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -89,6 +92,8 @@ impl Controller {
             next_id: AtomicU64::new(1),
             stop: AtomicBool::new(false),
             sent: AtomicU64::new(0),
+            last_input_ns: AtomicU64::new(0),
+            epoch: std::time::Instant::now(),
         })
     }
 
@@ -97,9 +102,26 @@ impl Controller {
         self.max_hz
     }
 
+    /// Time since the last input package from any client (`None`: never) — what a URScript
+    /// `rtde_set_watchdog` watches.
+    pub fn since_last_input(&self) -> Option<std::time::Duration> {
+        match self.last_input_ns.load(Ordering::Relaxed) {
+            0 => None,
+            t => Some(self.epoch.elapsed().saturating_sub(std::time::Duration::from_nanos(t))),
+        }
+    }
+
     /// Clients connected now.
     pub fn clients(&self) -> usize {
         lock(&self.sessions).len()
+    }
+
+    /// Closes every client's connection (the server keeps accepting new ones): what a network
+    /// failure looks like to the clients.
+    pub fn drop_clients(&self) {
+        for s in lock(&self.sessions).iter() {
+            let _ = s.stream.shutdown(std::net::Shutdown::Both);
+        }
     }
 
     /// Stops [`Controller::serve`] loops and sessions.
@@ -269,6 +291,7 @@ impl Controller {
                         for (n, v) in r.names.iter().zip(values) {
                             fields.set(n, v);
                         }
+                        self.last_input_ns.store(self.epoch.elapsed().as_nanos().max(1) as u64, Ordering::Relaxed);
                         Ok(())
                     }
                     Request::Text { .. } => Ok(()),

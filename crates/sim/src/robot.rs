@@ -125,6 +125,11 @@ impl VirtualRobot {
         self.command = q;
     }
 
+    /// The current joint command (rad).
+    pub fn target(&self) -> SVector<f64, 6> {
+        self.command
+    }
+
     /// Advances by `dt` seconds.
     pub fn step(&mut self, dt: f64) {
         let e = &self.effects;

@@ -1,0 +1,288 @@
+//! The robot over RTDE (a Universal Robots controller, real or `truepose virtual-robot --ur`):
+//! the dashboard powers the arm up, the RTDE output recipe streams joint states at the
+//! controller's rate, the input recipe carries joint targets into registers, and truepose's servo
+//! program (`config/urscript/truepose_servo.script`) runs `servoj` on them under a watchdog.
+//!
+//! A receiving thread stamps each state on arrival and hands it to the loop through a bounded
+//! channel; the loop writes inputs directly (one small TCP write per cycle). A dropped
+//! connection is a [`LinkError`] at the next poll: the runner stops and sends nothing more.
+
+use crate::runner::{LinkError, LinkStats, RobotLink};
+use crossbeam::channel::{Receiver, RecvTimeoutError, bounded};
+use nalgebra::SVector;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use truepose_bus::now_ns;
+use truepose_rtde::client::Writer;
+use truepose_rtde::{Client, Recipe, Value, dashboard, server};
+
+/// The servo program, with `{{step_s}}` and `{{watchdog_hz}}` placeholders.
+pub const SERVO_SCRIPT: &str = include_str!("../../../config/urscript/truepose_servo.script");
+
+/// The watchdog rate the servo program demands (Hz).
+pub const WATCHDOG_HZ: u32 = 10;
+
+/// Output fields read every cycle, in this order.
+pub const OUTPUTS: [&str; 6] =
+    ["timestamp", "actual_q", "actual_qd", "runtime_state", "output_int_register_24", "safety_status_bits"];
+
+/// Input fields written every cycle: six joint targets, the watchdog counter, the command.
+pub const INPUTS: [&str; 8] = [
+    "input_double_register_24",
+    "input_double_register_25",
+    "input_double_register_26",
+    "input_double_register_27",
+    "input_double_register_28",
+    "input_double_register_29",
+    "input_int_register_24",
+    "input_int_register_25",
+];
+
+/// Where a UR controller listens: the RTDE port, and the others derived from it the way a real
+/// controller has them (dashboard 29999 = RTDE − 5, secondary script port 30002 = RTDE − 2).
+#[derive(Debug, Clone)]
+pub struct UrAddress {
+    /// Host name or address.
+    pub host: String,
+    /// RTDE port (30004 on a real controller).
+    pub rtde_port: u16,
+}
+
+impl UrAddress {
+    /// Parses `ur://HOST[:RTDE_PORT]`.
+    pub fn parse(url: &str) -> Result<Self, String> {
+        let rest = url.strip_prefix("ur://").ok_or_else(|| format!("`{url}`: expected ur://HOST[:RTDE_PORT]"))?;
+        let rest = rest.trim_end_matches('/');
+        let (host, port) = match rest.rsplit_once(':') {
+            Some((h, p)) => (h, p.parse::<u16>().map_err(|_| format!("`{url}`: bad port `{p}`"))?),
+            None => (rest, truepose_rtde::RTDE_PORT),
+        };
+        if host.is_empty() || port < 10 {
+            return Err(format!("`{url}`: expected ur://HOST[:RTDE_PORT]"));
+        }
+        Ok(Self { host: host.to_owned(), rtde_port: port })
+    }
+
+    /// `host:port` of the RTDE server.
+    pub fn rtde(&self) -> String {
+        format!("{}:{}", self.host, self.rtde_port)
+    }
+
+    /// `host:port` of the dashboard server.
+    pub fn dashboard(&self) -> String {
+        format!("{}:{}", self.host, self.rtde_port - 5)
+    }
+
+    /// `host:port` of the secondary script port.
+    pub fn script(&self) -> String {
+        format!("{}:{}", self.host, self.rtde_port - 2)
+    }
+}
+
+type State = (u64, [f64; 6], [f64; 6]);
+
+/// The RTDE robot link.
+#[derive(Debug)]
+pub struct RtdeLink {
+    states: Receiver<State>,
+    lost: Arc<AtomicBool>,
+    error: Arc<Mutex<String>>,
+    received: Arc<AtomicU64>,
+    gaps: Arc<AtomicU64>,
+    writer: Writer,
+    inputs: Recipe,
+    values: [Value; 8],
+    counter: i32,
+    version: [u32; 4],
+    period_ns: u64,
+    pending: Option<State>,
+}
+
+fn err(what: &str) -> impl Fn(String) -> LinkError + '_ {
+    move |e| LinkError::Transport(format!("{what}: {e}"))
+}
+
+impl RtdeLink {
+    /// Powers the robot up (dashboard), sets up RTDE at the controller's full rate, uploads the
+    /// servo program and waits until it runs, holding the current joints.
+    pub fn connect(addr: &UrAddress, timeout: Duration) -> Result<Self, LinkError> {
+        let mut dash = dashboard::Client::connect(addr.dashboard(), timeout)
+            .map_err(|e| err(&format!("dashboard {}", addr.dashboard()))(e.to_string()))?;
+        dash.power_up(timeout).map_err(|e| err("dashboard")(e.to_string()))?;
+        if !dash.safety_normal().map_err(|e| err("dashboard")(e.to_string()))? {
+            return Err(LinkError::Transport("the robot's safety status is not NORMAL".into()));
+        }
+        let mut c = Client::connect(addr.rtde(), timeout).map_err(|e| err(&addr.rtde())(e.to_string()))?;
+        let version = c.controller_version();
+        let hz = c.max_frequency();
+        let out = c.setup_outputs(hz, &OUTPUTS).map_err(|e| err("RTDE outputs")(e.to_string()))?;
+        let inputs = c.setup_inputs(&INPUTS).map_err(|e| err("RTDE inputs")(e.to_string()))?;
+        c.start().map_err(|e| err("RTDE start")(e.to_string()))?;
+        let mut v = Vec::with_capacity(OUTPUTS.len());
+        c.recv_data(&mut v).map_err(|e| err("RTDE first state")(e.to_string()))?;
+        let q = v[1].as_vector6().unwrap_or([0.0; 6]);
+        let hold = |q: [f64; 6], counter: i32, cmd: i32| -> [Value; 8] {
+            let mut a = [Value::Double(0.0); 8];
+            for i in 0..6 {
+                a[i] = Value::Double(q[i]);
+            }
+            a[6] = Value::Int32(counter);
+            a[7] = Value::Int32(cmd);
+            a
+        };
+        // Targets = the current joints before the program starts (it servos to them at once).
+        c.send_inputs(&inputs, &hold(q, 1, 1)).map_err(|e| err("RTDE inputs")(e.to_string()))?;
+        let step = 1.0 / hz;
+        let script =
+            SERVO_SCRIPT.replace("{{step_s}}", &format!("{step}")).replace("{{watchdog_hz}}", &WATCHDOG_HZ.to_string());
+        server::send_script(&addr.script(), &script, timeout)
+            .map_err(|e| err(&format!("script port {}", addr.script()))(e.to_string()))?;
+        let until = std::time::Instant::now() + timeout;
+        let mut counter = 1;
+        loop {
+            c.recv_data(&mut v).map_err(|e| err("RTDE")(e.to_string()))?;
+            counter += 1;
+            let q = v[1].as_vector6().unwrap_or(q);
+            c.send_inputs(&inputs, &hold(q, counter, 1)).map_err(|e| err("RTDE inputs")(e.to_string()))?;
+            if v[4].as_i64() == Some(1) {
+                break;
+            }
+            if std::time::Instant::now() > until {
+                return Err(LinkError::Transport("the servo program did not start (output_int_register_24 ≠ 1)".into()));
+            }
+        }
+        let (mut reader, writer) = c.into_split();
+        let (tx, rx) = bounded::<State>(64);
+        let lost = Arc::new(AtomicBool::new(false));
+        let error = Arc::new(Mutex::new(String::new()));
+        let received = Arc::new(AtomicU64::new(0));
+        let gaps = Arc::new(AtomicU64::new(0));
+        let period_ns = (1e9 / hz) as u64;
+        {
+            let (lost, error, received, gaps) = (lost.clone(), error.clone(), received.clone(), gaps.clone());
+            let recv_timeout = Duration::from_millis(500);
+            std::thread::spawn(move || {
+                let mut v = Vec::with_capacity(OUTPUTS.len());
+                let mut last_t: Option<f64> = None;
+                loop {
+                    if let Err(e) = reader.recv_data(&out, recv_timeout, &mut v) {
+                        if let Ok(mut m) = error.lock() {
+                            *m = e.to_string();
+                        }
+                        lost.store(true, Ordering::SeqCst);
+                        return;
+                    }
+                    let stamp = now_ns();
+                    received.fetch_add(1, Ordering::Relaxed);
+                    let t = v[0].as_f64().unwrap_or(0.0);
+                    if let Some(l) = last_t {
+                        let missed = ((t - l) / step).round() as i64 - 1;
+                        if missed > 0 {
+                            gaps.fetch_add(missed as u64, Ordering::Relaxed);
+                        }
+                    }
+                    last_t = Some(t);
+                    let state = (stamp, v[1].as_vector6().unwrap_or([0.0; 6]), v[2].as_vector6().unwrap_or([0.0; 6]));
+                    if v[3].as_i64() != Some(2) || v[4].as_i64() != Some(1) {
+                        if let Ok(mut m) = error.lock() {
+                            *m = "the servo program stopped on the controller (watchdog, safety or dashboard stop)".into();
+                        }
+                        lost.store(true, Ordering::SeqCst);
+                        return;
+                    }
+                    if tx.try_send(state).is_err() {
+                        // The loop lags: it takes the newest states; dropping here is not losing a cycle
+                        // on the wire (counted there).
+                    }
+                }
+            });
+        }
+        Ok(Self {
+            states: rx,
+            lost,
+            error,
+            received,
+            gaps,
+            writer,
+            inputs,
+            values: hold(q, counter, 1),
+            counter,
+            version,
+            period_ns,
+            pending: None,
+        })
+    }
+
+    /// The controller version: major, minor, bugfix, build.
+    pub fn controller_version(&self) -> [u32; 4] {
+        self.version
+    }
+
+    fn write(&mut self, q: &SVector<f64, 6>, cmd: i32) -> Result<(), LinkError> {
+        self.counter = self.counter.wrapping_add(1);
+        for i in 0..6 {
+            self.values[i] = Value::Double(q[i]);
+        }
+        self.values[6] = Value::Int32(self.counter);
+        self.values[7] = Value::Int32(cmd);
+        self.writer.send_inputs(&self.inputs, &self.values).map_err(|_| self.failure())
+    }
+
+    fn failure(&self) -> LinkError {
+        let m = self.error.lock().map(|m| m.clone()).unwrap_or_default();
+        LinkError::Transport(if m.is_empty() { "RTDE connection lost".into() } else { format!("RTDE: {m}") })
+    }
+}
+
+impl RobotLink for RtdeLink {
+    fn poll(&mut self, f: &mut dyn FnMut(u64, SVector<f64, 6>, SVector<f64, 6>)) -> Result<(), LinkError> {
+        if let Some((t, q, qd)) = self.pending.take() {
+            f(t, SVector::from(q), SVector::from(qd));
+        }
+        while let Ok((t, q, qd)) = self.states.try_recv() {
+            f(t, SVector::from(q), SVector::from(qd));
+        }
+        if self.lost.load(Ordering::SeqCst) {
+            return Err(self.failure());
+        }
+        Ok(())
+    }
+
+    fn send(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError> {
+        if self.lost.load(Ordering::SeqCst) {
+            return Err(self.failure());
+        }
+        self.write(q, 1)
+    }
+
+    fn stop(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError> {
+        if self.lost.load(Ordering::SeqCst) {
+            return Ok(()); // nothing more goes to a robot whose link is gone
+        }
+        let r = self.write(q, 2);
+        self.writer.shutdown();
+        r
+    }
+
+    fn paces(&self) -> bool {
+        true
+    }
+
+    fn wait_state(&mut self, timeout_ns: u64) {
+        if self.pending.is_none() {
+            match self.states.recv_timeout(Duration::from_nanos(timeout_ns)) {
+                Ok(s) => self.pending = Some(s),
+                Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {}
+            }
+        }
+    }
+
+    fn stats(&self) -> LinkStats {
+        LinkStats {
+            states_received: self.received.load(Ordering::Relaxed),
+            states_lost: self.gaps.load(Ordering::Relaxed),
+            period_ns: self.period_ns,
+        }
+    }
+}
