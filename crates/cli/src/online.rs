@@ -137,6 +137,7 @@ impl UrSide {
             let st = stop.clone();
             std::thread::spawn(move || truepose_rtde::server::serve_scripts(l, st, f));
         }
+        let period_s = 1.0 / rtde.rate_hz();
         let nominal = Kinematics::<6>::new(
             &truepose_model::builtin::ur10(),
             &NominalFrames::paper(),
@@ -150,7 +151,7 @@ impl UrSide {
             running: false,
             started_at: std::time::Instant::now(),
             cycles: 0,
-            period_s: 1.0 / rtde.rate_hz(),
+            period_s,
             drop_at: ur.drop_clients_after_s,
             nominal,
             programs_run: 0,
