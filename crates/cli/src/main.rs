@@ -421,11 +421,14 @@ fn run(cli: Cli) -> anyhow::Result<String> {
         } => {
             pin(cpu)?;
             let ur = if ur {
-                let v: Vec<u32> = ur_version.split('.').map(|x| x.parse::<u32>()).collect::<Result<_, _>>().map_err(
-                    |_| anyhow::anyhow!("--ur-version `{ur_version}`: expected MAJOR.MINOR.BUGFIX[.BUILD]"),
-                )?;
+                let v: Vec<u32> =
+                    ur_version.split('.').map(|x| x.parse::<u32>()).collect::<Result<_, _>>().map_err(|_| {
+                        anyhow::anyhow!("--ur-version `{ur_version}`: expected MAJOR.MINOR.BUGFIX[.BUILD]")
+                    })?;
                 if !(3..=3).contains(&v.len()) && v.len() != 4 || !(v[0] == 3 || v[0] == 5) {
-                    anyhow::bail!("--ur-version `{ur_version}`: a CB3 (3.x) or an e-Series (5.x), MAJOR.MINOR.BUGFIX[.BUILD]");
+                    anyhow::bail!(
+                        "--ur-version `{ur_version}`: a CB3 (3.x) or an e-Series (5.x), MAJOR.MINOR.BUGFIX[.BUILD]"
+                    );
                 }
                 if rtde_port < 6 {
                     anyhow::bail!("--rtde-port {rtde_port}: the dashboard and script ports sit below it");

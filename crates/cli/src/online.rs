@@ -118,7 +118,8 @@ impl UrSide {
         let program = Arc::new(std::sync::Mutex::new(None::<String>));
         let stop = Arc::new(AtomicBool::new(false));
         let bind = |port: u16| {
-            TcpListener::bind((ur.host.as_str(), port)).with_context(|| format!("virtual-robot --ur: bind {}:{port}", ur.host))
+            TcpListener::bind((ur.host.as_str(), port))
+                .with_context(|| format!("virtual-robot --ur: bind {}:{port}", ur.host))
         };
         let l = bind(ur.rtde_port)?;
         let r = rtde.clone();
@@ -531,7 +532,10 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
     ));
     s.push_str(&format!(
         "  robot link: {} states received, {} lost on the wire; state → command p50 {:.1} µs p99.9 {:.1} µs\n",
-        report.link.states_received, report.link.states_lost, report.state_to_command.p50_us, report.state_to_command.p999_us
+        report.link.states_received,
+        report.link.states_lost,
+        report.state_to_command.p50_us,
+        report.state_to_command.p999_us
     ));
     s.push_str(&format!(
         "  cycle compute p50 {:.2} µs p99.9 {:.2} µs; period jitter p50 {:.1} µs p99.9 {:.1} µs; exposure→command p50 {:.0} µs\n",

@@ -149,7 +149,9 @@ impl RtdeLink {
                 break;
             }
             if std::time::Instant::now() > until {
-                return Err(LinkError::Transport("the servo program did not start (output_int_register_24 ≠ 1)".into()));
+                return Err(LinkError::Transport(
+                    "the servo program did not start (output_int_register_24 ≠ 1)".into(),
+                ));
             }
         }
         let (mut reader, writer) = c.into_split();
@@ -186,7 +188,8 @@ impl RtdeLink {
                     let state = (stamp, v[1].as_vector6().unwrap_or([0.0; 6]), v[2].as_vector6().unwrap_or([0.0; 6]));
                     if v[3].as_i64() != Some(2) || v[4].as_i64() != Some(1) {
                         if let Ok(mut m) = error.lock() {
-                            *m = "the servo program stopped on the controller (watchdog, safety or dashboard stop)".into();
+                            *m = "the servo program stopped on the controller (watchdog, safety or dashboard stop)"
+                                .into();
                         }
                         lost.store(true, Ordering::SeqCst);
                         return;

@@ -182,8 +182,11 @@ impl Client {
         let stream = TcpStream::connect_timeout(&addr, timeout).map_err(io("connect"))?;
         stream.set_nodelay(true).map_err(io("socket"))?;
         stream.set_write_timeout(Some(timeout)).map_err(io("socket"))?;
-        let writer =
-            Writer { stream: stream.try_clone().map_err(io("socket"))?, buf: Vec::with_capacity(512), pkg: Vec::with_capacity(512) };
+        let writer = Writer {
+            stream: stream.try_clone().map_err(io("socket"))?,
+            buf: Vec::with_capacity(512),
+            pkg: Vec::with_capacity(512),
+        };
         let mut c = Client { reader: Reader::new(stream), writer, version: [0; 4], timeout, output: None };
         match c.request(&Request::ProtocolVersion(2), kind::PROTOCOL_VERSION)? {
             Reply::ProtocolVersion(true) => {}
