@@ -2,6 +2,7 @@
 //! and the tests run exactly what a user runs), the paper's scenario and the text reports.
 //! This is the only crate that uses `anyhow`.
 
+pub mod collect;
 pub mod commands;
 pub mod compensate;
 pub mod multihole;

@@ -152,6 +152,75 @@ enum Command {
         /// Pin the process to this CPU.
         #[arg(long)]
         cpu: Option<usize>,
+        /// Serve the samples as an OptiTrack NatNet stream instead of publishing them on the bus
+        /// (read them with `tracker-bridge`).
+        #[arg(long)]
+        natnet: bool,
+        /// NatNet command address (Motive: port 1510).
+        #[arg(long, default_value = "127.0.0.1:1510", requires = "natnet")]
+        natnet_addr: String,
+        /// NatNet stream version: 3.0, 3.1, 4.0, 4.1, 4.2.
+        #[arg(long, default_value = "4.1", requires = "natnet")]
+        natnet_version: String,
+        /// Stream to a multicast group GROUP:PORT (e.g. 239.255.42.99:1511) instead of unicast.
+        #[arg(long, requires = "natnet")]
+        multicast: Option<String>,
+        /// Interface address for multicast.
+        #[arg(long, default_value = "127.0.0.1")]
+        iface: String,
+    },
+    /// Read the marker from an OptiTrack NatNet stream and publish it on the bus as tracker samples.
+    TrackerBridge {
+        #[command(flatten)]
+        bus: BusOptions,
+        /// The NatNet server: HOST[:PORT] of its command socket (Motive: port 1510).
+        #[arg(long)]
+        natnet: String,
+        /// Receive from a multicast group GROUP:PORT (e.g. 239.255.42.99:1511) instead of unicast.
+        #[arg(long)]
+        multicast: Option<String>,
+        /// Interface address for multicast.
+        #[arg(long, default_value = "127.0.0.1")]
+        iface: String,
+        /// Cell file whose [natnet] table maps the stream (rigid body id, frame); the demo cell when absent.
+        #[arg(long)]
+        cell: Option<PathBuf>,
+        /// Stop after this many seconds (0: on SIGINT/SIGTERM).
+        #[arg(long, default_value_t = 0.0)]
+        duration_s: f64,
+    },
+    /// Automated data collection: drive the robot through planned poses, average the tracker at
+    /// each, append every row to the measurement file (flushed and fsynced).
+    Collect {
+        #[command(flatten)]
+        bus: BusOptions,
+        /// The robot: a UR controller at ur://HOST[:RTDE_PORT].
+        #[arg(long)]
+        robot: String,
+        /// Poses to collect (in total, with --resume).
+        #[arg(long)]
+        poses: usize,
+        /// Measurement file (CSV: q1_deg..q6_deg,x_mm,y_mm,z_mm,qw,qx,qy,qz).
+        #[arg(long)]
+        out: PathBuf,
+        /// Continue an interrupted collection of the same plan (same --seed and --poses).
+        #[arg(long)]
+        resume: bool,
+        /// Robot description for planning (TOML); the built-in UR10 when absent.
+        #[arg(long)]
+        description: Option<PathBuf>,
+        /// Cell description (TOML); the demo cell when absent.
+        #[arg(long)]
+        cell: Option<PathBuf>,
+        /// Seed of the plan.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Tracker samples averaged per pose.
+        #[arg(long, default_value_t = 100)]
+        samples: usize,
+        /// Largest joint speed while moving (deg/s).
+        #[arg(long, default_value_t = 60.0)]
+        speed_deg_s: f64,
     },
     /// Stream a program (targets CSV) to a controller started with `run --program-service`.
     SendProgram {
@@ -272,6 +341,36 @@ enum Command {
 enum RunMode {
     Static,
     Path,
+}
+
+/// `HOST[:PORT]` resolved to one address.
+fn parse_addr(s: &str, default_port: u16, flag: &str) -> anyhow::Result<std::net::SocketAddr> {
+    use std::net::ToSocketAddrs;
+    let with_port = if s.rsplit_once(':').is_some_and(|(_, p)| p.parse::<u16>().is_ok()) {
+        s.to_owned()
+    } else {
+        format!("{s}:{default_port}")
+    };
+    with_port
+        .to_socket_addrs()
+        .map_err(|e| anyhow::anyhow!("{flag} `{s}`: {e}"))?
+        .next()
+        .ok_or_else(|| anyhow::anyhow!("{flag} `{s}`: no address"))
+}
+
+/// `--multicast GROUP:PORT` with `--iface ADDR`.
+fn parse_multicast(
+    m: Option<&str>,
+    iface: &str,
+) -> anyhow::Result<Option<(std::net::Ipv4Addr, u16, std::net::Ipv4Addr)>> {
+    let Some(m) = m else { return Ok(None) };
+    let a: std::net::SocketAddrV4 = m.parse().map_err(|_| anyhow::anyhow!("--multicast `{m}`: expected GROUP:PORT"))?;
+    if !a.ip().is_multicast() {
+        anyhow::bail!("--multicast `{m}`: {} is not a multicast group", a.ip());
+    }
+    let i: std::net::Ipv4Addr =
+        iface.parse().map_err(|_| anyhow::anyhow!("--iface `{iface}`: expected an IPv4 address"))?;
+    Ok(Some((*a.ip(), a.port(), i)))
 }
 
 /// Pins the process to `cpu` (the simulators, to keep a CPU for the controller).
@@ -400,6 +499,33 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 keep_going,
             })
         }
+        Command::Collect { bus, robot, poses, out, resume, description, cell, seed, samples, speed_deg_s } => {
+            if !(speed_deg_s > 0.0 && speed_deg_s <= 180.0) {
+                anyhow::bail!("--speed-deg-s {speed_deg_s}: 0 < speed ≤ 180");
+            }
+            if samples == 0 {
+                anyhow::bail!("--samples must be at least 1");
+            }
+            truepose_cli::collect::collect(&truepose_cli::collect::CollectArgs {
+                domain: bus.domain,
+                robot: truepose_controller::UrAddress::parse(&robot).map_err(|e| anyhow::anyhow!("--robot {e}"))?,
+                robot_description: match description {
+                    Some(p) => truepose_model::RobotDescription::from_file(&p)?,
+                    None => truepose_model::builtin::ur10(),
+                },
+                cell: match cell {
+                    Some(p) => truepose_model::CellDescription::from_file(&p)?,
+                    None => truepose_model::builtin::paper_cell(),
+                },
+                poses,
+                out,
+                resume,
+                seed,
+                samples,
+                speed_rad_s: speed_deg_s.to_radians(),
+                progress: true,
+            })
+        }
         Command::SendProgram { bus, program, timeout_s } => {
             truepose_cli::online::send_program(&bus.domain, &program, timeout_s)
         }
@@ -481,8 +607,29 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             outlier_count,
             duration_s,
             cpu,
+            natnet,
+            natnet_addr,
+            natnet_version,
+            multicast,
+            iface,
         } => {
             pin(cpu)?;
+            let natnet = if natnet {
+                let v: Vec<u8> =
+                    natnet_version.split('.').map(|x| x.parse::<u8>()).collect::<Result<_, _>>().map_err(|_| {
+                        anyhow::anyhow!("--natnet-version `{natnet_version}`: expected MAJOR.MINOR, 3.x or 4.x")
+                    })?;
+                if v.len() < 2 || !(v[0] == 3 || v[0] == 4) {
+                    anyhow::bail!("--natnet-version `{natnet_version}`: expected MAJOR.MINOR, 3.x or 4.x");
+                }
+                Some(truepose_cli::online::NatNetServe {
+                    addr: parse_addr(&natnet_addr, 1510, "--natnet-addr")?,
+                    version: [v[0], v[1], v.get(2).copied().unwrap_or(0), 0],
+                    multicast: parse_multicast(multicast.as_deref(), &iface)?,
+                })
+            } else {
+                None
+            };
             if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
                 anyhow::bail!("--rate-hz: 0 < rate ≤ 1000");
             }
@@ -497,6 +644,16 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 outlier_at_s,
                 outlier_mm,
                 outlier_count,
+                duration_s,
+                natnet,
+            })
+        }
+        Command::TrackerBridge { bus, natnet, multicast, iface, cell, duration_s } => {
+            truepose_cli::online::tracker_bridge(&truepose_cli::online::BridgeArgs {
+                domain: bus.domain,
+                server: parse_addr(&natnet, 1510, "--natnet")?,
+                multicast: parse_multicast(multicast.as_deref(), &iface)?,
+                cell,
                 duration_s,
             })
         }

@@ -339,6 +339,60 @@ pub struct TrackerArgs {
     pub outlier_count: u32,
     /// Stop after this many seconds (0: on SIGINT/SIGTERM only).
     pub duration_s: f64,
+    /// Serve the samples as OptiTrack NatNet (instead of publishing them on the bus).
+    pub natnet: Option<NatNetServe>,
+}
+
+/// How `tracker-sim --natnet` serves.
+#[derive(Debug, Clone)]
+pub struct NatNetServe {
+    /// Command socket address (port 1510 on Motive).
+    pub addr: std::net::SocketAddr,
+    /// Stream version (3.x or 4.x).
+    pub version: [u8; 4],
+    /// Multicast: group, data port, interface; unicast when absent.
+    pub multicast: Option<(std::net::Ipv4Addr, u16, std::net::Ipv4Addr)>,
+}
+
+/// Where samples go: the bus, or a NatNet stream in the cell's NatNet frame.
+enum TrackerOut {
+    Bus(truepose_bus::Publisher<TrackerSample>),
+    NatNet { server: truepose_natnet::Server, natnet_from_tracker: Pose, rigid_body_id: i32 },
+}
+
+impl TrackerOut {
+    fn send(&mut self, s: &TrackerSample) -> Result<()> {
+        match self {
+            TrackerOut::Bus(p) => Ok(p.send(*s)?),
+            TrackerOut::NatNet { server, natnet_from_tracker, rigid_body_id } => {
+                server.poll()?;
+                let [w, x, y, z] = s.quaternion;
+                let r = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z));
+                let pose = *natnet_from_tracker
+                    * Pose::from_parts(Vector3::from(s.position_mm).into(), r.to_rotation_matrix());
+                let p = pose.translation.vector / 1000.0;
+                let q = UnitQuaternion::from_rotation_matrix(&pose.rotation);
+                let frame = truepose_natnet::Frame {
+                    frame_number: s.seq as i32,
+                    rigid_bodies: vec![truepose_natnet::RigidBody {
+                        id: *rigid_body_id,
+                        position_m: [p.x as f32, p.y as f32, p.z as f32],
+                        quaternion_xyzw: [q.i as f32, q.j as f32, q.k as f32, q.w as f32],
+                        mean_error_m: 0.0001,
+                        params: i16::from(s.valid != 0),
+                    }],
+                    timestamp_s: s.exposure_ns as f64 * 1e-9,
+                    // Ticks of CLOCK_MONOTONIC ns (the server info says 1e9 ticks/s).
+                    mid_exposure_ticks: s.exposure_ns,
+                    data_received_ticks: s.publish_ns,
+                    transmit_ticks: now_ns(),
+                    ..Default::default()
+                };
+                server.send_frame(&frame)?;
+                Ok(())
+            }
+        }
+    }
 }
 
 /// 1σ per position axis by distance from the tracker (method.md: 0.08 / 0.14 / 0.21 mm for
@@ -360,7 +414,20 @@ pub fn tracker_sim(args: &TrackerArgs) -> Result<String> {
     let stop = install_signal_handlers();
     let bus = Bus::new(&args.domain, "tracker-sim")?;
     let truth = bus.subscriber::<GroundTruth>(Service::Truth)?;
-    let out = bus.publisher::<TrackerSample>(Service::Tracker)?;
+    let mut out = match &args.natnet {
+        None => TrackerOut::Bus(bus.publisher::<TrackerSample>(Service::Tracker)?),
+        Some(n) => {
+            let cell = truepose_model::builtin::paper_cell();
+            let m = cell.natnet.ok_or_else(|| anyhow!("the demo cell has no [natnet] table"))?;
+            let server = truepose_natnet::Server::bind(n.addr, n.version, 1_000_000_000, n.multicast)
+                .with_context(|| format!("tracker-sim --natnet: bind {}", n.addr))?;
+            TrackerOut::NatNet {
+                server,
+                natnet_from_tracker: m.tracker_from_natnet().inverse(),
+                rigid_body_id: m.rigid_body_id,
+            }
+        }
+    };
     let mut rng = truepose_sim::rng(args.seed);
     let period = (1e9 / args.rate_hz) as u64;
     let latency = (args.latency_ms * 1e6) as u64;
@@ -383,7 +450,7 @@ pub fn tracker_sim(args: &TrackerArgs) -> Result<String> {
         }
         let elapsed = (now_ns() - t0) as f64 * 1e-9;
         if let Some(f) = frozen {
-            out.send(TrackerSample { publish_ns: now_ns(), ..f })?;
+            out.send(&TrackerSample { publish_ns: now_ns(), ..f })?;
             continue;
         }
         // The exposure happened `latency` ago: take the truth nearest to it.
@@ -415,7 +482,7 @@ pub fn tracker_sim(args: &TrackerArgs) -> Result<String> {
             valid: u32::from(valid),
             reserved: 0,
         };
-        out.send(sample)?;
+        out.send(&sample)?;
         if args.freeze_after_s.is_some_and(|t| elapsed >= t) {
             frozen = Some(sample);
         }
@@ -686,3 +753,80 @@ pub fn send_program(domain: &str, program: &std::path::Path, timeout_s: f64) -> 
 
 /// Targets `send-program` keeps in flight (half the targets service's queue).
 pub const SEND_AHEAD: usize = 256;
+
+/// Options of `truepose tracker-bridge`.
+#[derive(Debug, Clone)]
+pub struct BridgeArgs {
+    /// Bus domain.
+    pub domain: String,
+    /// The NatNet server's command address (Motive: port 1510).
+    pub server: std::net::SocketAddr,
+    /// Multicast group, data port and interface; unicast when absent.
+    pub multicast: Option<(std::net::Ipv4Addr, u16, std::net::Ipv4Addr)>,
+    /// Cell file whose `[natnet]` table maps the stream (the demo cell when absent).
+    pub cell: Option<PathBuf>,
+    /// Stop after this many seconds (0: on SIGINT/SIGTERM only).
+    pub duration_s: f64,
+}
+
+/// `truepose tracker-bridge`: reads the marker's rigid body from a NatNet stream and publishes it
+/// on the bus as tracker samples in the cell's tracker frame (mm), with the exposure time on this
+/// host's monotonic clock (arrival minus the server's own exposure-to-transmit latency).
+pub fn tracker_bridge(args: &BridgeArgs) -> Result<String> {
+    let stop = install_signal_handlers();
+    let cell = match &args.cell {
+        Some(p) => truepose_model::CellDescription::from_file(p)?,
+        None => truepose_model::builtin::paper_cell(),
+    };
+    let origin = args.cell.as_ref().map_or("the demo cell".to_owned(), |p| p.display().to_string());
+    let m = cell.natnet.ok_or_else(|| anyhow!("{origin}: no [natnet] table (rigid_body_id, tracker_from_natnet)"))?;
+    let tracker_from_natnet = m.tracker_from_natnet();
+    let transport = match args.multicast {
+        None => truepose_natnet::Transport::Unicast,
+        Some((group, port, iface)) => truepose_natnet::Transport::Multicast { group, port, iface },
+    };
+    let mut client = truepose_natnet::Client::connect(args.server, transport, std::time::Duration::from_secs(5))
+        .with_context(|| format!("tracker-bridge: NatNet server {}", args.server))?;
+    let freq = client.info().clock_frequency;
+    let bus = Bus::new(&args.domain, "tracker-bridge")?;
+    let out = bus.publisher::<TrackerSample>(Service::Tracker)?;
+    let t0 = now_ns();
+    let (mut published, mut missing) = (0u64, 0u64);
+    while !stop.load(Ordering::Relaxed) && (args.duration_s <= 0.0 || (now_ns() - t0) as f64 * 1e-9 < args.duration_s) {
+        let f = match client.recv_frame(std::time::Duration::from_millis(200)) {
+            Ok(f) => f,
+            Err(truepose_natnet::ClientError::Timeout(_)) => continue,
+            Err(e) => return Err(e.into()),
+        };
+        let arrived = now_ns();
+        let Some(rb) = f.rigid_bodies.iter().find(|b| b.id == m.rigid_body_id) else {
+            missing += 1;
+            continue;
+        };
+        let latency_ns = if freq > 0 && f.transmit_ticks >= f.mid_exposure_ticks {
+            ((f.transmit_ticks - f.mid_exposure_ticks) as f64 * 1e9 / freq as f64) as u64
+        } else {
+            0
+        };
+        let [qx, qy, qz, qw] = rb.quaternion_xyzw.map(f64::from);
+        let r = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(qw, qx, qy, qz));
+        let p = Vector3::new(f64::from(rb.position_m[0]), f64::from(rb.position_m[1]), f64::from(rb.position_m[2]))
+            * 1000.0;
+        let pose = tracker_from_natnet * Pose::from_parts(p.into(), r.to_rotation_matrix());
+        let finite = p.iter().all(|v| v.is_finite()) && r.coords.iter().all(|v| v.is_finite());
+        out.send(TrackerSample {
+            seq: f.frame_number as u64,
+            exposure_ns: arrived.saturating_sub(latency_ns),
+            publish_ns: now_ns(),
+            position_mm: pose.translation.vector.into(),
+            quaternion: quat(&pose),
+            valid: u32::from(rb.tracking_valid() && finite),
+            reserved: 0,
+        })?;
+        published += 1;
+    }
+    Ok(format!(
+        "tracker-bridge: {published} samples published, {missing} frames without rigid body {}, {} malformed packets skipped\n",
+        m.rigid_body_id, client.malformed
+    ))
+}

@@ -129,6 +129,25 @@ pub struct TrackerNoise {
     pub orientation_sigma_deg: f64,
 }
 
+/// How an OptiTrack NatNet stream maps onto the cell: which rigid body is the marker, and where
+/// the NatNet frame (converted from metres to mm) sits in the tracker frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NatNetMapping {
+    /// Streaming id of the marker's rigid body.
+    pub rigid_body_id: i32,
+    /// Pose of the NatNet frame in the tracker frame: `p_tracker = tracker_from_natnet · p_natnet`.
+    /// Motive streams Y-up; `rx_deg = 90` turns that into a Z-up tracker frame.
+    pub tracker_from_natnet: PoseSpec,
+}
+
+impl NatNetMapping {
+    /// The transform (mm).
+    pub fn tracker_from_natnet(&self) -> Pose {
+        self.tracker_from_natnet.to_pose().unwrap_or_else(|_| Pose::identity())
+    }
+}
+
 /// A cell description.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -146,6 +165,9 @@ pub struct CellDescription {
     pub tool: Option<ToolFrame>,
     /// Tracker measurement uncertainty.
     pub tracker: TrackerNoise,
+    /// The NatNet stream of the tracker, if it streams NatNet (`truepose tracker-bridge`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub natnet: Option<NatNetMapping>,
 }
 
 /// Why a cell description could not be read.
@@ -206,6 +228,9 @@ impl CellDescription {
         self.flange_from_marker.to_pose().map_err(|m| invalid("flange_from_marker", m))?;
         if let Some(t) = &self.tool {
             t.pose.to_pose().map_err(|m| invalid("tool", m))?;
+        }
+        if let Some(m) = &self.natnet {
+            m.tracker_from_natnet.to_pose().map_err(|e| invalid("natnet.tracker_from_natnet", e))?;
         }
         let n = &self.tracker;
         for (k, v) in [("position_sigma_mm", n.position_sigma_mm), ("orientation_sigma_deg", n.orientation_sigma_deg)] {

@@ -36,7 +36,8 @@ fn io(what: &'static str) -> impl FnOnce(std::io::Error) -> ClientError {
 }
 
 fn timed_out(e: &std::io::Error) -> bool {
-    matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut)
+    // A signal (EINTR) is not a failure either: the caller's loop decides whether to go on.
+    matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted)
 }
 
 /// How frames reach the client.

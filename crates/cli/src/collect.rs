@@ -1,0 +1,312 @@
+//! `truepose collect`: automated data collection, no human in the loop. Plans well-spread
+//! configurations (joint limits, the tracker's 2–5 m working range, the marker facing the
+//! cameras, above the floor), drives the robot to each over its link, waits until it has settled,
+//! averages tracker samples from the bus, and appends one row per pose to the measurement file
+//! with a flush and an fsync, so that a crash loses at most the pose in progress. `--resume`
+//! continues an interrupted collection on the same plan.
+
+use anyhow::{Context, Result, anyhow, bail};
+use nalgebra::{Quaternion, SVector, UnitQuaternion, Vector3};
+use rand::RngExt;
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use truepose_bus::{Bus, Service, TrackerSample, now_ns};
+use truepose_controller::RobotLink;
+use truepose_model::{CellDescription, Kinematics, NominalFrames, RobotDescription};
+
+/// Options of `truepose collect`.
+#[derive(Debug, Clone)]
+pub struct CollectArgs {
+    /// Bus domain (tracker samples).
+    pub domain: String,
+    /// The robot.
+    pub robot: truepose_controller::UrAddress,
+    /// Robot description (joint limits, nominal geometry for planning).
+    pub robot_description: RobotDescription,
+    /// Cell description (where the robot stands in the tracker frame, the marker).
+    pub cell: CellDescription,
+    /// Poses to collect.
+    pub poses: usize,
+    /// Measurement file to write (or to continue with `resume`).
+    pub out: PathBuf,
+    /// Continue an interrupted collection.
+    pub resume: bool,
+    /// Seed of the plan (the same seed gives the same poses, which `--resume` relies on).
+    pub seed: u64,
+    /// Tracker samples averaged per pose.
+    pub samples: usize,
+    /// Largest joint speed while moving (rad/s).
+    pub speed_rad_s: f64,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// The header of the measurement file.
+pub const HEADER: &str = "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,x_mm,y_mm,z_mm,qw,qx,qy,qz";
+
+/// Plans `n` configurations: within the joint limits (and a shoulder-up, elbow-up band that
+/// keeps the arm off the floor), the marker 2–5 m from the tracker and facing it (within 60°),
+/// the flange at least 100 mm above the base plane and 250 mm from the base axis; ordered by
+/// nearest neighbour from `start` so that moves stay short.
+pub fn plan(
+    robot: &RobotDescription,
+    cell: &CellDescription,
+    n: usize,
+    seed: u64,
+    start: &SVector<f64, 6>,
+) -> Result<Vec<SVector<f64, 6>>> {
+    if robot.dof() != 6 {
+        bail!("collect plans for 6-joint robots; the description has {} joints", robot.dof());
+    }
+    let frames = NominalFrames::from_cell(cell, NominalFrames::paper().tracker_from_base);
+    let model = Kinematics::<6>::new(robot, &frames, &truepose_model::ErrorParams::zeros(6))?;
+    let band_deg = [(-170.0, 170.0), (-150.0, -30.0), (30.0, 150.0), (-180.0, 0.0), (-150.0, 150.0), (-170.0, 170.0)];
+    let mut rng = truepose_sim::rng(seed);
+    let mut out = Vec::with_capacity(n);
+    let mut tries = 0usize;
+    while out.len() < n {
+        tries += 1;
+        if tries > 200_000 {
+            bail!(
+                "planned only {} of {n} poses: the cell's geometry leaves too few that the tracker can see",
+                out.len()
+            );
+        }
+        let q = SVector::<f64, 6>::from_fn(|i, _| {
+            let j = &robot.joints[i];
+            let (lo, hi) = (j.min_deg.max(band_deg[i].0), j.max_deg.min(band_deg[i].1));
+            if lo >= hi { j.min_deg.to_radians() } else { rng.random_range(lo..=hi).to_radians() }
+        });
+        let marker = model.tracker_from_marker(&q);
+        let p = marker.translation.vector;
+        let d = p.norm();
+        if !(2000.0..=5000.0).contains(&d) {
+            continue;
+        }
+        let facing = (marker.rotation * Vector3::z()).angle(&(-p));
+        if facing > 60f64.to_radians() {
+            continue;
+        }
+        let flange = model.base_from_flange(&q).translation.vector;
+        if flange.z < 100.0 || flange.xy().norm() < 250.0 {
+            continue;
+        }
+        out.push(q);
+    }
+    // Nearest-neighbour order from the start.
+    let mut ordered = Vec::with_capacity(n);
+    let mut at = *start;
+    while !out.is_empty() {
+        let (k, _) = out
+            .iter()
+            .enumerate()
+            .map(|(k, q)| (k, (q - at).amax()))
+            .fold((0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
+        at = out.swap_remove(k);
+        ordered.push(at);
+    }
+    Ok(ordered)
+}
+
+/// Rows already in a measurement file; an unterminated last line (a row cut by a crash) is
+/// removed. Returns the number of complete rows.
+fn resume_file(path: &std::path::Path) -> Result<usize> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let mut keep = text.len();
+    if !text.ends_with('\n') {
+        keep = text.rfind('\n').map_or(0, |i| i + 1);
+        eprintln!(
+            "collect: {}: dropping an incomplete last row (the pose in progress when it stopped)",
+            path.display()
+        );
+    }
+    let body = &text[..keep];
+    let mut lines = body.lines();
+    match lines.next() {
+        Some(h) if h.trim() == HEADER => {}
+        Some(h) => bail!("{}: line 1: header `{h}` is not a collect file's (`{HEADER}`)", path.display()),
+        None => bail!("{}: empty; start without --resume", path.display()),
+    }
+    for (i, l) in lines.clone().enumerate() {
+        let n = l.split(',').filter(|f| f.trim().parse::<f64>().is_ok()).count();
+        if n != 13 {
+            bail!("{}: line {}: expected 13 numbers", path.display(), i + 2);
+        }
+    }
+    if keep < text.len() {
+        let f = std::fs::OpenOptions::new().write(true).open(path)?;
+        f.set_len(keep as u64)?;
+        f.sync_all()?;
+    }
+    Ok(lines.count())
+}
+
+/// Runs the collection; returns a summary.
+pub fn collect(args: &CollectArgs) -> Result<String> {
+    let stop = crate::online::install_signal_handlers();
+    if args.poses == 0 {
+        bail!("--poses must be at least 1");
+    }
+    let done_before = if args.out.exists() {
+        if !args.resume {
+            bail!("{}: exists; pass --resume to continue it, or choose another --out", args.out.display());
+        }
+        resume_file(&args.out)?
+    } else {
+        if args.resume {
+            eprintln!("collect: {} does not exist yet; starting a new collection", args.out.display());
+        }
+        0
+    };
+    if done_before >= args.poses {
+        return Ok(format!("collect: {} already holds {done_before} of {} poses\n", args.out.display(), args.poses));
+    }
+    let bus = Bus::new(&args.domain, "collect")?;
+    let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
+    let timeout = std::time::Duration::from_secs(10);
+    let mut link = truepose_controller::RtdeLink::connect(&args.robot, timeout)
+        .map_err(|e| anyhow!("{}: {e}", args.robot.rtde()))?;
+    let mut q_now: Option<SVector<f64, 6>> = None;
+    let mut qd_now = SVector::<f64, 6>::zeros();
+    let poll = |link: &mut truepose_controller::RtdeLink, q: &mut Option<SVector<f64, 6>>, qd: &mut SVector<f64, 6>| {
+        link.wait_state(10_000_000);
+        link.poll(&mut |_, a, b| {
+            *q = Some(a);
+            *qd = b;
+        })
+        .map_err(|e| anyhow!("{e}"))
+    };
+    while q_now.is_none() {
+        poll(&mut link, &mut q_now, &mut qd_now)?;
+    }
+    let start = q_now.unwrap_or_default();
+    // The plan is a function of the seed only (nearest-neighbour order from the zero position),
+    // so a resumed collection continues the same plan wherever the robot is now.
+    let plan = plan(&args.robot_description, &args.cell, args.poses, args.seed, &SVector::zeros())?;
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&args.out)
+        .with_context(|| format!("{}: cannot open for appending", args.out.display()))?;
+    if done_before == 0 {
+        file.write_all(format!("{HEADER}\n").as_bytes())?;
+        file.sync_all()?;
+    }
+    let bar = if args.progress {
+        let b = indicatif::ProgressBar::new(args.poses as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "collect {bar:30} {pos}/{len} poses, {elapsed} elapsed, ~{eta} left",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_position(done_before as u64);
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let period_s = 1.0 / if link.controller_version()[0] <= 3 { 125.0 } else { 500.0 };
+    let mut cmd = start;
+    let t0 = std::time::Instant::now();
+    for (i, goal) in plan.iter().enumerate().skip(done_before) {
+        // Move: joint-space straight line at the speed limit, one step per robot cycle.
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                let _ = link.stop(&cmd);
+                bar.abandon();
+                bail!("stopped; {} rows in {} (continue with --resume)", i, args.out.display());
+            }
+            let d = goal - cmd;
+            let step = args.speed_rad_s * period_s;
+            cmd += if d.amax() > step { d * (step / d.amax()) } else { d };
+            link.send(&cmd).map_err(|e| anyhow!("{e}"))?;
+            poll(&mut link, &mut q_now, &mut qd_now)?;
+            if cmd == *goal {
+                break;
+            }
+        }
+        // Settle: near the goal and still for 200 ms.
+        let mut still_since = None;
+        let settle_deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        loop {
+            link.send(&cmd).map_err(|e| anyhow!("{e}"))?;
+            poll(&mut link, &mut q_now, &mut qd_now)?;
+            let q = q_now.unwrap_or(cmd);
+            let still = (q - cmd).amax() < 2e-5 && qd_now.amax() < 1e-3;
+            match (still, still_since) {
+                (true, None) => still_since = Some(std::time::Instant::now()),
+                (false, _) => still_since = None,
+                _ => {}
+            }
+            if still_since.is_some_and(|t| t.elapsed() > std::time::Duration::from_millis(200)) {
+                break;
+            }
+            if std::time::Instant::now() > settle_deadline {
+                bail!("pose {}: the robot did not settle within 10 s", i + 1);
+            }
+        }
+        // Average tracker samples exposed from now on, and the joints over the same time.
+        let from = now_ns();
+        while tracker.try_recv()?.is_some() {}
+        let (mut sum_p, mut sum_q, mut n) = (Vector3::zeros(), Quaternion::new(0.0, 0.0, 0.0, 0.0), 0usize);
+        let (mut sum_j, mut nj) = (SVector::<f64, 6>::zeros(), 0usize);
+        let sample_deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while n < args.samples {
+            link.send(&cmd).map_err(|e| anyhow!("{e}"))?;
+            poll(&mut link, &mut q_now, &mut qd_now)?;
+            if let Some(q) = q_now {
+                sum_j += q;
+                nj += 1;
+            }
+            while let Some(s) = tracker.try_recv()? {
+                if s.valid == 0 || s.exposure_ns < from {
+                    continue;
+                }
+                let [w, x, y, z] = s.quaternion;
+                let mut q = Quaternion::new(w, x, y, z);
+                if n > 0 && q.dot(&sum_q) < 0.0 {
+                    q = -q;
+                }
+                sum_p += Vector3::from(s.position_mm);
+                sum_q += q;
+                n += 1;
+            }
+            if std::time::Instant::now() > sample_deadline {
+                bail!(
+                    "pose {}: {n} of {} tracker samples in 5 s (is the tracker publishing on domain `{}`, and can it see the marker?)",
+                    i + 1,
+                    args.samples,
+                    args.domain
+                );
+            }
+        }
+        let p = sum_p / n as f64;
+        let r = UnitQuaternion::new_normalize(sum_q);
+        let j = sum_j / nj.max(1) as f64;
+        let row = format!(
+            "{},{:.6},{:.6},{:.6},{:.9},{:.9},{:.9},{:.9}\n",
+            j.iter().map(|v| format!("{:.9}", v.to_degrees())).collect::<Vec<_>>().join(","),
+            p.x,
+            p.y,
+            p.z,
+            r.w,
+            r.i,
+            r.j,
+            r.k
+        );
+        file.write_all(row.as_bytes())?;
+        file.flush()?;
+        file.sync_data().with_context(|| format!("{}: fsync", args.out.display()))?;
+        bar.inc(1);
+    }
+    let _ = link.stop(&cmd);
+    bar.finish();
+    Ok(format!(
+        "collect: {} poses in {} ({} new, {:.1} s)\n",
+        args.poses,
+        args.out.display(),
+        args.poses - done_before,
+        t0.elapsed().as_secs_f64()
+    ))
+}

@@ -1,0 +1,342 @@
+//! The real links end to end on loopback, each component its own process: `virtual-robot --ur`
+//! (RTDE, dashboard, script ports), `tracker-sim --natnet` (a NatNet server), `tracker-bridge`
+//! (NatNet → bus), `collect` → `calibrate` → `run --robot ur://127.0.0.1` on the multi-hole
+//! program with feedback, checked against the virtual robot's ground truth. Also: an interrupted
+//! collection resumed, a dropped RTDE connection mid-program, and a reconnect.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_truepose");
+
+struct Proc(Child);
+
+impl Proc {
+    fn spawn(args: &[&str], log: &Path) -> Proc {
+        let out = std::fs::File::create(log).unwrap();
+        Proc(Command::new(BIN).args(args).stdout(out.try_clone().unwrap()).stderr(out).spawn().expect("spawn"))
+    }
+
+    fn signal(&self, sig: libc::c_int) {
+        // SAFETY: signalling our own child.
+        #[allow(unsafe_code)]
+        unsafe {
+            libc::kill(self.0.id() as libc::pid_t, sig);
+        }
+    }
+
+    fn wait(&mut self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(s) = self.0.try_wait().unwrap() {
+                return s.success();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        panic!("watchdog: process did not finish within {timeout:?}");
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            self.signal(libc::SIGTERM);
+            let t = Instant::now();
+            while t.elapsed() < Duration::from_secs(5) {
+                if self.0.try_wait().ok().flatten().is_some() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("truepose-links-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn config(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config").join(rel)
+}
+
+/// The virtual cell on loopback: robot (UR), NatNet tracker and bridge, on `domain` and ports
+/// derived from `base`.
+struct Cell {
+    robot: Proc,
+    _tracker: Proc,
+    _bridge: Proc,
+    domain: String,
+    url: String,
+    truth: PathBuf,
+}
+
+fn cell(dir: &Path, tag: &str, base: u16, robot_extra: &[&str]) -> Cell {
+    let domain = format!("l{}{tag}", std::process::id());
+    let rtde = base + 5;
+    let natnet = format!("127.0.0.1:{}", base + 6);
+    let truth = dir.join(format!("truth-{tag}.csv"));
+    let mut rargs = vec![
+        "virtual-robot",
+        "--domain",
+        &domain,
+        "--ur",
+        "--rtde-port",
+        &*Box::leak(rtde.to_string().into_boxed_str()),
+    ];
+    rargs.extend_from_slice(&["--truth-log", s(&truth)]);
+    rargs.extend_from_slice(robot_extra);
+    let robot = Proc::spawn(&rargs, &dir.join(format!("robot-{tag}.log")));
+    let tracker = Proc::spawn(
+        &["tracker-sim", "--domain", &domain, "--rate-hz", "1000", "--natnet", "--natnet-addr", &natnet],
+        &dir.join(format!("tracker-{tag}.log")),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let bridge = Proc::spawn(
+        &["tracker-bridge", "--domain", &domain, "--natnet", &natnet],
+        &dir.join(format!("bridge-{tag}.log")),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    Cell { robot, _tracker: tracker, _bridge: bridge, domain, url: format!("ur://127.0.0.1:{rtde}"), truth }
+}
+
+fn truepose(args: &[&str]) -> std::process::Output {
+    Command::new(BIN).args(args).stdin(Stdio::null()).output().unwrap()
+}
+
+fn read_targets(path: &Path) -> Vec<[f64; 7]> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            std::array::from_fn(|i| v[i])
+        })
+        .collect()
+}
+
+fn read_truth(path: &Path) -> Vec<(u64, [f64; 7])> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            if v.len() != 8 {
+                return None;
+            }
+            Some((v[0].parse().ok()?, std::array::from_fn(|i| v[i + 1].parse().unwrap_or(f64::NAN))))
+        })
+        .collect()
+}
+
+fn port_base() -> u16 {
+    20000 + (std::process::id() % 400) as u16 * 100
+}
+
+#[test]
+fn collect_calibrate_and_run_over_rtde_and_natnet() {
+    let dir = scratch("chain");
+    let mut c = cell(&dir, "chain", port_base(), &[]);
+    let meas = dir.join("meas.csv");
+    // Collect, interrupted after a few rows, then resumed: nothing recorded is lost.
+    let mut collect = Proc::spawn(
+        &[
+            "collect",
+            "--domain",
+            &c.domain,
+            "--robot",
+            &c.url,
+            "--poses",
+            "24",
+            "--out",
+            s(&meas),
+            "--speed-deg-s",
+            "85",
+        ],
+        &dir.join("collect-1.log"),
+    );
+    let t = Instant::now();
+    while std::fs::read_to_string(&meas).map_or(0, |t| t.lines().count()) < 6 {
+        assert!(t.elapsed() < Duration::from_secs(60), "collect writes no rows");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    collect.signal(libc::SIGINT);
+    assert!(!collect.wait(Duration::from_secs(10)));
+    let first = std::fs::read_to_string(&meas).unwrap();
+    let rows_first = first.lines().count() - 1;
+    assert!(rows_first >= 5, "{first}");
+    let o = truepose(&["collect", "--domain", &c.domain, "--robot", &c.url, "--poses", "24", "--out", s(&meas)]);
+    assert!(!o.status.success(), "an existing file is not overwritten without --resume");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+    let o = truepose(&[
+        "collect",
+        "--domain",
+        &c.domain,
+        "--robot",
+        &c.url,
+        "--poses",
+        "24",
+        "--out",
+        s(&meas),
+        "--resume",
+        "--speed-deg-s",
+        "85",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let all = std::fs::read_to_string(&meas).unwrap();
+    assert_eq!(all.lines().count() - 1, 24);
+    assert!(all.starts_with(&first), "the rows written before the interruption are kept as they were");
+
+    // Calibrate from the collected file.
+    let cal = dir.join("cal.json");
+    let o = truepose(&[
+        "calibrate",
+        "--robot",
+        s(&config("robots/ur10.toml")),
+        "--cell",
+        s(&config("cells/paper.toml")),
+        "--data",
+        s(&meas),
+        "--out",
+        s(&cal),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    // The multi-hole program (from the demo's plate), run over RTDE with NatNet feedback.
+    let demo = dir.join("demo");
+    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    assert!(o.status.success());
+    let program = demo.join("holes.csv");
+    let targets = read_targets(&program);
+    let report = dir.join("run.json");
+    let o = truepose(&[
+        "run",
+        "--quiet",
+        "--domain",
+        &c.domain,
+        "--robot",
+        &c.url,
+        "--calibration",
+        s(&cal),
+        "--program",
+        s(&program),
+        "--branch",
+        "right,up,noflip",
+        "--report-json",
+        s(&report),
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{text}");
+    eprintln!("{text}");
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["link"]["states_lost"], 0, "RTDE cycles lost: {}", r["link"]);
+    assert!(r["link"]["states_received"].as_u64().unwrap() > 1000);
+    c.robot.signal(libc::SIGTERM);
+    c.robot.wait(Duration::from_secs(10));
+    let truth = read_truth(&c.truth);
+    let reports = r["targets"].as_array().unwrap();
+    assert_eq!(reports.len(), targets.len());
+    let (mut worst, mut worst_deg) = (0.0f64, 0.0f64);
+    for t in reports {
+        let i = t["index"].as_u64().unwrap() as usize;
+        if i % 4 != 1 && i % 4 != 2 {
+            continue; // hole entry and full depth
+        }
+        assert!(t["rounds"].as_u64().unwrap() <= 5);
+        assert!(t["error_mm"].as_f64().unwrap() <= 0.05, "{t}");
+        assert!(t["error_deg"].as_f64().unwrap() <= 0.02, "{t}");
+        let done = t["done_ns"].as_u64().unwrap();
+        let (_, p) = truth.iter().filter(|(stamp, _)| *stamp < done).max_by_key(|(stamp, _)| *stamp).unwrap();
+        let g = &targets[i];
+        let e = ((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2) + (p[2] - g[2]).powi(2)).sqrt();
+        let qa = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(p[3], p[4], p[5], p[6]));
+        let qb = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(g[3], g[4], g[5], g[6]));
+        worst = worst.max(e);
+        worst_deg = worst_deg.max(qa.angle_to(&qb).to_degrees());
+    }
+    eprintln!("over RTDE + NatNet: worst true tool error at the holes {worst:.4} mm, {worst_deg:.4}°");
+    assert!(worst <= 0.05, "{worst} mm");
+    assert!(worst_deg <= 0.02, "{worst_deg}°");
+}
+
+#[test]
+fn a_dropped_rtde_connection_stops_the_program_and_a_reconnect_works() {
+    let dir = scratch("drop");
+    let demo = dir.join("demo");
+    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    assert!(o.status.success());
+    let c = cell(&dir, "drop", port_base() + 50, &["--drop-clients-after-s", "4"]);
+    let cal = demo.join("cal.json");
+    let program = demo.join("holes.csv");
+    let report = dir.join("run-1.json");
+    let o = truepose(&[
+        "run",
+        "--quiet",
+        "--domain",
+        &c.domain,
+        "--robot",
+        &c.url,
+        "--calibration",
+        s(&cal),
+        "--program",
+        s(&program),
+        "--branch",
+        "right,up,noflip",
+        "--report-json",
+        s(&report),
+    ]);
+    assert!(!o.status.success(), "a dropped connection is a failure");
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let outcome = r["outcome"].as_str().unwrap();
+    assert!(outcome.contains("RTDE"), "{outcome}");
+    let done = r["targets"].as_array().unwrap().len();
+    assert!(done > 0 && done < 80, "{done}");
+    // The controller sent nothing more and the robot holds: its joints stay where they were.
+    std::thread::sleep(Duration::from_millis(500));
+    let before = read_truth_tail(&c.truth);
+    std::thread::sleep(Duration::from_millis(500));
+    let after = read_truth_tail(&c.truth);
+    let moved = (0..3).map(|k| (after[k] - before[k]).abs()).fold(0.0, f64::max);
+    assert!(moved < 0.01, "the robot moved {moved} mm after the connection dropped");
+    // Reconnect to the same controller: a short program runs to the end.
+    let short = dir.join("short.csv");
+    let text = std::fs::read_to_string(&program).unwrap();
+    std::fs::write(&short, text.lines().take(5).collect::<Vec<_>>().join("\n") + "\n").unwrap();
+    let o = truepose(&[
+        "run",
+        "--quiet",
+        "--domain",
+        &c.domain,
+        "--robot",
+        &c.url,
+        "--calibration",
+        s(&cal),
+        "--program",
+        s(&short),
+        "--branch",
+        "right,up,noflip",
+    ]);
+    assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+}
+
+/// The last true tool position in a truth log that is still being written.
+fn read_truth_tail(path: &Path) -> [f64; 3] {
+    let t = read_truth(path);
+    let (_, p) = t.iter().rev().find(|(_, p)| p.iter().all(|v| v.is_finite())).unwrap();
+    [p[0], p[1], p[2]]
+}
