@@ -340,3 +340,42 @@ fn read_truth_tail(path: &Path) -> [f64; 3] {
     let (_, p) = t.iter().rev().find(|(_, p)| p.iter().all(|v| v.is_finite())).unwrap();
     [p[0], p[1], p[2]]
 }
+
+/// A standard RTDE client library (ur_rtde, as `pip install ur-rtde` gives it) connects to the
+/// virtual controller on the real ports, sets up its own recipes, streams and writes registers.
+/// Needs python3 with `ur-rtde` (.ci/run installs it and sets TRUEPOSE_REQUIRE_UR_RTDE=1, so in
+/// CI a missing library is a failure, not a skip).
+#[test]
+fn ur_rtde_the_standard_client_library_talks_to_the_virtual_controller() {
+    let have =
+        Command::new("python3").args(["-c", "import rtde_receive, rtde_io"]).output().is_ok_and(|o| o.status.success());
+    if !have {
+        assert!(std::env::var_os("TRUEPOSE_REQUIRE_UR_RTDE").is_none(), "python3 with ur-rtde is required here");
+        eprintln!("SKIPPED: python3 with ur-rtde (pip install ur-rtde) is not installed");
+        return;
+    }
+    let dir = scratch("ur-rtde");
+    // ur_rtde always uses the real ports (30004, and the dashboard for some calls).
+    let domain = format!("u{}", std::process::id());
+    let mut robot = Proc::spawn(&["virtual-robot", "--domain", &domain, "--ur"], &dir.join("robot.log"));
+    std::thread::sleep(Duration::from_millis(500));
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/peers/ur_rtde_client.py");
+    let o = Command::new("python3").arg(&script).arg("127.0.0.1").output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["connected"], true);
+    assert_eq!(v["q"].as_array().unwrap().len(), 6);
+    assert!((v["q"][1].as_f64().unwrap() - (-1.3)).abs() < 0.01, "{v}");
+    assert_eq!(v["safety_mode"], 1);
+    assert!((v["elapsed"].as_f64().unwrap() - 0.5).abs() < 0.2, "controller time should advance in real time: {v}");
+    // The registers it wrote reached the controller: read them back with truepose's client.
+    let mut c = truepose_rtde::Client::connect("127.0.0.1:30004", Duration::from_secs(2)).unwrap();
+    c.setup_outputs(125.0, &["input_double_register_42", "input_int_register_42"]).unwrap();
+    c.start().unwrap();
+    let mut vals = Vec::new();
+    c.recv_data(&mut vals).unwrap();
+    assert_eq!(vals[0], truepose_rtde::Value::Double(0.625));
+    assert_eq!(vals[1], truepose_rtde::Value::Int32(4242));
+    robot.signal(libc::SIGTERM);
+    assert!(robot.wait(Duration::from_secs(5)));
+}

@@ -355,6 +355,7 @@ pub struct NatNetServe {
 }
 
 /// Where samples go: the bus, or a NatNet stream in the cell's NatNet frame.
+#[allow(clippy::large_enum_variant)] // one per process, never moved
 enum TrackerOut {
     Bus(truepose_bus::Publisher<TrackerSample>),
     NatNet { server: truepose_natnet::Server, natnet_from_tracker: Pose, rigid_body_id: i32 },
@@ -556,11 +557,17 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
     let t0 = now_ns();
     let mut seen = false;
     while !seen {
+        if link.paces() {
+            link.wait_state(2_000_000);
+        } else {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
         link.poll(&mut |_, _, _| seen = true)?;
         if (now_ns() - t0) as f64 * 1e-9 > args.connect_timeout_s {
-            bail!("no joint state from the robot on domain `{}` within {} s", args.domain, args.connect_timeout_s);
+            let from =
+                args.robot.as_ref().map_or(format!("on domain `{}`", args.domain), |a| format!("at {}", a.rtde()));
+            bail!("no joint state from the robot {from} within {} s", args.connect_timeout_s);
         }
-        std::thread::sleep(std::time::Duration::from_millis(2));
     }
     let mut ctl = match &program {
         Some(p) => Controller::new(args.config, solver, args.branch, p, marker_from_point),

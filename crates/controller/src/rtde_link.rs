@@ -3,18 +3,16 @@
 //! controller's rate, the input recipe carries joint targets into registers, and truepose's servo
 //! program (`config/urscript/truepose_servo.script`) runs `servoj` on them under a watchdog.
 //!
-//! A receiving thread stamps each state on arrival and hands it to the loop through a bounded
-//! channel; the loop writes inputs directly (one small TCP write per cycle). A dropped
-//! connection is a [`LinkError`] at the next poll: the runner stops and sends nothing more.
+//! The loop's thread waits on the socket for the controller's state (the robot is the clock),
+//! stamps it on arrival, and writes its inputs (one small TCP write per cycle). A dropped
+//! connection, or the servo program stopping on the controller, is a [`LinkError`] at the next
+//! poll: the runner stops and sends nothing more.
 
 use crate::runner::{LinkError, LinkStats, RobotLink};
-use crossbeam::channel::{Receiver, RecvTimeoutError, bounded};
 use nalgebra::SVector;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use truepose_bus::now_ns;
-use truepose_rtde::client::Writer;
+use truepose_rtde::client::{Reader, Writer};
 use truepose_rtde::{Client, Recipe, Value, dashboard, server};
 
 /// The servo program, with `{{step_s}}` and `{{watchdog_hz}}` placeholders.
@@ -82,21 +80,28 @@ impl UrAddress {
 
 type State = (u64, [f64; 6], [f64; 6]);
 
-/// The RTDE robot link.
+/// States kept between two polls (a loop that lags by more drops the oldest).
+const PENDING: usize = 64;
+
+/// The RTDE robot link. The loop's own thread reads the socket ([`RobotLink::wait_state`]):
+/// no hand-over to another thread between the robot's state and the command it causes.
 #[derive(Debug)]
 pub struct RtdeLink {
-    states: Receiver<State>,
-    lost: Arc<AtomicBool>,
-    error: Arc<Mutex<String>>,
-    received: Arc<AtomicU64>,
-    gaps: Arc<AtomicU64>,
+    reader: Reader,
+    out: Recipe,
+    fields: Vec<Value>,
+    pending: Vec<State>,
+    lost: Option<String>,
+    received: u64,
+    gaps: u64,
+    last_t: Option<f64>,
     writer: Writer,
     inputs: Recipe,
     values: [Value; 8],
     counter: i32,
     version: [u32; 4],
     period_ns: u64,
-    pending: Option<State>,
+    step_s: f64,
 }
 
 fn err(what: &str) -> impl Fn(String) -> LinkError + '_ {
@@ -154,66 +159,23 @@ impl RtdeLink {
                 ));
             }
         }
-        let (mut reader, writer) = c.into_split();
-        let (tx, rx) = bounded::<State>(64);
-        let lost = Arc::new(AtomicBool::new(false));
-        let error = Arc::new(Mutex::new(String::new()));
-        let received = Arc::new(AtomicU64::new(0));
-        let gaps = Arc::new(AtomicU64::new(0));
-        let period_ns = (1e9 / hz) as u64;
-        {
-            let (lost, error, received, gaps) = (lost.clone(), error.clone(), received.clone(), gaps.clone());
-            let recv_timeout = Duration::from_millis(500);
-            std::thread::spawn(move || {
-                let mut v = Vec::with_capacity(OUTPUTS.len());
-                let mut last_t: Option<f64> = None;
-                loop {
-                    if let Err(e) = reader.recv_data(&out, recv_timeout, &mut v) {
-                        if let Ok(mut m) = error.lock() {
-                            *m = e.to_string();
-                        }
-                        lost.store(true, Ordering::SeqCst);
-                        return;
-                    }
-                    let stamp = now_ns();
-                    received.fetch_add(1, Ordering::Relaxed);
-                    let t = v[0].as_f64().unwrap_or(0.0);
-                    if let Some(l) = last_t {
-                        let missed = ((t - l) / step).round() as i64 - 1;
-                        if missed > 0 {
-                            gaps.fetch_add(missed as u64, Ordering::Relaxed);
-                        }
-                    }
-                    last_t = Some(t);
-                    let state = (stamp, v[1].as_vector6().unwrap_or([0.0; 6]), v[2].as_vector6().unwrap_or([0.0; 6]));
-                    if v[3].as_i64() != Some(2) || v[4].as_i64() != Some(1) {
-                        if let Ok(mut m) = error.lock() {
-                            *m = "the servo program stopped on the controller (watchdog, safety or dashboard stop)"
-                                .into();
-                        }
-                        lost.store(true, Ordering::SeqCst);
-                        return;
-                    }
-                    if tx.try_send(state).is_err() {
-                        // The loop lags: it takes the newest states; dropping here is not losing a cycle
-                        // on the wire (counted there).
-                    }
-                }
-            });
-        }
+        let (reader, writer) = c.into_split();
         Ok(Self {
-            states: rx,
-            lost,
-            error,
-            received,
-            gaps,
+            reader,
+            out,
+            fields: Vec::with_capacity(OUTPUTS.len()),
+            pending: Vec::with_capacity(PENDING),
+            lost: None,
+            received: 0,
+            gaps: 0,
+            last_t: None,
             writer,
             inputs,
             values: hold(q, counter, 1),
             counter,
             version,
-            period_ns,
-            pending: None,
+            period_ns: (1e9 / hz) as u64,
+            step_s: step,
         })
     }
 
@@ -233,34 +195,63 @@ impl RtdeLink {
     }
 
     fn failure(&self) -> LinkError {
-        let m = self.error.lock().map(|m| m.clone()).unwrap_or_default();
-        LinkError::Transport(if m.is_empty() { "RTDE connection lost".into() } else { format!("RTDE: {m}") })
+        LinkError::Transport(format!("RTDE: {}", self.lost.as_deref().unwrap_or("connection lost")))
+    }
+
+    /// Takes every buffered data package into `pending`.
+    fn take_buffered(&mut self, stamp: u64) {
+        loop {
+            match self.reader.next_buffered(&self.out, &mut self.fields) {
+                Ok(true) => {}
+                Ok(false) => return,
+                Err(e) => {
+                    self.lost = Some(e.to_string());
+                    return;
+                }
+            }
+            let v = &self.fields;
+            self.received += 1;
+            let t = v[0].as_f64().unwrap_or(0.0);
+            if let Some(l) = self.last_t {
+                let missed = ((t - l) / self.step_s).round() as i64 - 1;
+                if missed > 0 {
+                    self.gaps += missed as u64;
+                }
+            }
+            self.last_t = Some(t);
+            if v[3].as_i64() != Some(2) || v[4].as_i64() != Some(1) {
+                self.lost =
+                    Some("the servo program stopped on the controller (watchdog, safety or dashboard stop)".into());
+                return;
+            }
+            if self.pending.len() == PENDING {
+                self.pending.remove(0);
+            }
+            self.pending.push((stamp, v[1].as_vector6().unwrap_or([0.0; 6]), v[2].as_vector6().unwrap_or([0.0; 6])));
+        }
     }
 }
 
 impl RobotLink for RtdeLink {
     fn poll(&mut self, f: &mut dyn FnMut(u64, SVector<f64, 6>, SVector<f64, 6>)) -> Result<(), LinkError> {
-        if let Some((t, q, qd)) = self.pending.take() {
+        for (t, q, qd) in self.pending.drain(..) {
             f(t, SVector::from(q), SVector::from(qd));
         }
-        while let Ok((t, q, qd)) = self.states.try_recv() {
-            f(t, SVector::from(q), SVector::from(qd));
-        }
-        if self.lost.load(Ordering::SeqCst) {
+        if self.lost.is_some() {
             return Err(self.failure());
         }
         Ok(())
     }
 
     fn send(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError> {
-        if self.lost.load(Ordering::SeqCst) {
+        if self.lost.is_some() {
             return Err(self.failure());
         }
         self.write(q, 1)
     }
 
     fn stop(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError> {
-        if self.lost.load(Ordering::SeqCst) {
+        if self.lost.is_some() {
             return Ok(()); // nothing more goes to a robot whose link is gone
         }
         let r = self.write(q, 2);
@@ -273,19 +264,22 @@ impl RobotLink for RtdeLink {
     }
 
     fn wait_state(&mut self, timeout_ns: u64) {
-        if self.pending.is_none() {
-            match self.states.recv_timeout(Duration::from_nanos(timeout_ns)) {
-                Ok(s) => self.pending = Some(s),
-                Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {}
-            }
+        if self.lost.is_some() {
+            return;
+        }
+        // Packages may already be buffered from the last read.
+        self.take_buffered(now_ns());
+        if !self.pending.is_empty() {
+            return;
+        }
+        match self.reader.read_some(Duration::from_nanos(timeout_ns)) {
+            Ok(true) => self.take_buffered(now_ns()),
+            Ok(false) => {}
+            Err(e) => self.lost = Some(e.to_string()),
         }
     }
 
     fn stats(&self) -> LinkStats {
-        LinkStats {
-            states_received: self.received.load(Ordering::Relaxed),
-            states_lost: self.gaps.load(Ordering::Relaxed),
-            period_ns: self.period_ns,
-        }
+        LinkStats { states_received: self.received, states_lost: self.gaps, period_ns: self.period_ns }
     }
 }

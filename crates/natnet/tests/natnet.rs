@@ -109,7 +109,13 @@ fn every_other_block_is_walked_in_3_x_and_skipped_by_size_in_4_1() {
     g.extend(le32(1));
     g.extend([0u8; 12]);
     g.extend(le32(1));
-    g.extend(rb_bytes(3, [0.5, -0.5, 2.0], [0.0, 0.7071068, 0.0, 0.7071068], 0.0001, 1));
+    g.extend(rb_bytes(
+        3,
+        [0.5, -0.5, 2.0],
+        [0.0, std::f32::consts::FRAC_1_SQRT_2, 0.0, std::f32::consts::FRAC_1_SQRT_2],
+        0.0001,
+        1,
+    ));
     g.extend(le32(1));
     g.extend(le32(42));
     g.extend(le32(1));

@@ -117,6 +117,52 @@ impl Reader {
         }
     }
 
+    /// One read from the socket, waiting up to `timeout` for bytes (what arrives goes to the
+    /// framer; take it with [`Reader::next_buffered`]). `Ok(false)` when nothing came in time.
+    pub fn read_some(&mut self, timeout: Duration) -> Result<bool, ClientError> {
+        self.stream.set_read_timeout(Some(timeout.max(Duration::from_micros(1)))).map_err(io("socket"))?;
+        match self.stream.read(&mut self.chunk[..]) {
+            Ok(0) => Err(ClientError::Closed),
+            Ok(n) => {
+                self.framer.push(&self.chunk[..n]);
+                Ok(true)
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                Ok(false)
+            }
+            Err(e) => Err(ClientError::Io { what: "read".into(), source: e }),
+        }
+    }
+
+    /// The next data package of `recipe` already buffered, decoded into `out`; `Ok(false)` when
+    /// none is buffered. Text messages on the way are set aside.
+    pub fn next_buffered(&mut self, recipe: &Recipe, out: &mut Vec<Value>) -> Result<bool, ClientError> {
+        while let Some((k, p)) = self.framer.next_package()? {
+            match k {
+                kind::TEXT_MESSAGE => {
+                    if let Reply::Text { message, source, level } = codec::decode_reply_parts(k, p)? {
+                        self.messages.push(TextMessage { level, source, message });
+                    }
+                }
+                kind::DATA => {
+                    let (_, fields) = p.split_first().ok_or(ClientError::Decode(DecodeError::BadPayload {
+                        kind: 'U',
+                        what: "no recipe id".into(),
+                    }))?;
+                    recipe.unpack_into(fields, out)?;
+                    return Ok(true);
+                }
+                other => return Err(ClientError::Unexpected { expected: 'U', got: other as char }),
+            }
+        }
+        Ok(false)
+    }
+
     /// The next data package of `recipe`, decoded into `out` (reused: no allocation per package).
     pub fn recv_data(&mut self, recipe: &Recipe, timeout: Duration, out: &mut Vec<Value>) -> Result<(), ClientError> {
         self.next(timeout, "data package", |k, p| {

@@ -272,9 +272,12 @@ pub fn encode_data(recipe: u8, payload: &[u8], out: &mut Vec<u8>) {
     out.extend_from_slice(payload);
 }
 
+/// One package cut off a buffer: type letter, payload, bytes consumed.
+pub type Split<'a> = (u8, &'a [u8], usize);
+
 /// Splits one package off the front of `buf`: `Ok(None)` when more bytes are needed, else the
 /// type letter, the payload, and the bytes consumed.
-pub fn split(buf: &[u8]) -> Result<Option<(u8, &[u8], usize)>, DecodeError> {
+pub fn split(buf: &[u8]) -> Result<Option<Split<'_>>, DecodeError> {
     if buf.len() < HEADER {
         return Ok(None);
     }

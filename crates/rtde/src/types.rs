@@ -240,6 +240,23 @@ const OUTPUTS: &[(&str, Type)] = &[
     ("script_control_line", Type::Uint32),
     ("tool_output_voltage", Type::Int32),
     ("tool_mode", Type::Uint32),
+    ("payload_inertia", Type::Vector6d),
+    ("ft_raw_wrench", Type::Vector6d),
+    ("actual_current_as_torque", Type::Vector6d),
+    ("actual_current_window", Type::Vector6d),
+    ("tool_analog_input_types", Type::Uint32),
+    ("tool_analog_input0", Type::Double),
+    ("tool_analog_input1", Type::Double),
+    ("tool_output_current", Type::Double),
+    ("tool_temperature", Type::Double),
+    ("analog_io_types", Type::Uint32),
+    ("euromap67_input_bits", Type::Uint32),
+    ("euromap67_output_bits", Type::Uint32),
+    ("euromap67_24V_voltage", Type::Double),
+    ("euromap67_24V_current", Type::Double),
+    ("tool_output_mode", Type::Uint8),
+    ("tool_digital_output0_mode", Type::Uint8),
+    ("tool_digital_output1_mode", Type::Uint8),
 ];
 
 const INPUTS: &[(&str, Type)] = &[
