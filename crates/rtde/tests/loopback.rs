@@ -114,6 +114,15 @@ fn a_silent_controller_times_out_and_a_closed_one_says_so() {
         x => panic!("{x:?}"),
     }
     h.join().unwrap();
+    // A controller that hangs up at once.
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = l.local_addr().unwrap();
+    let h = std::thread::spawn(move || drop(l.accept().unwrap()));
+    match Client::connect(addr, Duration::from_secs(2)) {
+        Err(ClientError::Closed | ClientError::Io { .. }) => {}
+        x => panic!("{x:?}"),
+    }
+    h.join().unwrap();
 }
 
 #[test]
@@ -137,4 +146,60 @@ fn dashboard_replies_like_a_controller() {
     assert!(d.command("PolyscopeVersion").unwrap().starts_with("URSoftware 5.11.1.108318"));
     assert!(state.lock().unwrap().play_requested);
     stop.store(true, Ordering::Relaxed);
+}
+
+/// A scripted controller: for each request read, writes the given replies (raw bytes).
+fn scripted(replies: Vec<Vec<Vec<u8>>>) -> std::net::SocketAddr {
+    use std::io::{Read, Write};
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = l.local_addr().unwrap();
+    std::thread::spawn(move || {
+        let (mut s, _) = l.accept().unwrap();
+        let mut f = truepose_rtde::Framer::new();
+        let mut buf = [0u8; 1024];
+        for answer in replies {
+            loop {
+                if f.next_package().unwrap().is_some() {
+                    break;
+                }
+                let n = s.read(&mut buf).unwrap();
+                if n == 0 {
+                    return;
+                }
+                f.push(&buf[..n]);
+            }
+            for a in answer {
+                s.write_all(&a).unwrap();
+            }
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    });
+    addr
+}
+
+fn text(m: &str) -> Vec<u8> {
+    truepose_rtde::Reply::Text { message: m.into(), source: "ctl".into(), level: truepose_rtde::codec::Level::Info }
+        .to_bytes()
+}
+
+#[test]
+fn a_refused_protocol_version_is_named() {
+    let addr = scripted(vec![vec![truepose_rtde::Reply::ProtocolVersion(false).to_bytes()]]);
+    match Client::connect(addr, Duration::from_secs(2)) {
+        Err(ClientError::VersionRefused(2)) => {}
+        x => panic!("{x:?}"),
+    }
+}
+
+#[test]
+fn text_messages_interleaved_anywhere_are_set_aside() {
+    use truepose_rtde::Reply;
+    let addr = scripted(vec![
+        vec![text("booting"), Reply::ProtocolVersion(true).to_bytes(), text("ready")],
+        vec![text("again"), Reply::UrcontrolVersion([3, 15, 7, 1]).to_bytes()],
+    ]);
+    let c = Client::connect(addr, Duration::from_secs(2)).unwrap();
+    assert_eq!(c.controller_version(), [3, 15, 7, 1]);
+    let m: Vec<&str> = c.messages().iter().map(|m| m.message.as_str()).collect();
+    assert_eq!(m, ["booting", "ready", "again"]);
 }
