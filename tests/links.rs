@@ -7,56 +7,12 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_truepose");
-
-struct Proc(Child);
-
-impl Proc {
-    fn spawn(args: &[&str], log: &Path) -> Proc {
-        let out = std::fs::File::create(log).unwrap();
-        Proc(Command::new(BIN).args(args).stdout(out.try_clone().unwrap()).stderr(out).spawn().expect("spawn"))
-    }
-
-    fn signal(&self, sig: libc::c_int) {
-        // SAFETY: signalling our own child.
-        #[allow(unsafe_code)]
-        unsafe {
-            libc::kill(self.0.id() as libc::pid_t, sig);
-        }
-    }
-
-    fn wait(&mut self, timeout: Duration) -> bool {
-        let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
-            if let Some(s) = self.0.try_wait().unwrap() {
-                return s.success();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.0.kill();
-        panic!("watchdog: process did not finish within {timeout:?}");
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if self.0.try_wait().ok().flatten().is_none() {
-            self.signal(libc::SIGTERM);
-            let t = Instant::now();
-            while t.elapsed() < Duration::from_secs(5) {
-                if self.0.try_wait().ok().flatten().is_some() {
-                    return;
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
+#[path = "support/proc.rs"]
+mod proc;
+use proc::{BIN, Proc};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -111,6 +67,14 @@ fn cell(dir: &Path, tag: &str, base: u16, robot_extra: &[&str]) -> Cell {
     );
     std::thread::sleep(Duration::from_millis(300));
     Cell { robot, _tracker: tracker, _bridge: bridge, domain, url: format!("ur://127.0.0.1:{rtde}"), truth }
+}
+
+/// `truepose run --quiet` against the cell's robot over RTDE, with `extra` arguments.
+fn run_ur(c: &Cell, cal: &Path, program: &Path, extra: &[&str]) -> std::process::Output {
+    let mut a = vec!["run", "--quiet", "--domain", &c.domain, "--robot", &c.url, "--branch", "right,up,noflip"];
+    a.extend_from_slice(&["--calibration", s(cal), "--program", s(program)]);
+    a.extend_from_slice(extra);
+    truepose(&a)
 }
 
 fn truepose(args: &[&str]) -> std::process::Output {
@@ -224,22 +188,7 @@ fn collect_calibrate_and_run_over_rtde_and_natnet() {
     let program = demo.join("holes.csv");
     let targets = read_targets(&program);
     let report = dir.join("run.json");
-    let o = truepose(&[
-        "run",
-        "--quiet",
-        "--domain",
-        &c.domain,
-        "--robot",
-        &c.url,
-        "--calibration",
-        s(&cal),
-        "--program",
-        s(&program),
-        "--branch",
-        "right,up,noflip",
-        "--report-json",
-        s(&report),
-    ]);
+    let o = run_ur(&c, &cal, &program, &["--report-json", s(&report)]);
     let text = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{text}");
     eprintln!("{text}");
@@ -284,22 +233,7 @@ fn a_dropped_rtde_connection_stops_the_program_and_a_reconnect_works() {
     let cal = demo.join("cal.json");
     let program = demo.join("holes.csv");
     let report = dir.join("run-1.json");
-    let o = truepose(&[
-        "run",
-        "--quiet",
-        "--domain",
-        &c.domain,
-        "--robot",
-        &c.url,
-        "--calibration",
-        s(&cal),
-        "--program",
-        s(&program),
-        "--branch",
-        "right,up,noflip",
-        "--report-json",
-        s(&report),
-    ]);
+    let o = run_ur(&c, &cal, &program, &["--report-json", s(&report)]);
     assert!(!o.status.success(), "a dropped connection is a failure");
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     let outcome = r["outcome"].as_str().unwrap();
@@ -317,20 +251,7 @@ fn a_dropped_rtde_connection_stops_the_program_and_a_reconnect_works() {
     let short = dir.join("short.csv");
     let text = std::fs::read_to_string(&program).unwrap();
     std::fs::write(&short, text.lines().take(5).collect::<Vec<_>>().join("\n") + "\n").unwrap();
-    let o = truepose(&[
-        "run",
-        "--quiet",
-        "--domain",
-        &c.domain,
-        "--robot",
-        &c.url,
-        "--calibration",
-        s(&cal),
-        "--program",
-        s(&short),
-        "--branch",
-        "right,up,noflip",
-    ]);
+    let o = run_ur(&c, &cal, &short, &[]);
     assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
 }
 

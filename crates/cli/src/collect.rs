@@ -59,7 +59,13 @@ pub fn plan(
     if robot.dof() != 6 {
         bail!("collect plans for 6-joint robots; the description has {} joints", robot.dof());
     }
-    let frames = NominalFrames::from_cell(cell, NominalFrames::paper().tracker_from_base);
+    let Some(base) = cell.tracker_from_base() else {
+        bail!(
+            "cell `{}`: collect needs [tracker_from_base] (roughly, ±100 mm will do) to plan poses within the tracker's range and view",
+            cell.name
+        );
+    };
+    let frames = NominalFrames::from_cell(cell, base);
     let model = Kinematics::<6>::new(robot, &frames, &truepose_model::ErrorParams::zeros(6))?;
     let band_deg = [(-170.0, 170.0), (-150.0, -30.0), (30.0, 150.0), (-180.0, 0.0), (-150.0, 150.0), (-170.0, 170.0)];
     let mut rng = truepose_sim::rng(seed);

@@ -645,6 +645,10 @@ impl<'a> Controller<'a> {
         if self.phase == Phase::Done { Some(Event::Done) } else { Some(Event::TargetDone(report)) }
     }
 
+    fn out(&mut self, command: Option<SVector<f64, 6>>, event: Option<Event>, used_exposure_ns: u64) -> Tick {
+        Tick { command, flags: self.flags, event, used_exposure_ns, finished: self.finished.take() }
+    }
+
     /// One cycle at `now_ns`: returns the command to send and what happened.
     ///
     /// # Real-time
@@ -665,33 +669,15 @@ impl<'a> Controller<'a> {
         if self.q_sent.is_none() {
             if self.program.is_empty() && !self.complete {
                 // Streaming: hold until the first target arrives (nothing to command yet).
-                return Tick {
-                    command: None,
-                    flags: self.flags,
-                    event: None,
-                    used_exposure_ns: 0,
-                    finished: self.finished.take(),
-                };
+                return self.out(None, None, 0);
             }
             if self.program.is_empty() {
                 self.phase = Phase::Done;
                 self.flags |= status::DONE;
-                return Tick {
-                    command: None,
-                    flags: self.flags,
-                    event: Some(Event::Done),
-                    used_exposure_ns: 0,
-                    finished: self.finished.take(),
-                };
+                return self.out(None, Some(Event::Done), 0);
             }
             let Some(q) = self.q_state else {
-                return Tick {
-                    command: None,
-                    flags: self.flags,
-                    event: None,
-                    used_exposure_ns: 0,
-                    finished: self.finished.take(),
-                };
+                return self.out(None, None, 0);
             };
             self.q_goal = q;
             let first = self.solve_goal(now_ns);
@@ -699,13 +685,7 @@ impl<'a> Controller<'a> {
             if let Err(e) = first {
                 self.phase = Phase::Faulted;
                 self.flags |= status::IK_FAULT;
-                return Tick {
-                    command: Some(q),
-                    flags: self.flags,
-                    event: Some(Event::Faulted(Fault::Ik { target: 0, error: e })),
-                    used_exposure_ns: 0,
-                    finished: self.finished.take(),
-                };
+                return self.out(Some(q), Some(Event::Faulted(Fault::Ik { target: 0, error: e })), 0);
             }
         }
         match self.phase {
@@ -779,32 +759,14 @@ impl<'a> Controller<'a> {
                 }
             }
             Phase::Done => {
-                return Tick {
-                    command: self.q_sent,
-                    flags: self.flags,
-                    event: Some(Event::Done),
-                    used_exposure_ns: 0,
-                    finished: self.finished.take(),
-                };
+                return self.out(self.q_sent, Some(Event::Done), 0);
             }
             Phase::Faulted => {
-                return Tick {
-                    command: self.q_sent,
-                    flags: self.flags,
-                    event: None,
-                    used_exposure_ns: 0,
-                    finished: self.finished.take(),
-                };
+                return self.out(self.q_sent, None, 0);
             }
         }
         if self.phase == Phase::Done {
-            return Tick {
-                command: self.q_sent,
-                flags: self.flags,
-                event,
-                used_exposure_ns: used,
-                finished: self.finished.take(),
-            };
+            return self.out(self.q_sent, event, used);
         }
         // Joint step limit towards the goal (a faulted program holds its last command).
         if self.phase != Phase::Faulted
@@ -814,6 +776,6 @@ impl<'a> Controller<'a> {
             let m = d.amax();
             *q += if m > self.cfg.max_step_rad { d * (self.cfg.max_step_rad / m) } else { d };
         }
-        Tick { command: self.q_sent, flags: self.flags, event, used_exposure_ns: used, finished: self.finished.take() }
+        self.out(self.q_sent, event, used)
     }
 }

@@ -120,6 +120,14 @@ impl RtdeLink {
         }
         let mut c = Client::connect(addr.rtde(), timeout).map_err(|e| err(&addr.rtde())(e.to_string()))?;
         let version = c.controller_version();
+        // An e-Series takes programs from the network only in remote control.
+        if version[0] >= 5
+            && dash.command("is in remote control").map_err(|e| err("dashboard")(e.to_string()))? == "false"
+        {
+            return Err(LinkError::Transport(
+                "the robot is in local control: switch the teach pendant to remote control".into(),
+            ));
+        }
         let hz = c.max_frequency();
         let out = c.setup_outputs(hz, &OUTPUTS).map_err(|e| err("RTDE outputs")(e.to_string()))?;
         let inputs = c.setup_inputs(&INPUTS).map_err(|e| err("RTDE inputs")(e.to_string()))?;

@@ -1,0 +1,64 @@
+//! A child `truepose` process for the end-to-end tests: output to a log file, stopped with
+//! SIGTERM (then SIGKILL) when dropped. Included by `tests/online.rs` and `tests/links.rs`.
+
+use std::path::Path;
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+/// The binary under test.
+pub const BIN: &str = env!("CARGO_BIN_EXE_truepose");
+
+/// A running `truepose` child.
+pub struct Proc(pub Child);
+
+impl Proc {
+    /// Starts `truepose args…` with stdout and stderr to `log`.
+    pub fn spawn(args: &[&str], log: &Path) -> Proc {
+        let out = std::fs::File::create(log).unwrap();
+        Proc(Command::new(BIN).args(args).stdout(out.try_clone().unwrap()).stderr(out).spawn().expect("spawn"))
+    }
+
+    /// Sends `sig`.
+    pub fn signal(&self, sig: libc::c_int) {
+        // SAFETY: signalling our own child.
+        #[allow(unsafe_code)]
+        unsafe {
+            libc::kill(self.0.id() as libc::pid_t, sig);
+        }
+    }
+
+    /// SIGTERM, then SIGKILL after 5 s.
+    pub fn terminate(&mut self) {
+        self.signal(libc::SIGTERM);
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < deadline {
+            if self.0.try_wait().unwrap().is_some() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+
+    /// Waits for exit under a watchdog; returns success.
+    pub fn wait(&mut self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(s) = self.0.try_wait().unwrap() {
+                return s.success();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        panic!("watchdog: process did not finish within {timeout:?}");
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            self.terminate();
+        }
+    }
+}
