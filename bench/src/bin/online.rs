@@ -41,5 +41,60 @@ fn main() {
         println!("    sample age when used  {}", p(&rep.sample_age));
         println!("    exposure → command    {}", p(&rep.exposure_to_command));
     }
+    floor(&exe, &dir);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The machine's floor under the same conditions as the hardened run: the robot and tracker
+/// processes running (pinned to CPU 0), and in this process a thread on CPU 1 at SCHED_FIFO 80
+/// that wakes every 2 ms (sleep, then spin the last 200 µs) and times a fixed piece of arithmetic
+/// of about the controller's compute (no IPC, no allocation) for 10 s.
+fn floor(exe: &std::path::Path, dir: &std::path::Path) {
+    use std::process::{Command, Stdio};
+    let domain = format!("floor{}", std::process::id());
+    let truth = dir.join("floor-truth.csv");
+    let mut robot = Command::new(exe)
+        .args(["virtual-robot", "--domain", &domain, "--cpu", "0", "--truth-log"])
+        .arg(&truth)
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("robot");
+    let mut tracker = Command::new(exe)
+        .args(["tracker-sim", "--domain", &domain, "--rate-hz", "1000", "--cpu", "0"])
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("tracker");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let h = std::thread::spawn(|| {
+        let report = truepose_controller::harden(80, Some(1));
+        let mut hist = truepose_bench::histogram();
+        let t0 = std::time::Instant::now();
+        let mut x = 1.0f64;
+        let mut k = 0u32;
+        while t0.elapsed() < std::time::Duration::from_secs(10) {
+            k += 1;
+            let deadline = t0 + std::time::Duration::from_micros(2000) * k;
+            if let Some(d) =
+                (deadline - std::time::Duration::from_micros(200)).checked_duration_since(std::time::Instant::now())
+            {
+                std::thread::sleep(d);
+            }
+            while std::time::Instant::now() < deadline {
+                std::hint::spin_loop();
+            }
+            let s = std::time::Instant::now();
+            for _ in 0..600 {
+                x = (x * 1.000_000_1 + 0.3).sqrt();
+            }
+            hist.saturating_record(s.elapsed().as_nanos() as u64);
+        }
+        (hist, report, x)
+    });
+    let (hist, report, x) = h.join().expect("floor thread");
+    for c in [&mut tracker, &mut robot] {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    println!("  machine floor (fixed arithmetic, x = {x:.3}; {}):", report.join(", "));
+    println!("    fixed work per cycle  {}", truepose_bench::percentiles(&hist, 1e3, "µs"));
 }
