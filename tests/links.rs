@@ -300,3 +300,75 @@ fn ur_rtde_the_standard_client_library_talks_to_the_virtual_controller() {
     robot.signal(libc::SIGTERM);
     assert!(robot.wait(Duration::from_secs(5)));
 }
+
+/// NatNet over multicast, end to end: `tracker-sim --natnet --multicast` (Motive's Y-up metres)
+/// → `tracker-bridge --multicast` → tracker samples on the bus, in the cell's tracker frame (mm),
+/// within the tracker noise of the virtual robot's true marker pose.
+#[test]
+fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
+    use truepose_bus::{Bus, GroundTruth, Service, TrackerSample};
+    let dir = scratch("multicast");
+    let domain = format!("m{}", std::process::id());
+    let base = port_base() + 80;
+    let natnet = format!("127.0.0.1:{base}");
+    let group = format!("239.255.42.99:{}", base + 1);
+    let _robot = Proc::spawn(&["virtual-robot", "--domain", &domain], &dir.join("robot.log"));
+    let _tracker = Proc::spawn(
+        &[
+            "tracker-sim",
+            "--domain",
+            &domain,
+            "--rate-hz",
+            "500",
+            "--natnet",
+            "--natnet-addr",
+            &natnet,
+            "--multicast",
+            &group,
+        ],
+        &dir.join("tracker.log"),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let bus = Bus::new(&domain, "test").unwrap();
+    let samples = bus.subscriber::<TrackerSample>(Service::Tracker).unwrap();
+    let truth = bus.subscriber::<GroundTruth>(Service::Truth).unwrap();
+    let mut bridge = Proc::spawn(
+        &["tracker-bridge", "--domain", &domain, "--natnet", &natnet, "--multicast", &group, "--duration-s", "2"],
+        &dir.join("bridge.log"),
+    );
+    let mut truths: Vec<GroundTruth> = Vec::new();
+    let mut got: Vec<TrackerSample> = Vec::new();
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(2) {
+        while let Some(g) = truth.try_recv().unwrap() {
+            truths.push(g);
+        }
+        while let Some(s) = samples.try_recv().unwrap() {
+            got.push(s);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(bridge.wait(Duration::from_secs(10)), "{}", std::fs::read_to_string(dir.join("bridge.log")).unwrap());
+    let log = std::fs::read_to_string(dir.join("bridge.log")).unwrap();
+    assert!(log.contains("samples published"), "{log}");
+    let valid: Vec<&TrackerSample> = got.iter().filter(|s| s.valid == 1).collect();
+    assert!(valid.len() > 300, "{} samples over multicast", valid.len());
+    let mut worst = 0.0f64;
+    for s in &valid {
+        // The true marker at the robot cycle nearest the bridge's exposure estimate.
+        let g = truths.iter().min_by_key(|g| g.stamp_ns.abs_diff(s.exposure_ns)).unwrap();
+        let d = (0..3).map(|k| (s.position_mm[k] - g.marker_mm[k]).powi(2)).sum::<f64>().sqrt();
+        worst = worst.max(d);
+        let q = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+            s.quaternion[0],
+            s.quaternion[1],
+            s.quaternion[2],
+            s.quaternion[3],
+        ));
+        let [w, x, y, z] = g.marker_quaternion;
+        let r = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z));
+        assert!(q.angle_to(&r).to_degrees() < 0.1, "orientation off by {}°", q.angle_to(&r).to_degrees());
+    }
+    // Noise by distance is ≤ 0.21 mm (3-D, 1σ): 1 mm is far outside it, a frame error far beyond.
+    assert!(worst < 1.0, "bridged samples {worst} mm from the truth");
+}
