@@ -12,17 +12,10 @@ use std::time::{Duration, Instant};
 
 #[path = "support/proc.rs"]
 mod proc;
-use proc::{BIN, Proc};
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use proc::{BIN, Proc, s};
 
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("truepose-links-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    proc::scratch("links", name)
 }
 
 fn config(rel: &str) -> PathBuf {
@@ -118,22 +111,17 @@ fn collect_calibrate_and_run_over_rtde_and_natnet() {
     let mut c = cell(&dir, "chain", port_base(), &[]);
     let meas = dir.join("meas.csv");
     // Collect, interrupted after a few rows, then resumed: nothing recorded is lost.
-    let mut collect = Proc::spawn(
-        &[
-            "collect",
-            "--domain",
-            &c.domain,
-            "--robot",
-            &c.url,
-            "--poses",
-            "24",
-            "--out",
-            s(&meas),
-            "--speed-deg-s",
-            "85",
-        ],
-        &dir.join("collect-1.log"),
-    );
+    let collect_args = |extra: &[&'static str]| -> Vec<String> {
+        let mut a: Vec<String> =
+            ["collect", "--domain", &c.domain, "--robot", &c.url, "--poses", "24", "--out", s(&meas)]
+                .iter()
+                .map(|x| x.to_string())
+                .collect();
+        a.extend(extra.iter().map(|x| x.to_string()));
+        a
+    };
+    let args = collect_args(&["--speed-deg-s", "85"]);
+    let mut collect = Proc::spawn(&args.iter().map(String::as_str).collect::<Vec<_>>(), &dir.join("collect-1.log"));
     let t = Instant::now();
     while std::fs::read_to_string(&meas).map_or(0, |t| t.lines().count()) < 6 {
         assert!(t.elapsed() < Duration::from_secs(60), "collect writes no rows");
@@ -144,23 +132,12 @@ fn collect_calibrate_and_run_over_rtde_and_natnet() {
     let first = std::fs::read_to_string(&meas).unwrap();
     let rows_first = first.lines().count() - 1;
     assert!(rows_first >= 5, "{first}");
-    let o = truepose(&["collect", "--domain", &c.domain, "--robot", &c.url, "--poses", "24", "--out", s(&meas)]);
+    let args = collect_args(&[]);
+    let o = truepose(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(!o.status.success(), "an existing file is not overwritten without --resume");
     assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
-    let o = truepose(&[
-        "collect",
-        "--domain",
-        &c.domain,
-        "--robot",
-        &c.url,
-        "--poses",
-        "24",
-        "--out",
-        s(&meas),
-        "--resume",
-        "--speed-deg-s",
-        "85",
-    ]);
+    let args = collect_args(&["--resume", "--speed-deg-s", "85"]);
+    let o = truepose(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let all = std::fs::read_to_string(&meas).unwrap();
     assert_eq!(all.lines().count() - 1, 24);

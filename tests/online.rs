@@ -10,17 +10,10 @@ use std::time::Duration;
 
 #[path = "support/proc.rs"]
 mod proc;
-use proc::{BIN, Proc};
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use proc::{BIN, Proc, s};
 
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("truepose-online-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    proc::scratch("online", name)
 }
 
 /// The demo's calibration and multi-hole program (tool targets in the tracker frame).

@@ -1,9 +1,23 @@
 //! A child `truepose` process for the end-to-end tests: output to a log file, stopped with
-//! SIGTERM (then SIGKILL) when dropped. Included by `tests/online.rs` and `tests/links.rs`.
+//! SIGTERM (then SIGKILL) when dropped; scratch directories. Included by `tests/online.rs` and
+//! `tests/links.rs`.
 
 use std::path::Path;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
+
+/// A path as `&str` (the tests' paths are UTF-8).
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A fresh scratch directory `truepose-{suite}-{name}-{pid}` in the temporary directory.
+pub fn scratch(suite: &str, name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("truepose-{suite}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
 
 /// The binary under test.
 pub const BIN: &str = env!("CARGO_BIN_EXE_truepose");
