@@ -232,6 +232,31 @@ fn a_dropped_rtde_connection_stops_the_program_and_a_reconnect_works() {
     assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
 }
 
+/// A CB3 (3.x) streams at 125 Hz: the loop follows the robot's rate and a short program converges.
+#[test]
+fn a_cb3_controller_at_125_hz_runs_a_program() {
+    let dir = scratch("cb3");
+    let demo = dir.join("demo");
+    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    assert!(o.status.success());
+    let c = cell(&dir, "cb3", port_base() + 30, &["--ur-version", "3.15.7"]);
+    let short = dir.join("short.csv");
+    let text = std::fs::read_to_string(demo.join("holes.csv")).unwrap();
+    std::fs::write(&short, text.lines().take(5).collect::<Vec<_>>().join("\n") + "\n").unwrap();
+    let report = dir.join("run.json");
+    let o = run_ur(&c, &demo.join("cal.json"), &short, &["--report-json", s(&report)]);
+    assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["link"]["period_ns"], 8_000_000, "{}", r["link"]);
+    assert_eq!(r["link"]["states_lost"], 0);
+    // The loop ran at the robot's 125 Hz: about as many cycles as states.
+    let (cycles, states) = (r["cycles"].as_f64().unwrap(), r["link"]["states_received"].as_f64().unwrap());
+    assert!((cycles / states - 1.0).abs() < 0.05, "{cycles} cycles for {states} states");
+    for t in r["targets"].as_array().unwrap() {
+        assert!(t["converged"].as_bool().unwrap(), "{t}");
+    }
+}
+
 /// The last true tool position in a truth log that is still being written.
 fn read_truth_tail(path: &Path) -> [f64; 3] {
     let t = read_truth(path);

@@ -265,6 +265,9 @@ enum Command {
         /// No joint state for this long stops the program (ms).
         #[arg(long, default_value_t = 100.0)]
         robot_timeout_ms: f64,
+        /// Largest joint speed commanded (deg/s); the joint step per cycle is this over the rate.
+        #[arg(long, default_value_t = 115.0)]
+        max_joint_speed_deg_s: f64,
         /// No progress line per target on standard error.
         #[arg(long)]
         quiet: bool,
@@ -668,6 +671,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             path_speed_deg_s,
             path_tau_ms,
             robot_timeout_ms,
+            max_joint_speed_deg_s,
             quiet,
             robot,
             point,
@@ -695,6 +699,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 ("--path-tau-ms", path_tau_ms),
                 ("--robot-timeout-ms", robot_timeout_ms),
                 ("--max-sample-age-ms", max_sample_age_ms),
+                ("--max-joint-speed-deg-s", max_joint_speed_deg_s),
             ] {
                 if !(v > 0.0 && v.is_finite()) {
                     anyhow::bail!("{name} {v}: must be positive");
@@ -728,6 +733,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 program,
                 program_capacity,
                 progress: !quiet,
+                max_joint_speed_rad_s: max_joint_speed_deg_s.to_radians(),
                 robot: robot
                     .map(|r| truepose_controller::UrAddress::parse(&r).map_err(|e| anyhow::anyhow!("--robot {e}")))
                     .transpose()?,

@@ -507,6 +507,8 @@ pub struct RunArgs {
     pub progress: bool,
     /// A UR controller to command over RTDE; `None`: the robot on the bus.
     pub robot: Option<truepose_controller::UrAddress>,
+    /// Largest joint speed commanded (rad/s); the step per cycle is this over the loop rate.
+    pub max_joint_speed_rad_s: f64,
     /// Point the targets refer to.
     pub point: Point,
     /// IK branch.
@@ -569,9 +571,16 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
             bail!("no joint state from the robot {from} within {} s", args.connect_timeout_s);
         }
     }
+    // A robot that paces the loop sets its rate (125 Hz on a CB3, 500 Hz on an e-Series), and the
+    // joint step per cycle follows from the speed limit.
+    let rate_hz = match link.stats().period_ns {
+        p if link.paces() && p > 0 => 1e9 / p as f64,
+        _ => args.rate_hz,
+    };
+    let config = truepose_controller::Config { max_step_rad: args.max_joint_speed_rad_s / rate_hz, ..args.config };
     let mut ctl = match &program {
-        Some(p) => Controller::new(args.config, solver, args.branch, p, marker_from_point),
-        None => Controller::streaming(args.config, solver, args.branch, args.program_capacity, marker_from_point),
+        Some(p) => Controller::new(config, solver, args.branch, p, marker_from_point),
+        None => Controller::streaming(config, solver, args.branch, args.program_capacity, marker_from_point),
     };
     let mut hardening = String::new();
     if let Some((prio, cpu)) = args.realtime {
@@ -580,7 +589,7 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         }
     }
     let opts = truepose_controller::RunOptions {
-        rate_hz: args.rate_hz,
+        rate_hz,
         spin_us: args.spin_us,
         hdr_log: args.hdr_log.as_deref(),
         progress: args.progress,
