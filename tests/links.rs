@@ -38,14 +38,8 @@ fn cell(dir: &Path, tag: &str, base: u16, robot_extra: &[&str]) -> Cell {
     let rtde = base + 5;
     let natnet = format!("127.0.0.1:{}", base + 6);
     let truth = dir.join(format!("truth-{tag}.csv"));
-    let mut rargs = vec![
-        "virtual-robot",
-        "--domain",
-        &domain,
-        "--ur",
-        "--rtde-port",
-        &*Box::leak(rtde.to_string().into_boxed_str()),
-    ];
+    let rtde_port = rtde.to_string();
+    let mut rargs = vec!["virtual-robot", "--domain", &domain, "--ur", "--rtde-port", &rtde_port];
     rargs.extend_from_slice(&["--truth-log", s(&truth)]);
     rargs.extend_from_slice(robot_extra);
     let robot = Proc::spawn(&rargs, &dir.join(format!("robot-{tag}.log")));

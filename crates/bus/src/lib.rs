@@ -333,13 +333,10 @@ impl Bus {
         let guard = ws.attach_deadline(&listener, deadline).map_err(e("waitset deadline"))?;
         let mut dead = false;
         while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-            let mut missed = false;
+            // A missed deadline and a plain timeout mean the same here: no notification.
             let mut notified = false;
             ws.wait_and_process_once_with_timeout(
                 |id| {
-                    if id.has_missed_deadline(&guard) {
-                        missed = true;
-                    }
                     if id.has_event_from(&guard) {
                         let _ = listener.try_wait(|ev| {
                             if ev.id.as_value() != DEAD_EVENT {
@@ -355,8 +352,8 @@ impl Bus {
             if notified && dead {
                 dead = false;
                 alive(true);
-            } else if (missed || !notified) && !dead {
-                self.node.try_cleanup_dead_nodes();
+            } else if !notified && !dead {
+                self.cleanup_dead();
                 if data.dynamic_config().number_of_publishers() == 0 {
                     dead = true;
                     alive(false);

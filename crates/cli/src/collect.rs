@@ -6,7 +6,7 @@
 //! continues an interrupted collection on the same plan.
 
 use anyhow::{Context, Result, anyhow, bail};
-use nalgebra::{Quaternion, SVector, UnitQuaternion, Vector3};
+use nalgebra::{Quaternion, SVector, Vector3};
 use rand::RngExt;
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -255,10 +255,10 @@ pub fn collect(args: &CollectArgs) -> Result<String> {
         // Average tracker samples exposed from now on, and the joints over the same time.
         let from = now_ns();
         while tracker.try_recv()?.is_some() {}
-        let (mut sum_p, mut sum_q, mut n) = (Vector3::zeros(), Quaternion::new(0.0, 0.0, 0.0, 0.0), 0usize);
+        let mut mean = truepose_model::PoseMean::default();
         let (mut sum_j, mut nj) = (SVector::<f64, 6>::zeros(), 0usize);
         let sample_deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
-        while n < args.samples {
+        while (mean.count() as usize) < args.samples {
             link.send(&cmd).map_err(|e| anyhow!("{e}"))?;
             poll(&mut link, &mut q_now, &mut qd_now)?;
             if let Some(q) = q_now {
@@ -270,25 +270,21 @@ pub fn collect(args: &CollectArgs) -> Result<String> {
                     continue;
                 }
                 let [w, x, y, z] = s.quaternion;
-                let mut q = Quaternion::new(w, x, y, z);
-                if n > 0 && q.dot(&sum_q) < 0.0 {
-                    q = -q;
-                }
-                sum_p += Vector3::from(s.position_mm);
-                sum_q += q;
-                n += 1;
+                mean.add(Vector3::from(s.position_mm), Quaternion::new(w, x, y, z));
             }
             if std::time::Instant::now() > sample_deadline {
                 bail!(
-                    "pose {}: {n} of {} tracker samples in 5 s (is the tracker publishing on domain `{}`, and can it see the marker?)",
+                    "pose {}: {} of {} tracker samples in 5 s (is the tracker publishing on domain `{}`, and can it see the marker?)",
                     i + 1,
+                    mean.count(),
                     args.samples,
                     args.domain
                 );
             }
         }
-        let p = sum_p / n as f64;
-        let r = UnitQuaternion::new_normalize(sum_q);
+        let (Some(p), Some(r)) = (mean.position(), mean.orientation()) else {
+            bail!("pose {}: no tracker sample", i + 1);
+        };
         let j = sum_j / nj.max(1) as f64;
         let row = format!(
             "{},{:.6},{:.6},{:.6},{:.9},{:.9},{:.9},{:.9}\n",

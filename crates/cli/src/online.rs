@@ -163,6 +163,8 @@ impl UrSide {
     fn cycle(&mut self, robot: &mut VirtualRobot) {
         use truepose_rtde::Value;
         use truepose_rtde::dashboard::{robot_mode, runtime_state};
+        // The servo program's registers, as the RTDE link writes and reads them.
+        use truepose_controller::rtde_link::{INPUTS, OUTPUTS};
         let mut dash = self.dashboard.lock().unwrap_or_else(|p| p.into_inner());
         if std::mem::take(&mut dash.stop_requested) && self.running {
             self.running = false;
@@ -190,13 +192,13 @@ impl UrSide {
         let t = self.cycles as f64 * self.period_s;
         rtde.cycle(|f| {
             if *running {
-                let cmd = f.i32("input_int_register_25");
+                let cmd = f.i32(INPUTS[7]);
                 if !watchdog_ok || cmd == 2 {
                     // The watchdog ("stop") or the program's own end: hold where the arm is.
                     *running = false;
                     robot.command(robot.joints());
                 } else if cmd == 1 {
-                    let q: [f64; 6] = std::array::from_fn(|i| f.f64(&format!("input_double_register_{}", 24 + i)));
+                    let q: [f64; 6] = std::array::from_fn(|i| f.f64(INPUTS[i]));
                     if q.iter().all(|v| v.is_finite()) {
                         robot.command(SVector::from(q));
                     }
@@ -218,7 +220,7 @@ impl UrSide {
             f.set("safety_status_bits", Value::Uint32(u32::from(dash.safety_mode == 1)));
             let powered = dash.robot_mode != robot_mode::POWER_OFF;
             f.set("robot_status_bits", Value::Uint32(u32::from(powered) | (u32::from(*running) << 1)));
-            f.set("output_int_register_24", Value::Int32(i32::from(*running)));
+            f.set(OUTPUTS[4], Value::Int32(i32::from(*running)));
         });
     }
 }

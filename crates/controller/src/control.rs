@@ -4,8 +4,8 @@ use nalgebra::{Quaternion, Rotation3, SVector, UnitQuaternion, Vector3, Vector6}
 use serde::{Deserialize, Serialize};
 use truepose_bus::{TrackerSample, status};
 use truepose_ik::{Branch, IkError, Solver};
-use truepose_model::Pose;
 use truepose_model::pose::pose_error;
+use truepose_model::{Pose, PoseMean};
 
 /// Joint-state history kept for matching tracker exposures (1 s at 1 kHz).
 pub const HISTORY: usize = 1024;
@@ -265,9 +265,8 @@ pub struct Controller<'a> {
     history: Box<StateRing>,
     goal_since_ns: u64,
     measuring_since_ns: u64,
-    sum_p: Vector3<f64>,
-    sum_q: Quaternion<f64>,
-    count: u32,
+    /// Tracker samples of the current round.
+    mean: PoseMean,
     last_fresh_ns: u64,
     last_used_exposure_ns: u64,
     used_this_cycle_ns: u64,
@@ -333,9 +332,7 @@ impl<'a> Controller<'a> {
             history: Box::new(StateRing { stamps: [0; HISTORY], q: [SVector::zeros(); HISTORY], head: 0, len: 0 }),
             goal_since_ns: 0,
             measuring_since_ns: 0,
-            sum_p: Vector3::zeros(),
-            sum_q: Quaternion::new(0.0, 0.0, 0.0, 0.0),
-            count: 0,
+            mean: PoseMean::default(),
             last_fresh_ns: 0,
             last_used_exposure_ns: 0,
             used_this_cycle_ns: 0,
@@ -382,11 +379,6 @@ impl<'a> Controller<'a> {
         self.program.push(target);
         self.complete = last;
         Ok(())
-    }
-
-    /// Marks a streamed program complete (no target follows).
-    pub fn finish_program(&mut self) {
-        self.complete = true;
     }
 
     /// Current correction round.
@@ -443,20 +435,12 @@ impl<'a> Controller<'a> {
             self.cycle_flags |= status::OUTLIER_REJECTED;
             return;
         }
-        let [w, x, y, z] = s.quaternion;
-        let mut q = Quaternion::new(w, x, y, z);
-        if self.count > 0 {
-            if (p - self.sum_p / f64::from(self.count)).norm() > self.cfg.outlier_mm {
-                self.cycle_flags |= status::OUTLIER_REJECTED;
-                return;
-            }
-            if q.dot(&self.sum_q) < 0.0 {
-                q = -q;
-            }
+        if self.mean.position().is_some_and(|m| (p - m).norm() > self.cfg.outlier_mm) {
+            self.cycle_flags |= status::OUTLIER_REJECTED;
+            return;
         }
-        self.sum_p += p;
-        self.sum_q += q;
-        self.count += 1;
+        let [w, x, y, z] = s.quaternion;
+        self.mean.add(p, Quaternion::new(w, x, y, z));
         self.last_used_exposure_ns = s.exposure_ns;
         self.used_this_cycle_ns = s.exposure_ns;
     }
@@ -713,9 +697,7 @@ impl<'a> Controller<'a> {
                     if feedback_ok {
                         self.phase = Phase::Measuring;
                         self.measuring_since_ns = now_ns;
-                        self.sum_p = Vector3::zeros();
-                        self.sum_q = Quaternion::new(0.0, 0.0, 0.0, 0.0);
-                        self.count = 0;
+                        self.mean = PoseMean::default();
                     } else {
                         self.frozen |= self.cfg.feedback;
                         event = self.finish_target(now_ns, false);
@@ -730,12 +712,9 @@ impl<'a> Controller<'a> {
                     // Never act on stale feedback: keep the correction, move on.
                     self.frozen = true;
                     event = self.finish_target(now_ns, false);
-                } else if self.count >= self.cfg.samples_per_round {
-                    let n = f64::from(self.count);
-                    let marker = Pose::from_parts(
-                        (self.sum_p / n).into(),
-                        UnitQuaternion::new_normalize(self.sum_q).to_rotation_matrix(),
-                    );
+                } else if self.mean.count() >= self.cfg.samples_per_round
+                    && let Some(marker) = self.mean.pose()
+                {
                     let tool = marker * self.marker_from_tool;
                     let e = pose_error(&self.program[self.index], &tool);
                     let (ep, er) = (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm().to_degrees());
@@ -748,7 +727,7 @@ impl<'a> Controller<'a> {
                     } else {
                         self.round += 1;
                         self.set_correction(self.correction + e * self.cfg.gain);
-                        self.flags |= std::mem::take(&mut self.cycle_flags) & status::CLAMPED;
+                        self.flags |= std::mem::take(&mut self.cycle_flags);
                         self.phase = Phase::Moving;
                         if let Err(err) = self.solve_goal(now_ns) {
                             self.phase = Phase::Faulted;

@@ -101,11 +101,22 @@ pub struct RtdeLink {
     counter: i32,
     version: [u32; 4],
     period_ns: u64,
-    step_s: f64,
 }
 
-fn err(what: &str) -> impl Fn(String) -> LinkError + '_ {
+/// `map_err` for a step of the connection: "{what}: {error}".
+fn err<E: std::fmt::Display>(what: impl std::fmt::Display) -> impl FnOnce(E) -> LinkError {
     move |e| LinkError::Transport(format!("{what}: {e}"))
+}
+
+/// The input recipe's values: joint targets, watchdog counter, command.
+fn input_values(q: &[f64; 6], counter: i32, cmd: i32) -> [Value; 8] {
+    let mut a = [Value::Int32(0); 8];
+    for (slot, v) in a.iter_mut().zip(q) {
+        *slot = Value::Double(*v);
+    }
+    a[6] = Value::Int32(counter);
+    a[7] = Value::Int32(cmd);
+    a
 }
 
 impl RtdeLink {
@@ -113,51 +124,39 @@ impl RtdeLink {
     /// servo program and waits until it runs, holding the current joints.
     pub fn connect(addr: &UrAddress, timeout: Duration) -> Result<Self, LinkError> {
         let mut dash = dashboard::Client::connect(addr.dashboard(), timeout)
-            .map_err(|e| err(&format!("dashboard {}", addr.dashboard()))(e.to_string()))?;
-        dash.power_up(timeout).map_err(|e| err("dashboard")(e.to_string()))?;
-        if !dash.safety_normal().map_err(|e| err("dashboard")(e.to_string()))? {
+            .map_err(err(format!("dashboard {}", addr.dashboard())))?;
+        dash.power_up(timeout).map_err(err("dashboard"))?;
+        if !dash.safety_normal().map_err(err("dashboard"))? {
             return Err(LinkError::Transport("the robot's safety status is not NORMAL".into()));
         }
-        let mut c = Client::connect(addr.rtde(), timeout).map_err(|e| err(&addr.rtde())(e.to_string()))?;
+        let mut c = Client::connect(addr.rtde(), timeout).map_err(err(addr.rtde()))?;
         let version = c.controller_version();
         // An e-Series takes programs from the network only in remote control.
-        if version[0] >= 5
-            && dash.command("is in remote control").map_err(|e| err("dashboard")(e.to_string()))? == "false"
-        {
+        if version[0] >= 5 && dash.command("is in remote control").map_err(err("dashboard"))? == "false" {
             return Err(LinkError::Transport(
                 "the robot is in local control: switch the teach pendant to remote control".into(),
             ));
         }
         let hz = c.max_frequency();
-        let out = c.setup_outputs(hz, &OUTPUTS).map_err(|e| err("RTDE outputs")(e.to_string()))?;
-        let inputs = c.setup_inputs(&INPUTS).map_err(|e| err("RTDE inputs")(e.to_string()))?;
-        c.start().map_err(|e| err("RTDE start")(e.to_string()))?;
+        let out = c.setup_outputs(hz, &OUTPUTS).map_err(err("RTDE outputs"))?;
+        let inputs = c.setup_inputs(&INPUTS).map_err(err("RTDE inputs"))?;
+        c.start().map_err(err("RTDE start"))?;
         let mut v = Vec::with_capacity(OUTPUTS.len());
-        c.recv_data(&mut v).map_err(|e| err("RTDE first state")(e.to_string()))?;
+        c.recv_data(&mut v).map_err(err("RTDE first state"))?;
         let q = v[1].as_vector6().unwrap_or([0.0; 6]);
-        let hold = |q: [f64; 6], counter: i32, cmd: i32| -> [Value; 8] {
-            let mut a = [Value::Double(0.0); 8];
-            for i in 0..6 {
-                a[i] = Value::Double(q[i]);
-            }
-            a[6] = Value::Int32(counter);
-            a[7] = Value::Int32(cmd);
-            a
-        };
         // Targets = the current joints before the program starts (it servos to them at once).
-        c.send_inputs(&inputs, &hold(q, 1, 1)).map_err(|e| err("RTDE inputs")(e.to_string()))?;
+        c.send_inputs(&inputs, &input_values(&q, 1, 1)).map_err(err("RTDE inputs"))?;
         let step = 1.0 / hz;
         let script =
             SERVO_SCRIPT.replace("{{step_s}}", &format!("{step}")).replace("{{watchdog_hz}}", &WATCHDOG_HZ.to_string());
-        server::send_script(&addr.script(), &script, timeout)
-            .map_err(|e| err(&format!("script port {}", addr.script()))(e.to_string()))?;
+        server::send_script(&addr.script(), &script, timeout).map_err(err(format!("script port {}", addr.script())))?;
         let until = std::time::Instant::now() + timeout;
         let mut counter = 1;
         loop {
-            c.recv_data(&mut v).map_err(|e| err("RTDE")(e.to_string()))?;
+            c.recv_data(&mut v).map_err(err("RTDE"))?;
             counter += 1;
             let q = v[1].as_vector6().unwrap_or(q);
-            c.send_inputs(&inputs, &hold(q, counter, 1)).map_err(|e| err("RTDE inputs")(e.to_string()))?;
+            c.send_inputs(&inputs, &input_values(&q, counter, 1)).map_err(err("RTDE inputs"))?;
             if v[4].as_i64() == Some(1) {
                 break;
             }
@@ -179,11 +178,10 @@ impl RtdeLink {
             last_t: None,
             writer,
             inputs,
-            values: hold(q, counter, 1),
+            values: input_values(&q, counter, 1),
             counter,
             version,
             period_ns: (1e9 / hz) as u64,
-            step_s: step,
         })
     }
 
@@ -194,11 +192,7 @@ impl RtdeLink {
 
     fn write(&mut self, q: &SVector<f64, 6>, cmd: i32) -> Result<(), LinkError> {
         self.counter = self.counter.wrapping_add(1);
-        for i in 0..6 {
-            self.values[i] = Value::Double(q[i]);
-        }
-        self.values[6] = Value::Int32(self.counter);
-        self.values[7] = Value::Int32(cmd);
+        self.values = input_values(&(*q).into(), self.counter, cmd);
         self.writer.send_inputs(&self.inputs, &self.values).map_err(|_| self.failure())
     }
 
@@ -221,7 +215,7 @@ impl RtdeLink {
             self.received += 1;
             let t = v[0].as_f64().unwrap_or(0.0);
             if let Some(l) = self.last_t {
-                let missed = ((t - l) / self.step_s).round() as i64 - 1;
+                let missed = ((t - l) / (self.period_ns as f64 * 1e-9)).round() as i64 - 1;
                 if missed > 0 {
                     self.gaps += missed as u64;
                 }

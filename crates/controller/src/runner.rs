@@ -9,7 +9,7 @@ use hdrhistogram::Histogram;
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use truepose_bus::{
     Bus, BusError, ControllerStatus, JointCommand, JointState, Publisher, Service, Subscriber, Target, TrackerSample,
     now_ns, status,
@@ -487,7 +487,7 @@ pub fn run(
     let wall_start = std::time::SystemTime::now();
     let period_ns = (1e9 / opts.rate_hz) as u64;
     let (tx, rx) = bounded::<Record>(4096);
-    let dropped = Arc::new(AtomicU64::new(0));
+    let mut dropped = 0u64;
     let total = targets.is_none().then(|| ctl.program_len());
     let progress = opts.progress.then_some(total);
     let consumer = std::thread::spawn(move || consume(rx, period_ns, progress));
@@ -545,15 +545,9 @@ pub fn run(
             break format!("fault: targets stream: {e}");
         }
         let mut newest_age = 0;
-        loop {
-            match tracker.try_recv() {
-                Ok(Some(s)) => {
-                    ctl.on_tracker(&s, start);
-                    newest_age = start.saturating_sub(s.exposure_ns);
-                }
-                Ok(None) => break,
-                Err(_) => break,
-            }
+        while let Ok(Some(s)) = tracker.try_recv() {
+            ctl.on_tracker(&s, start);
+            newest_age = start.saturating_sub(s.exposure_ns);
         }
         let inputs_done = now_ns();
         ctl.set_tracker_dead(tracker_dead.load(Ordering::Relaxed));
@@ -590,13 +584,13 @@ pub fn run(
         };
         last_start = start;
         if let Err(TrySendError::Full(_)) = tx.try_send(rec) {
-            dropped.fetch_add(1, Ordering::Relaxed);
+            dropped += 1;
         }
         cycles += 1;
         if let Some(r) = tick.finished
             && let Err(TrySendError::Full(_)) = tx.try_send(Record::Target(r))
         {
-            dropped.fetch_add(1, Ordering::Relaxed);
+            dropped += 1;
         }
         match tick.event {
             Some(Event::TargetDone(_)) | None => {}
@@ -631,7 +625,7 @@ pub fn run(
         targets: t.targets,
         cycles,
         overruns,
-        telemetry_dropped: dropped.load(Ordering::Relaxed),
+        telemetry_dropped: dropped,
         compute: percentiles(&t.compute),
         tick: percentiles(&t.tick),
         inputs: percentiles(&t.inputs),

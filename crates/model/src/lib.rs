@@ -29,5 +29,5 @@ pub use cell::{CellDescription, CellError, PoseSpec, ToolFrame, ToolParent, Trac
 pub use kinematics::{JointFrames, Kinematics, KinematicsError, NominalFrames, ParamJacobian, Point};
 pub use measurement::Measurement;
 pub use params::{ErrorParams, ParamId, ParamKind, ParamSite, ParamUnit};
-pub use pose::Pose;
+pub use pose::{Pose, PoseMean};
 pub use robot::{Convention, JointRow, RobotDescription, RobotError};

@@ -7,7 +7,7 @@
 //! # Real-time
 //! Everything here is allocation-free and branch-light.
 
-use nalgebra::{IsometryMatrix3, Matrix3, Rotation3, Translation3, Vector3, Vector6};
+use nalgebra::{IsometryMatrix3, Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// A rigid-body motion (SE(3)) with a rotation matrix; translation in millimetres.
 pub type Pose = IsometryMatrix3<f64>;
@@ -103,6 +103,54 @@ pub fn pose_error(measured: &Pose, predicted: &Pose) -> Vector6<f64> {
     let dp = measured.translation.vector - predicted.translation.vector;
     let dr = so3_log(&(measured.rotation * predicted.rotation.inverse()));
     Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z)
+}
+
+/// The running mean of poses given as a position and a quaternion (the tracker's samples): the
+/// positions averaged, the quaternions summed with their signs aligned to the running sum and
+/// normalised. Accurate for the small spreads of repeated measurements of one pose.
+///
+/// # Real-time
+/// `Copy`, allocation-free.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseMean {
+    sum_p: Vector3<f64>,
+    sum_q: Quaternion<f64>,
+    n: u32,
+}
+
+impl Default for PoseMean {
+    fn default() -> Self {
+        Self { sum_p: Vector3::zeros(), sum_q: Quaternion::new(0.0, 0.0, 0.0, 0.0), n: 0 }
+    }
+}
+
+impl PoseMean {
+    /// Adds a pose: position (mm) and quaternion (any norm, either sign).
+    pub fn add(&mut self, p: Vector3<f64>, q: Quaternion<f64>) {
+        self.sum_p += p;
+        self.sum_q += if self.n > 0 && q.dot(&self.sum_q) < 0.0 { -q } else { q };
+        self.n += 1;
+    }
+
+    /// Poses added.
+    pub fn count(&self) -> u32 {
+        self.n
+    }
+
+    /// The mean position, once a pose was added.
+    pub fn position(&self) -> Option<Vector3<f64>> {
+        (self.n > 0).then(|| self.sum_p / f64::from(self.n))
+    }
+
+    /// The mean orientation, once a pose was added.
+    pub fn orientation(&self) -> Option<UnitQuaternion<f64>> {
+        (self.n > 0).then(|| UnitQuaternion::new_normalize(self.sum_q))
+    }
+
+    /// The mean pose, once a pose was added.
+    pub fn pose(&self) -> Option<Pose> {
+        Some(Pose::from_parts(self.position()?.into(), self.orientation()?.to_rotation_matrix()))
+    }
 }
 
 #[cfg(test)]

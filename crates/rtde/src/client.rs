@@ -181,18 +181,17 @@ impl Reader {
 #[derive(Debug)]
 pub struct Writer {
     stream: TcpStream,
-    buf: Vec<u8>,
     pkg: Vec<u8>,
 }
 
 impl Writer {
-    /// Sends one input package of `recipe` with `values` (all of its fields). Reuses its buffers:
-    /// no allocation once they have grown to the recipe's size.
+    /// Sends one input package of `recipe` with `values` (all of its fields). Reuses its buffer:
+    /// no allocation once it has grown to the recipe's size.
     pub fn send_inputs(&mut self, recipe: &Recipe, values: &[Value]) -> Result<(), ClientError> {
-        self.buf.clear();
-        recipe.pack(values, &mut self.buf).map_err(ClientError::Protocol)?;
         self.pkg.clear();
-        codec::encode_data(recipe.id, &self.buf, &mut self.pkg);
+        let mut packed = Ok(());
+        codec::encode_data_with(recipe.id, &mut self.pkg, |out| packed = recipe.pack(values, out));
+        packed.map_err(ClientError::Protocol)?;
         self.stream.write_all(&self.pkg).map_err(io("write"))
     }
 
@@ -228,11 +227,7 @@ impl Client {
         let stream = TcpStream::connect_timeout(&addr, timeout).map_err(io("connect"))?;
         stream.set_nodelay(true).map_err(io("socket"))?;
         stream.set_write_timeout(Some(timeout)).map_err(io("socket"))?;
-        let writer = Writer {
-            stream: stream.try_clone().map_err(io("socket"))?,
-            buf: Vec::with_capacity(512),
-            pkg: Vec::with_capacity(512),
-        };
+        let writer = Writer { stream: stream.try_clone().map_err(io("socket"))?, pkg: Vec::with_capacity(512) };
         let mut c = Client { reader: Reader::new(stream), writer, version: [0; 4], timeout, output: None };
         match c.request(&Request::ProtocolVersion(2), kind::PROTOCOL_VERSION)? {
             Reply::ProtocolVersion(true) => {}

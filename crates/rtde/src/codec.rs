@@ -265,11 +265,16 @@ impl Reply {
 
 /// Appends a data package (`U`, recipe id, fields) without building a [`Request`]/[`Reply`].
 pub fn encode_data(recipe: u8, payload: &[u8], out: &mut Vec<u8>) {
-    let size = (HEADER + 1 + payload.len()) as u16;
-    out.extend_from_slice(&size.to_be_bytes());
-    out.push(kind::DATA);
-    out.push(recipe);
-    out.extend_from_slice(payload);
+    encode_data_with(recipe, out, |o| o.extend_from_slice(payload));
+}
+
+/// Appends a data package whose fields `fields` writes in place (no intermediate buffer).
+pub fn encode_data_with(recipe: u8, out: &mut Vec<u8>, fields: impl FnOnce(&mut Vec<u8>)) {
+    let at = out.len();
+    out.extend_from_slice(&[0, 0, kind::DATA, recipe]);
+    fields(out);
+    let size = ((out.len() - at).min(MAX_PACKAGE)) as u16;
+    out[at..at + 2].copy_from_slice(&size.to_be_bytes());
 }
 
 /// One package cut off a buffer: type letter, payload, bytes consumed.

@@ -56,6 +56,8 @@ struct Session {
     every: u64,
     started: bool,
     counter: u64,
+    /// The output package, rebuilt in place every cycle.
+    buf: Vec<u8>,
 }
 
 /// A simulated controller's RTDE side.
@@ -111,11 +113,6 @@ impl Controller {
         }
     }
 
-    /// Clients connected now.
-    pub fn clients(&self) -> usize {
-        lock(&self.sessions).len()
-    }
-
     /// Closes every client's connection (the server keeps accepting new ones): what a network
     /// failure looks like to the clients.
     pub fn drop_clients(&self) {
@@ -139,22 +136,20 @@ impl Controller {
         update(&mut fields);
         let mut sessions = lock(&self.sessions);
         let mut dead = Vec::new();
-        let mut fields_buf = Vec::with_capacity(512);
-        let mut pkg = Vec::with_capacity(512);
         for s in sessions.iter_mut().filter(|s| s.started) {
             s.counter += 1;
-            let Some(r) = &s.recipe else { continue };
-            if (s.counter - 1) % s.every != 0 {
+            let Session { recipe: Some(r), buf, stream, id, counter, every, .. } = s else { continue };
+            if (*counter - 1) % *every != 0 {
                 continue;
             }
-            fields_buf.clear();
-            for (n, t) in r.names.iter().zip(&r.types) {
-                fields.get(n, *t).encode(&mut fields_buf);
-            }
-            pkg.clear();
-            codec::encode_data(r.id, &fields_buf, &mut pkg);
-            if s.stream.write_all(&pkg).is_err() {
-                dead.push(s.id);
+            buf.clear();
+            codec::encode_data_with(r.id, buf, |out| {
+                for (n, t) in r.names.iter().zip(&r.types) {
+                    fields.get(n, *t).encode(out);
+                }
+            });
+            if stream.write_all(buf).is_err() {
+                dead.push(*id);
             } else {
                 self.sent.fetch_add(1, Ordering::Relaxed);
             }
@@ -164,11 +159,6 @@ impl Controller {
             sessions.retain(|s| !dead.contains(&s.id));
             lock(&self.owners).retain(|_, id| !dead.contains(id));
         }
-    }
-
-    /// Reads or writes the field table outside a cycle.
-    pub fn with_fields<R>(&self, f: impl FnOnce(&mut Fields) -> R) -> R {
-        f(&mut lock(&self.fields))
     }
 
     /// Accepts clients until [`Controller::shutdown`]; one thread per session.
@@ -205,7 +195,15 @@ impl Controller {
         let _ = stream.set_nodelay(true);
         let _ = stream.set_read_timeout(Some(std::time::Duration::from_millis(100)));
         let Ok(out) = stream.try_clone() else { return };
-        lock(&self.sessions).push(Session { id, stream: out, recipe: None, every: 1, started: false, counter: 0 });
+        lock(&self.sessions).push(Session {
+            id,
+            stream: out,
+            recipe: None,
+            every: 1,
+            started: false,
+            counter: 0,
+            buf: Vec::with_capacity(512),
+        });
         let mut framer = Framer::new();
         let mut chunk = [0u8; 4096];
         let mut inputs: Vec<Recipe> = Vec::new();
