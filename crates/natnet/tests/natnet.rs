@@ -71,6 +71,9 @@ fn golden_frame_3_1() {
     g.extend(suffix(false));
     assert_eq!(g.len(), 78 + 38);
     assert_eq!(encode_frame(&sample_frame(), 3, 1), g);
+    // 3.0 frames have the same layout.
+    assert_eq!(encode_frame(&sample_frame(), 3, 0), g);
+    assert_eq!(decode_frame(&g, 3, 0).unwrap(), sample_frame());
     let f = decode_frame(&g, 3, 1).unwrap();
     assert_eq!(f, sample_frame());
     assert!(f.rigid_bodies[0].tracking_valid());
@@ -93,6 +96,9 @@ fn golden_frame_4_1() {
     assert_eq!(g.len(), 122 + 38);
     assert_eq!(encode_frame(&sample_frame(), 4, 1), g);
     assert_eq!(decode_frame(&g, 4, 1).unwrap(), sample_frame());
+    // 4.2 frames have the 4.1 layout (4.2 changed only the data descriptions).
+    assert_eq!(encode_frame(&sample_frame(), 4, 2), g);
+    assert_eq!(decode_frame(&g, 4, 2).unwrap(), sample_frame());
     // 4.0 has no block sizes: the 3.x layout.
     assert_eq!(encode_frame(&sample_frame(), 4, 0), encode_frame(&sample_frame(), 3, 1));
 }
