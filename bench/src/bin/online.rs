@@ -1,10 +1,13 @@
 //! The online loop on real processes: `truepose virtual-robot`, `tracker-sim` (1 kHz) and `run`
-//! (500 Hz) over iceoryx2 on the demo's multi-hole program, once plain and once hardened
-//! (controller spinning 200 µs before each deadline, SCHED_FIFO, pinned to CPU 1; the two
-//! simulators pinned to CPU 0). Prints the controller's HDR percentiles: compute time per cycle
-//! (and its parts), period jitter, tracker sample age and exposure-to-command latency.
+//! (500 Hz) over iceoryx2 on the demo's multi-hole program, three times: *plain* (defaults),
+//! *hardened* (controller spinning 200 µs before each deadline, SCHED_FIFO, pinned to CPU 1; the
+//! two simulators pinned to CPU 0) and *dedicated* (the same with a 1000 µs spin: half of CPU 1).
+//! Prints the controller's HDR percentiles: compute per cycle (deadline → command sent) and its
+//! parts, the work outside it (inputs taken in the spin, the IK solve after the send) and all the
+//! work of a cycle, period jitter, tracker sample age and exposure-to-command latency; then the
+//! machine's floor (a fixed piece of arithmetic under the hardened run's conditions).
 //! Needs the release `truepose` binary: `cargo build --release -p truepose-cli` first.
-//! Run: `cargo run --release -p truepose-bench --bin online`
+//! Run: `cargo run --release -p truepose-bench --bin online [plain] [hardened] [dedicated] [floor]`
 
 #![allow(clippy::expect_used)]
 
@@ -19,8 +22,18 @@ fn main() {
         std::process::Command::new(&exe).args(["demo", "--skip-online", "--dir"]).arg(&dir).output().expect("demo");
     assert!(demo.status.success());
     println!("truepose bench online — {} — 80-target multi-hole program, static mode with feedback", machine());
+    // `online [plain] [hardened] [dedicated] [floor]`: the parts to run (all by default).
+    let parts: Vec<String> = std::env::args().skip(1).collect();
+    let want = |p: &str| parts.is_empty() || parts.iter().any(|a| a == p);
     let hardened = ["--spin-us", "200", "--rt-priority", "80", "--rt-cpu", "1"];
-    for (name, extra, sims) in [("plain", &[][..], &[][..]), ("hardened", &hardened[..], &["--cpu", "0"][..])] {
+    let dedicated = ["--spin-us", "1000", "--rt-priority", "80", "--rt-cpu", "1"];
+    let pinned = &["--cpu", "0"][..];
+    for (name, extra, sims) in
+        [("plain", &[][..], &[][..]), ("hardened", &hardened[..], pinned), ("dedicated", &dedicated[..], pinned)]
+    {
+        if !want(name) {
+            continue;
+        }
         let (cal, holes) = (dir.join("cal.json"), dir.join("holes.csv"));
         let r = truepose_cli::online::run_cell(&exe, &dir, name, &cal, &holes, extra, sims).expect("run");
         let p = |x: &truepose_controller::runner::Percentiles| {
@@ -37,11 +50,17 @@ fn main() {
         println!("    compute per cycle     {}", p(&rep.compute));
         println!("      of which tick       {}", p(&rep.tick));
         println!("      of which inputs     {}", p(&rep.inputs));
+        println!("      of which send       {}", p(&rep.send));
+        println!("    inputs before deadline {}", p(&rep.inputs_before_deadline));
+        println!("    prepare (IK, after send) {}", p(&rep.prepare));
+        println!("    work per cycle (all)  {}", p(&rep.work));
         println!("    period jitter         {}", p(&rep.period_jitter));
         println!("    sample age when used  {}", p(&rep.sample_age));
         println!("    exposure → command    {}", p(&rep.exposure_to_command));
     }
-    floor(&exe, &dir);
+    if want("floor") {
+        floor(&exe, &dir);
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 

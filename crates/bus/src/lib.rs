@@ -412,6 +412,16 @@ impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
         }
         Ok(())
     }
+
+    /// Loans a sample and gives it back unsent: the next [`Publisher::send`] finds the loan path,
+    /// the returned samples and the data segment in the cache and the TLB. For the spin before
+    /// a real-time deadline; nobody sees anything.
+    ///
+    /// # Real-time
+    /// Non-blocking, allocation-free.
+    pub fn warm(&self) {
+        let _ = self.port.loan_uninit();
+    }
 }
 
 /// A typed subscriber.

@@ -305,7 +305,8 @@ enum Command {
         /// Write the run report (per target, latency percentiles) as JSON.
         #[arg(long)]
         report_json: Option<PathBuf>,
-        /// Spin this long before each cycle's deadline instead of sleeping (µs; burns CPU, cuts jitter).
+        /// Spin this long before each cycle's deadline instead of sleeping, taking the inputs as
+        /// they arrive (µs, at most 80% of the cycle; burns CPU, cuts jitter and the cycle's latency).
         #[arg(long, default_value_t = 0)]
         spin_us: u64,
         /// Real-time hardening: mlockall, SCHED_FIFO at this priority (reported when refused).

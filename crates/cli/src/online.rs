@@ -579,6 +579,12 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         p if link.paces() && p > 0 => 1e9 / p as f64,
         _ => args.rate_hz,
     };
+    // The spin runs at the loop's priority: the kernel's real-time throttling (95% by default)
+    // and everything else on that CPU need the rest of the cycle.
+    let cycle_us = 1e6 / rate_hz;
+    if args.spin_us as f64 > 0.8 * cycle_us {
+        bail!("--spin-us {}: at most 80% of the {cycle_us:.0} µs cycle ({:.0} µs)", args.spin_us, 0.8 * cycle_us);
+    }
     let config = truepose_controller::Config { max_step_rad: args.max_joint_speed_rad_s / rate_hz, ..args.config };
     let mut ctl = match &program {
         Some(p) => Controller::new(config, solver, args.branch, p, marker_from_point),

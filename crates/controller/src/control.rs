@@ -278,6 +278,12 @@ pub struct Controller<'a> {
     /// The target finished in this cycle.
     finished: Option<TargetReport>,
     last_error: Option<(f64, f64)>,
+    /// A goal (uncorrected target or path reference) for [`Controller::prepare`] to solve.
+    pending: Option<Pose>,
+    /// The last solve failed (the next tick faults).
+    solve_failed: Option<IkError>,
+    /// A goal has been solved (the first one starts from the branch's closed-form seed).
+    solved: bool,
 }
 
 fn clamp_vec(v: Vector3<f64>, max: f64) -> (Vector3<f64>, bool) {
@@ -342,6 +348,9 @@ impl<'a> Controller<'a> {
             cycle_flags: 0,
             finished: None,
             last_error: None,
+            pending: None,
+            solve_failed: None,
+            solved: false,
         }
     }
 
@@ -512,32 +521,48 @@ impl<'a> Controller<'a> {
         (l / self.cfg.path_speed_mm_s).max(angle / self.cfg.path_speed_deg_s)
     }
 
-    fn solve_to(&mut self, target: &Pose, now_ns: u64) -> Result<(), IkError> {
+    fn solve_to(&mut self, target: &Pose) -> Result<(), IkError> {
         let target = self.corrected(target);
-        let sol = match (self.q_sent, self.branch) {
+        let sol = match (self.solved, self.branch) {
             // Warm start from the current goal (the robot's own joints before the first solve).
-            (Some(_), b) => self
+            (true, b) => self
                 .solver
                 .solve_near(&target, &self.q_goal)
                 .or_else(|e| b.map_or(Err(e), |b| self.solver.solve_branch(&target, b))),
-            (None, Some(b)) => self.solver.solve_branch(&target, b),
+            (false, Some(b)) => self.solver.solve_branch(&target, b),
             // No branch given: stay on the robot's current one.
-            (None, None) => self.solver.solve_near(&target, &self.q_goal),
+            (false, None) => self.solver.solve_near(&target, &self.q_goal),
         }?;
         self.q_goal = sol.q;
-        self.goal_since_ns = now_ns;
+        self.solved = true;
         Ok(())
     }
 
-    fn solve_goal(&mut self, now_ns: u64) -> Result<(), IkError> {
-        let target = self.program[self.index];
-        self.solve_to(&target, now_ns)
+    /// Asks [`Controller::prepare`] to solve `target` (with the correction then current); until
+    /// it has, the robot keeps stepping towards the previous goal, and nothing counts as settled.
+    fn request(&mut self, target: Pose, now_ns: u64) {
+        self.pending = Some(target);
+        self.goal_since_ns = now_ns;
     }
 
-    fn ik_fault(&mut self, error: IkError) -> Option<Event> {
-        self.phase = Phase::Faulted;
-        self.flags |= status::IK_FAULT;
-        Some(Event::Faulted(Fault::Ik { target: self.index, error }))
+    /// The current target becomes the goal.
+    fn request_goal(&mut self, now_ns: u64) {
+        self.request(self.program[self.index], now_ns);
+    }
+
+    /// Solves the goal the last [`Controller::tick`] asked for, if any: call it after the tick's
+    /// command has been sent (off the command's latency), before the next tick. A failed solve
+    /// faults the next tick, which holds the last command.
+    ///
+    /// # Real-time
+    /// Allocation-free, lock-free; at most one IK solve (warm-started; the branch's closed-form
+    /// seed when the warm start fails or for the first goal), bounded by the solver's iterations.
+    pub fn prepare(&mut self) {
+        if let Some(target) = self.pending.take()
+            && let Err(e) = self.solve_to(&target)
+        {
+            self.solve_failed = Some(e);
+        }
     }
 
     /// Path mode: advances along the path by the time since the last tick (at most one waypoint
@@ -569,10 +594,8 @@ impl<'a> Controller<'a> {
                     self.phase = Phase::Moving;
                     self.round = 0;
                     self.last_error = None;
-                    return match self.solve_goal(now_ns) {
-                        Ok(()) => None,
-                        Err(e) => self.ik_fault(e),
-                    };
+                    self.request_goal(now_ns);
+                    return None;
                 }
                 self.finished = Some(report);
                 event = Some(Event::TargetDone(report));
@@ -580,14 +603,12 @@ impl<'a> Controller<'a> {
         }
         let reference =
             if self.index + 1 < self.program.len() { self.path_reference() } else { self.program[self.index] };
-        match self.solve_to(&reference, now_ns) {
-            Ok(()) => event,
-            Err(e) => self.ik_fault(e),
-        }
+        self.request(reference, now_ns);
+        event
     }
 
-    /// Finishes the current target (its report goes out with this tick) and moves on; returns
-    /// the fault if the next target cannot be solved.
+    /// Finishes the current target (its report goes out with this tick) and moves on to the next
+    /// (its solve is requested).
     fn finish_target(&mut self, now_ns: u64, converged: bool) -> Option<Event> {
         let report = TargetReport {
             index: self.index,
@@ -618,12 +639,7 @@ impl<'a> Controller<'a> {
         } else {
             // The correction carries over: neighbouring targets share most of the error.
             self.phase = Phase::Moving;
-            if let Err(e) = self.solve_goal(now_ns) {
-                self.phase = Phase::Faulted;
-                self.flags |= status::IK_FAULT;
-                self.finished = Some(report);
-                return Some(Event::Faulted(Fault::Ik { target: self.index, error: e }));
-            }
+            self.request_goal(now_ns);
         }
         self.finished = Some(report);
         if self.phase == Phase::Done { Some(Event::Done) } else { Some(Event::TargetDone(report)) }
@@ -636,9 +652,15 @@ impl<'a> Controller<'a> {
     /// One cycle at `now_ns`: returns the command to send and what happened.
     ///
     /// # Real-time
-    /// Allocation-free, lock-free; at most two IK solves.
+    /// Allocation-free, lock-free, no IK: a new goal is solved by [`Controller::prepare`] after
+    /// the command is out.
     pub fn tick(&mut self, now_ns: u64) -> Tick {
         let mut event = None;
+        if let Some(error) = self.solve_failed.take() {
+            self.phase = Phase::Faulted;
+            self.flags |= status::IK_FAULT;
+            return self.out(self.q_sent, Some(Event::Faulted(Fault::Ik { target: self.index, error })), 0);
+        }
         let used = std::mem::take(&mut self.used_this_cycle_ns);
         self.flags &= !(status::TRACKER_STALE | status::TRACKER_DEAD | status::OUTLIER_REJECTED);
         self.flags |= std::mem::take(&mut self.cycle_flags);
@@ -664,21 +686,14 @@ impl<'a> Controller<'a> {
                 return self.out(None, None, 0);
             };
             self.q_goal = q;
-            let first = self.solve_goal(now_ns);
             self.q_sent = Some(q);
-            if let Err(e) = first {
-                self.phase = Phase::Faulted;
-                self.flags |= status::IK_FAULT;
-                return self.out(Some(q), Some(Event::Faulted(Fault::Ik { target: 0, error: e })), 0);
-            }
+            self.request_goal(now_ns);
         }
         match self.phase {
             Phase::Waiting => {
                 if self.index < self.program.len() {
                     self.phase = Phase::Moving;
-                    if let Err(e) = self.solve_goal(now_ns) {
-                        event = self.ik_fault(e);
-                    }
+                    self.request_goal(now_ns);
                 } else if self.complete {
                     self.phase = Phase::Done;
                     self.flags |= status::DONE;
@@ -692,7 +707,8 @@ impl<'a> Controller<'a> {
             Phase::Moving => {
                 let settled = self.q_state.is_some_and(|q| (q - self.q_goal).amax() <= self.cfg.settle_rad)
                     && self.qd_state.amax() <= self.cfg.settle_velocity_rad_s
-                    && self.q_sent == Some(self.q_goal);
+                    && self.q_sent == Some(self.q_goal)
+                    && self.pending.is_none();
                 if settled {
                     if feedback_ok {
                         self.phase = Phase::Measuring;
@@ -729,11 +745,7 @@ impl<'a> Controller<'a> {
                         self.set_correction(self.correction + e * self.cfg.gain);
                         self.flags |= std::mem::take(&mut self.cycle_flags);
                         self.phase = Phase::Moving;
-                        if let Err(err) = self.solve_goal(now_ns) {
-                            self.phase = Phase::Faulted;
-                            self.flags |= status::IK_FAULT;
-                            event = Some(Event::Faulted(Fault::Ik { target: self.index, error: err }));
-                        }
+                        self.request_goal(now_ns);
                     }
                 }
             }

@@ -1,9 +1,12 @@
 //! The online compensation controller.
 //!
 //! [`Controller`] is the loop's logic, free of I/O: feed it joint states and tracker samples,
-//! call [`Controller::tick`] once per cycle, send the command it returns. It solves calibrated IK
-//! for the current target with the current correction applied (warm-started), limits the joint
-//! step, and in *static* mode runs correction rounds per target: wait until the robot has settled,
+//! call [`Controller::tick`] once per cycle, send the command it returns, then call
+//! [`Controller::prepare`]. The tick limits the joint step towards the goal and decides; a new
+//! goal (the current target with the current correction applied, or the path's reference) is
+//! solved by calibrated IK (warm-started) in `prepare`, after the command is out, so the IK never
+//! delays a command and the next tick steps towards it. In *static* mode the controller runs
+//! correction rounds per target: wait until the robot has settled,
 //! average tracker samples matched to the robot state at their exposure time, compute the tool
 //! error, update the correction with a bounded gain, repeat until the error is within tolerance.
 //! [`run`] drives it over a [`RobotLink`] and the tracker service at a fixed rate.
@@ -13,8 +16,10 @@
 //! is rejected; an IK failure holds the last command and stops the program with a fault.
 //!
 //! # Real-time
-//! [`Controller::tick`] and the `on_*` feeds allocate nothing (counted in `tests/alloc.rs`), take
-//! no locks and do bounded work; telemetry leaves the loop through a bounded channel.
+//! [`Controller::tick`], [`Controller::prepare`] and the `on_*` feeds allocate nothing (counted in
+//! `tests/alloc.rs`), take no locks and do bounded work; telemetry leaves the loop through a
+//! bounded channel. [`run`] spends the spin before a deadline taking the inputs as they arrive
+//! and warming the command's path, so the cycle after the deadline is the tick and the send.
 
 #![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
 

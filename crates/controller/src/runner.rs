@@ -47,6 +47,12 @@ pub trait RobotLink {
     fn paces(&self) -> bool {
         false
     }
+    /// Called while the loop spins before a deadline: touch what the next [`RobotLink::send`]
+    /// touches, so that the send after the deadline finds it in the cache (sends nothing).
+    ///
+    /// # Real-time
+    /// Implementations must not block or allocate.
+    fn warm(&mut self) {}
     /// Waits up to `timeout_ns` for the next state (only called when [`RobotLink::paces`]).
     fn wait_state(&mut self, _timeout_ns: u64) {}
     /// What the link counted.
@@ -106,6 +112,10 @@ impl RobotLink for IceoryxLink {
 
     fn stats(&self) -> LinkStats {
         LinkStats { states_received: self.received, states_lost: self.lost, period_ns: 0 }
+    }
+
+    fn warm(&mut self) {
+        self.command.warm();
     }
 
     fn send(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError> {
@@ -170,6 +180,16 @@ pub struct RunReport {
     pub tick: Percentiles,
     /// Of which: reading the joint states and tracker samples (IPC receive).
     pub inputs: Percentiles,
+    /// Of which: sending the joint command (IPC publish, or the RTDE package).
+    pub send: Percentiles,
+    /// Not in `compute`: handling the inputs that arrived in the spin before the deadline
+    /// (per cycle, the cycles where some did).
+    pub inputs_before_deadline: Percentiles,
+    /// Not in `compute`: after the command, solving the goal the tick asked for (IK).
+    pub prepare: Percentiles,
+    /// All the loop's work in a cycle, waiting excluded: inputs before the deadline, compute,
+    /// prepare, the status publish and the telemetry record.
+    pub work: Percentiles,
     /// Deviation of the cycle period from nominal (|actual − nominal|).
     pub period_jitter: Percentiles,
     /// Age of a tracker sample when used (exposure to use).
@@ -200,7 +220,19 @@ pub struct RunOptions<'a> {
 
 #[derive(Debug, Clone, Copy)]
 enum Record {
-    Cycle { compute_ns: u64, tick_ns: u64, inputs_ns: u64, period_ns: u64, age_ns: u64, latency_ns: u64, state_ns: u64 },
+    Cycle {
+        compute_ns: u64,
+        tick_ns: u64,
+        inputs_ns: u64,
+        send_ns: u64,
+        early_ns: u64,
+        prepare_ns: u64,
+        work_ns: u64,
+        period_ns: u64,
+        age_ns: u64,
+        latency_ns: u64,
+        state_ns: u64,
+    },
     Target(TargetReport),
 }
 
@@ -214,6 +246,10 @@ struct Telemetry {
     compute: Histogram<u64>,
     tick: Histogram<u64>,
     inputs: Histogram<u64>,
+    send: Histogram<u64>,
+    early: Histogram<u64>,
+    prepare: Histogram<u64>,
+    work: Histogram<u64>,
     jitter: Histogram<u64>,
     age: Histogram<u64>,
     latency: Histogram<u64>,
@@ -230,6 +266,10 @@ impl Telemetry {
             compute: h(),
             tick: h(),
             inputs: h(),
+            send: h(),
+            early: h(),
+            prepare: h(),
+            work: h(),
             jitter: h(),
             age: h(),
             latency: h(),
@@ -326,7 +366,19 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64, progress: Option<Option
             Err(crossbeam::channel::TryRecvError::Disconnected) => break,
         };
         match r {
-            Record::Cycle { compute_ns, tick_ns, inputs_ns, period_ns, age_ns, latency_ns, state_ns } => {
+            Record::Cycle {
+                compute_ns,
+                tick_ns,
+                inputs_ns,
+                send_ns,
+                early_ns,
+                prepare_ns,
+                work_ns,
+                period_ns,
+                age_ns,
+                latency_ns,
+                state_ns,
+            } => {
                 if state_ns > 0 {
                     t.state.saturating_record(state_ns);
                 }
@@ -346,6 +398,12 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64, progress: Option<Option
                 t.compute.saturating_record(compute_ns.max(1));
                 t.tick.saturating_record(tick_ns.max(1));
                 t.inputs.saturating_record(inputs_ns.max(1));
+                t.send.saturating_record(send_ns.max(1));
+                if early_ns > 0 {
+                    t.early.saturating_record(early_ns);
+                }
+                t.prepare.saturating_record(prepare_ns.max(1));
+                t.work.saturating_record(work_ns.max(1));
                 if period_ns > 0 {
                     t.jitter.saturating_record(period_ns.abs_diff(nominal_period_ns).max(1));
                 }
@@ -368,14 +426,64 @@ fn consume(rx: Receiver<Record>, nominal_period_ns: u64, progress: Option<Option
     t
 }
 
-/// Moves every streamed target that has arrived into the controller's program.
+/// The loop's inputs: joint states, tracker samples and (streamed programs) targets, with what
+/// arrived since the cycle's last [`Inputs::take_cycle`].
+struct Inputs<'s> {
+    tracker: &'s Subscriber<TrackerSample>,
+    targets: Option<&'s Subscriber<Target>>,
+    next_target: u64,
+    program_id: u64,
+    started_ns: u64,
+    got_state: bool,
+    newest_state_ns: u64,
+    newest_age_ns: u64,
+}
+
+impl Inputs<'_> {
+    /// Hands everything that arrived to the controller; returns whether anything did.
+    ///
+    /// # Real-time
+    /// Non-blocking, allocation-free.
+    fn read(&mut self, ctl: &mut Controller<'_>, link: &mut dyn RobotLink, now: u64) -> Result<bool, String> {
+        let mut got = false;
+        let (got_state, newest) = (&mut self.got_state, &mut self.newest_state_ns);
+        link.poll(&mut |t, q, qd| {
+            ctl.on_joint_state(t, q, qd);
+            *got_state = true;
+            *newest = t;
+            got = true;
+        })
+        .map_err(|e| e.to_string())?;
+        if let Some(sub) = self.targets {
+            got |= take_targets(ctl, sub, &mut self.next_target, &mut self.program_id, self.started_ns)
+                .map_err(|e| format!("fault: targets stream: {e}"))?;
+        }
+        while let Ok(Some(s)) = self.tracker.try_recv() {
+            ctl.on_tracker(&s, now);
+            self.newest_age_ns = now.saturating_sub(s.exposure_ns);
+            got = true;
+        }
+        Ok(got)
+    }
+
+    /// (a joint state arrived, the newest state's stamp, the newest tracker sample's age) since
+    /// the last call.
+    fn take_cycle(&mut self) -> (bool, u64, u64) {
+        let r = (self.got_state, self.newest_state_ns, self.newest_age_ns);
+        (self.got_state, self.newest_state_ns, self.newest_age_ns) = (false, 0, 0);
+        r
+    }
+}
+
+/// Moves every streamed target that has arrived into the controller's program; returns whether any did.
 fn take_targets(
     ctl: &mut Controller<'_>,
     sub: &Subscriber<Target>,
     next: &mut u64,
     program_id: &mut u64,
     started_ns: u64,
-) -> Result<(), String> {
+) -> Result<bool, String> {
+    let mut got = false;
     while let Some(t) = sub.try_recv().map_err(|e| e.to_string())? {
         if *next == 0 {
             if t.program_id < started_ns || t.index != 0 {
@@ -395,13 +503,15 @@ fn take_targets(
         let pose = Pose::from_parts(nalgebra::Vector3::from(t.position_mm).into(), q.to_rotation_matrix());
         ctl.push_target(pose, t.flags & Target::LAST != 0).map_err(|e| format!("target {}: {e}", t.index))?;
         *next += 1;
+        got = true;
     }
-    Ok(())
+    Ok(got)
 }
 
-/// Sleeps until `spin_ns` before the deadline, then spins: the wake-up latency of a sleeping
-/// (virtual) CPU is paid before the deadline instead of after it.
-fn sleep_until(deadline_ns: u64, spin_ns: u64) {
+/// Sleeps until `spin_ns` before the deadline, then spins to it calling `poll`: the wake-up
+/// latency of a sleeping (virtual) CPU is paid before the deadline instead of after it, and the
+/// inputs arriving in the spin are handled when they arrive. Stops at `poll`'s first error.
+fn wait_until(deadline_ns: u64, spin_ns: u64, mut poll: impl FnMut() -> Result<(), String>) -> Result<(), String> {
     let wake = deadline_ns.saturating_sub(spin_ns);
     let ts = libc::timespec {
         tv_sec: (wake / 1_000_000_000) as libc::time_t,
@@ -413,8 +523,10 @@ fn sleep_until(deadline_ns: u64, spin_ns: u64) {
         libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut());
     }
     while now_ns() < deadline_ns {
+        poll()?;
         std::hint::spin_loop();
     }
+    Ok(())
 }
 
 /// Pins the calling thread (and the threads it creates later) to `cpu`.
@@ -508,12 +620,36 @@ pub fn run(
     let mut last_start = 0u64;
     let mut last_state_ns = now_ns();
     let mut last_q: Option<SVector<f64, 6>> = None;
-    let (mut next_target, mut program_id, run_started_ns) = (0u64, 0u64, now_ns());
+    let mut inputs = Inputs {
+        tracker,
+        targets,
+        next_target: 0,
+        program_id: 0,
+        started_ns: now_ns(),
+        got_state: false,
+        newest_state_ns: 0,
+        newest_age_ns: 0,
+    };
     let outcome: String = loop {
-        if link.paces() {
+        // Before the deadline: inputs are taken as they arrive (the spin keeps their code and
+        // the shared memory warm), so the cycle itself mostly finds them handled.
+        let mut early_ns = 0;
+        let waited = if link.paces() {
             link.wait_state(2 * period_ns);
+            Ok(())
         } else {
-            sleep_until(deadline, opts.spin_us * 1000);
+            wait_until(deadline, opts.spin_us * 1000, || {
+                let t = now_ns();
+                let got = inputs.read(ctl, link, t)?;
+                if got {
+                    early_ns += now_ns() - t;
+                }
+                link.warm();
+                Ok(())
+            })
+        };
+        if let Err(e) = waited {
+            break e;
         }
         let start = now_ns();
         if start > deadline + period_ns {
@@ -524,30 +660,15 @@ pub fn run(
         if stop.load(Ordering::Relaxed) {
             break "stopped".into();
         }
-        let mut got_state = false;
-        let mut newest_state = 0u64;
-        if let Err(e) = link.poll(&mut |t, q, qd| {
-            ctl.on_joint_state(t, q, qd);
-            got_state = true;
-            newest_state = t;
-        }) {
-            break e.to_string();
+        if let Err(e) = inputs.read(ctl, link, start) {
+            break e;
         }
+        let (got_state, newest_state, newest_age) = inputs.take_cycle();
         if got_state {
             last_state_ns = start;
         } else if start.saturating_sub(last_state_ns) > robot_timeout_ns {
             flags_seen |= status::ROBOT_DEAD;
             break format!("robot link: no joint state for {} ms", robot_timeout_ns / 1_000_000);
-        }
-        if let Some(sub) = targets
-            && let Err(e) = take_targets(ctl, sub, &mut next_target, &mut program_id, run_started_ns)
-        {
-            break format!("fault: targets stream: {e}");
-        }
-        let mut newest_age = 0;
-        while let Ok(Some(s)) = tracker.try_recv() {
-            ctl.on_tracker(&s, start);
-            newest_age = start.saturating_sub(s.exposure_ns);
         }
         let inputs_done = now_ns();
         ctl.set_tracker_dead(tracker_dead.load(Ordering::Relaxed));
@@ -561,6 +682,9 @@ pub fn run(
             last_q = Some(q);
         }
         let sent = now_ns();
+        // Off the command's latency: the solve of a goal this tick asked for (the next tick uses it).
+        ctl.prepare();
+        let prepared = now_ns();
         let c = ctl.correction();
         let _ = status_out.send(ControllerStatus {
             seq: cycles,
@@ -573,10 +697,15 @@ pub fn run(
             error_mm_deg: [0.0, 0.0],
         });
         let latency = if tick.used_exposure_ns > 0 { sent.saturating_sub(tick.used_exposure_ns) } else { 0 };
+        let end = now_ns();
         let rec = Record::Cycle {
             compute_ns: sent - start,
             tick_ns: tick_done - inputs_done,
             inputs_ns: inputs_done - start,
+            send_ns: sent - tick_done,
+            early_ns,
+            prepare_ns: prepared - sent,
+            work_ns: early_ns + (end - start),
             period_ns: if last_start > 0 { start - last_start } else { 0 },
             age_ns: newest_age,
             latency_ns: latency,
@@ -629,6 +758,10 @@ pub fn run(
         compute: percentiles(&t.compute),
         tick: percentiles(&t.tick),
         inputs: percentiles(&t.inputs),
+        send: percentiles(&t.send),
+        inputs_before_deadline: percentiles(&t.early),
+        prepare: percentiles(&t.prepare),
+        work: percentiles(&t.work),
         period_jitter: percentiles(&t.jitter),
         sample_age: percentiles(&t.age),
         exposure_to_command: percentiles(&t.latency),

@@ -53,6 +53,7 @@ fn closed_loop(mode: Mode, cycles: usize, mut measure: impl FnMut(usize, bool)) 
         ctl.on_joint_state(t, vr.joints(), vr.velocities());
         ctl.on_tracker(&s, t + 100_000);
         let tick = ctl.tick(t + 200_000);
+        ctl.prepare();
         measure(c, false);
         if let Some(q) = tick.command {
             vr.command(q);

@@ -96,6 +96,7 @@ fn run(
         };
         ctl.on_tracker(&s, t + 1_000_000);
         let tick = ctl.tick(t + 1_100_000);
+        ctl.prepare();
         flags |= tick.flags;
         if let Some(q) = tick.command {
             robot.command(q);
