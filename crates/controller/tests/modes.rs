@@ -197,3 +197,54 @@ fn a_full_program_buffer_is_refused() {
     ctl.push_target(p, false).unwrap();
     assert_eq!(ctl.push_target(p, false), Err(PushError::Full(2)));
 }
+
+#[test]
+fn the_tick_never_solves_prepare_does_and_a_failed_solve_holds_the_command() {
+    let c = cell();
+    let solver = Solver::new(&c.model, Point::Tool, UrGeometry::from_robot(&builtin::ur10()));
+    let start = c.model.tracker_from_tool(&c.q0);
+    let mut near = start;
+    near.translation.vector += Vector3::new(20.0, 0.0, 0.0);
+    let mut unreachable = start;
+    unreachable.translation.vector += Vector3::new(5_000.0, 0.0, 0.0);
+    let cfg = Config { feedback: false, ..Config::default() };
+    let mut ctl = Controller::new(cfg, solver, Some(BRANCH), &[near, unreachable], Pose::identity());
+    let zero = SVector::<f64, 6>::zeros();
+    let mut t = 1_000_000_000u64;
+    ctl.on_joint_state(t, c.q0, zero);
+    // The first tick holds the robot where it is and only asks for the goal.
+    assert_eq!(ctl.tick(t).command, Some(c.q0));
+    // Without prepare nothing is solved: the command keeps holding.
+    for _ in 0..5 {
+        t += 2_000_000;
+        assert_eq!(ctl.tick(t).command, Some(c.q0));
+    }
+    ctl.prepare();
+    t += 2_000_000;
+    let moved = ctl.tick(t).command.unwrap();
+    assert!((moved - c.q0).amax() > 0.0, "after prepare the tick steps towards the solved goal");
+    // Drive the robot exactly along the commands until the first target is done; the solve of the
+    // unreachable second one fails in prepare and the next tick faults, holding the last command.
+    let mut q = moved;
+    for _ in 0..20_000 {
+        ctl.on_joint_state(t, q, zero);
+        ctl.prepare();
+        t += 2_000_000;
+        let tick = ctl.tick(t);
+        match tick.event {
+            Some(Event::Faulted(truepose_controller::Fault::Ik { target, .. })) => {
+                assert_eq!(target, 1);
+                assert_eq!(tick.command, Some(q), "a failed solve must not move the robot");
+                assert_ne!(tick.flags & status::IK_FAULT, 0);
+                // Faulted: it holds from now on, and prepare has nothing to do.
+                ctl.prepare();
+                assert_eq!(ctl.tick(t + 2_000_000).command, Some(q));
+                return;
+            }
+            Some(Event::Faulted(f)) => panic!("unexpected fault {f:?}"),
+            _ => {}
+        }
+        q = tick.command.unwrap();
+    }
+    panic!("no IK fault at the unreachable target");
+}
