@@ -112,7 +112,9 @@ pub struct ControllerStatus {
     pub program_len: u32,
     /// Current correction, translation (mm) and rotation vector (rad), tracker frame.
     pub correction: [f64; 6],
-    /// Last measured tool position error (mm) and orientation error (deg).
+    /// Last measured tool position error (mm) and orientation error (deg) of the current target
+    /// (static mode: the last round's tracker average; path mode: what the correction did not hold
+    /// at the last sample); NaN before the first measurement of a target.
     pub error_mm_deg: [f64; 2],
 }
 

@@ -421,7 +421,9 @@ pub fn demo(dir: &Path, seed: u64, poses: usize, online: bool) -> Result<String>
     let mut rows = Vec::new();
     for (name, feedback) in [("offline (calibrated model only)", false), ("online (tracker feedback)", true)] {
         let exe = std::env::current_exe()?;
-        let extra: &[&str] = if feedback { &[] } else { &["--no-feedback"] };
+        // The loop spins the last 1000 µs before each deadline, taking the inputs as they arrive
+        // (no real-time priority or pinning: `bench/` measures those).
+        let extra: &[&str] = if feedback { &["--spin-us", "1000"] } else { &["--spin-us", "1000", "--no-feedback"] };
         let cell_run = crate::online::run_cell(
             &exe,
             dir,
@@ -476,8 +478,13 @@ pub fn demo(dir: &Path, seed: u64, poses: usize, online: bool) -> Result<String>
     }
     if let Some((_, _, _, _, _, r)) = rows.last() {
         s.push_str(&format!(
-            "   online loop: compute per cycle p50 {:.1} µs, p99.9 {:.1} µs; tracker exposure → command p50 {:.2} ms, p99 {:.2} ms\n",
-            r.compute.p50_us, r.compute.p999_us, r.exposure_to_command.p50_us / 1e3, r.exposure_to_command.p99_us / 1e3
+            "   online loop (1000 µs spin): compute per cycle (deadline → command) p50 {:.1} µs, p99.9 {:.1} µs; all work p50 {:.1} µs, p99.9 {:.1} µs\n",
+            r.compute.p50_us, r.compute.p999_us, r.work.p50_us, r.work.p999_us
+        ));
+        s.push_str(&format!(
+            "   tracker exposure → command p50 {:.2} ms, p99 {:.2} ms\n",
+            r.exposure_to_command.p50_us / 1e3,
+            r.exposure_to_command.p99_us / 1e3
         ));
     }
     Ok(s)

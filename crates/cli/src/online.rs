@@ -601,6 +601,7 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         spin_us: args.spin_us,
         hdr_log: args.hdr_log.as_deref(),
         progress: args.progress,
+        rt_cpu: args.realtime.and_then(|(_, cpu)| cpu),
     };
     let report =
         truepose_controller::run(&mut ctl, link.as_mut(), &bus, &tracker, targets.as_ref(), &status_out, &opts, &stop);
@@ -628,9 +629,14 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         report.state_to_command.p50_us,
         report.state_to_command.p999_us
     ));
+    let (c, w, j) = (&report.compute, &report.work, &report.period_jitter);
     s.push_str(&format!(
-        "  cycle compute p50 {:.2} µs p99.9 {:.2} µs; period jitter p50 {:.1} µs p99.9 {:.1} µs; exposure→command p50 {:.0} µs\n",
-        report.compute.p50_us, report.compute.p999_us, report.period_jitter.p50_us, report.period_jitter.p999_us, report.exposure_to_command.p50_us
+        "  cycle compute (deadline → command) p50 {:.2} µs p99.9 {:.2} µs; all work p50 {:.2} µs p99.9 {:.2} µs\n",
+        c.p50_us, c.p999_us, w.p50_us, w.p999_us
+    ));
+    s.push_str(&format!(
+        "  period jitter p50 {:.1} µs p99.9 {:.1} µs; exposure→command p50 {:.0} µs\n",
+        j.p50_us, j.p999_us, report.exposure_to_command.p50_us
     ));
     Ok((s, ok))
 }

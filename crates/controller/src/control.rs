@@ -390,6 +390,11 @@ impl<'a> Controller<'a> {
         Ok(())
     }
 
+    /// The current target's last measured tool error (mm, deg), if any yet.
+    pub fn last_error(&self) -> Option<(f64, f64)> {
+        self.last_error
+    }
+
     /// Current correction round.
     pub fn round(&self) -> u32 {
         self.round

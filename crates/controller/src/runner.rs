@@ -216,6 +216,8 @@ pub struct RunOptions<'a> {
     pub hdr_log: Option<&'a std::path::Path>,
     /// Print one line per finished target on standard error (from the telemetry thread).
     pub progress: bool,
+    /// The CPU the loop is pinned to ([`harden`]): the helper threads keep off it.
+    pub rt_cpu: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -308,16 +310,18 @@ fn write_interval_log(path: &std::path::Path, start: std::time::SystemTime, t: &
     std::fs::rename(&tmp, path)
 }
 
-/// Returns the calling thread to normal scheduling on every CPU: a thread inherits SCHED_FIFO and
-/// the affinity of the real-time thread that spawned it, and must not compete with it.
-fn unharden() {
+/// Returns the calling thread to normal scheduling on every CPU but the loop's (`rt_cpu`, when
+/// there is another): a thread inherits SCHED_FIFO and the affinity of the real-time thread that
+/// spawned it, and must neither compete with it nor leave its caches to it cold.
+fn unharden(rt_cpu: Option<usize>) {
     // SAFETY: plain syscalls on the current thread with valid, zero-initialised arguments.
     #[allow(unsafe_code)]
     unsafe {
         let param = libc::sched_param { sched_priority: 0 };
         libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
         let mut set: libc::cpu_set_t = std::mem::zeroed();
-        for c in 0..std::thread::available_parallelism().map_or(1, |n| n.get()) {
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        for c in (0..n).filter(|&c| n == 1 || Some(c) != rt_cpu) {
             libc::CPU_SET(c, &mut set);
         }
         libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
@@ -348,8 +352,13 @@ fn progress_line(r: &TargetReport, total: Option<usize>) -> String {
     )
 }
 
-fn consume(rx: Receiver<Record>, nominal_period_ns: u64, progress: Option<Option<usize>>) -> Telemetry {
-    unharden();
+fn consume(
+    rx: Receiver<Record>,
+    nominal_period_ns: u64,
+    progress: Option<Option<usize>>,
+    rt_cpu: Option<usize>,
+) -> Telemetry {
+    unharden(rt_cpu);
     let h = histogram;
     let mut t = Telemetry::empty();
     let started = std::time::Instant::now();
@@ -602,14 +611,15 @@ pub fn run(
     let mut dropped = 0u64;
     let total = targets.is_none().then(|| ctl.program_len());
     let progress = opts.progress.then_some(total);
-    let consumer = std::thread::spawn(move || consume(rx, period_ns, progress));
+    let rt_cpu = opts.rt_cpu;
+    let consumer = std::thread::spawn(move || consume(rx, period_ns, progress, rt_cpu));
     let watching = Arc::new(AtomicBool::new(false));
     let tracker_dead = Arc::new(AtomicBool::new(false));
     let watcher = {
         let (domain, quit, dead) = (bus.domain().to_owned(), watching.clone(), tracker_dead.clone());
         let deadline = std::time::Duration::from_nanos(ctl.config().tracker_timeout_ns.max(10_000_000));
         std::thread::spawn(move || {
-            unharden();
+            unharden(rt_cpu);
             let bus = Bus::new(&domain, "controller-watch")?;
             bus.watch::<TrackerSample>(Service::Tracker, deadline, &quit, |alive| dead.store(!alive, Ordering::Relaxed))
         })
@@ -694,7 +704,7 @@ pub fn run(
             flags: tick.flags,
             program_len: ctl.program_len() as u32,
             correction: [c[0], c[1], c[2], c[3], c[4], c[5]],
-            error_mm_deg: [0.0, 0.0],
+            error_mm_deg: ctl.last_error().map_or([f64::NAN; 2], |(mm, deg)| [mm, deg]),
         });
         let latency = if tick.used_exposure_ns > 0 { sent.saturating_sub(tick.used_exposure_ns) } else { 0 };
         let end = now_ns();

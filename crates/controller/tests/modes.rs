@@ -164,7 +164,12 @@ fn a_streamed_program_waits_for_its_targets_and_ends_on_the_last() {
     // Targets 0..3 at once, 3..6 after 3 s (cycle 1500); the run must wait in between.
     let (first, rest) = program.split_at(3);
     let mut waited = 0;
+    let mut measured = 0;
     let out = run(&mut ctl, &mut cell.robot, &program, 20_000, |c, ctl| {
+        // What the status publishes: the round's measured error, once there is one.
+        if ctl.last_error().is_some_and(|(mm, deg)| mm.is_finite() && deg.is_finite() && mm < 1.0) {
+            measured += 1;
+        }
         if c == 0 {
             for p in first {
                 ctl.push_target(*p, false).unwrap();
@@ -182,6 +187,7 @@ fn a_streamed_program_waits_for_its_targets_and_ends_on_the_last() {
     assert!(out.done, "the program should end after its last target");
     assert!(waited > 100, "the controller should have held at the end of the received targets ({waited} cycles)");
     assert_eq!(out.reports, 6);
+    assert!(measured > 0, "the measured error should be visible between rounds");
     assert!(out.final_error_mm < 0.05, "{}", out.final_error_mm);
     assert_eq!(out.flags & status::IK_FAULT, 0);
     assert_eq!(ctl.push_target(program[0], false), Err(PushError::Complete));
