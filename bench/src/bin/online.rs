@@ -1,13 +1,14 @@
 //! The online loop on real processes: `truepose virtual-robot`, `tracker-sim` (1 kHz) and `run`
-//! (500 Hz) over iceoryx2 on the demo's multi-hole program, three times: *plain* (defaults),
+//! (500 Hz) over iceoryx2 on the demo's multi-hole program, four times: *plain* (defaults),
 //! *hardened* (controller spinning 200 µs before each deadline, SCHED_FIFO, pinned to CPU 1; the
-//! two simulators pinned to CPU 0) and *dedicated* (the same with a 1000 µs spin: half of CPU 1).
+//! two simulators pinned to CPU 0), *dedicated* (the same with a 1000 µs spin: half of CPU 1)
+//! and *busy* (`--busy-poll`: never sleeping, polling at normal priority outside that window).
 //! Prints the controller's HDR percentiles: compute per cycle (deadline → command sent) and its
 //! parts, the work outside it (inputs taken in the spin, the IK solve after the send) and all the
 //! work of a cycle, period jitter, tracker sample age and exposure-to-command latency; then the
 //! machine's floor (a fixed piece of arithmetic under the hardened run's conditions).
 //! Needs the release `truepose` binary: `cargo build --release -p truepose-cli` first.
-//! Run: `cargo run --release -p truepose-bench --bin online [plain] [hardened] [dedicated] [floor]`
+//! Run: `cargo run --release -p truepose-bench --bin online [plain] [hardened] [dedicated] [busy] [floor]`
 
 #![allow(clippy::expect_used)]
 
@@ -22,15 +23,19 @@ fn main() {
         std::process::Command::new(&exe).args(["demo", "--skip-online", "--dir"]).arg(&dir).output().expect("demo");
     assert!(demo.status.success());
     println!("truepose bench online — {} — 80-target multi-hole program, static mode with feedback", machine());
-    // `online [plain] [hardened] [dedicated] [floor]`: the parts to run (all by default).
+    // `online [plain] [hardened] [dedicated] [busy] [floor]`: the parts to run (all by default).
     let parts: Vec<String> = std::env::args().skip(1).collect();
     let want = |p: &str| parts.is_empty() || parts.iter().any(|a| a == p);
     let hardened = ["--spin-us", "200", "--rt-priority", "80", "--rt-cpu", "1"];
     let dedicated = ["--spin-us", "1000", "--rt-priority", "80", "--rt-cpu", "1"];
+    let busy = ["--busy-poll", "--spin-us", "1000", "--rt-priority", "80", "--rt-cpu", "1"];
     let pinned = &["--cpu", "0"][..];
-    for (name, extra, sims) in
-        [("plain", &[][..], &[][..]), ("hardened", &hardened[..], pinned), ("dedicated", &dedicated[..], pinned)]
-    {
+    for (name, extra, sims) in [
+        ("plain", &[][..], &[][..]),
+        ("hardened", &hardened[..], pinned),
+        ("dedicated", &dedicated[..], pinned),
+        ("busy", &busy[..], pinned),
+    ] {
         if !want(name) {
             continue;
         }

@@ -309,6 +309,11 @@ enum Command {
         /// they arrive (µs, at most 80% of the cycle; burns CPU, cuts jitter and the cycle's latency).
         #[arg(long, default_value_t = 0)]
         spin_us: u64,
+        /// Never sleep: poll the inputs the whole cycle, at normal priority (nice −20) until the
+        /// --spin-us window and at the real-time priority in it (burns the CPU; keeps its caches
+        /// and TLB warm and the wake-up latency out of the cycle).
+        #[arg(long)]
+        busy_poll: bool,
         /// Real-time hardening: mlockall, SCHED_FIFO at this priority (reported when refused).
         #[arg(long)]
         rt_priority: Option<i32>,
@@ -686,6 +691,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
             max_sample_age_ms,
             report_json,
             spin_us,
+            busy_poll,
             rt_priority,
             rt_cpu,
             hdr_log,
@@ -745,6 +751,7 @@ fn run(cli: Cli) -> anyhow::Result<String> {
                 report_json,
                 connect_timeout_s: 10.0,
                 spin_us,
+                busy_poll,
                 realtime: rt_priority.map(|p| (p, rt_cpu)),
                 hdr_log,
             })?;

@@ -525,6 +525,8 @@ pub struct RunArgs {
     pub connect_timeout_s: f64,
     /// Spin this long before each deadline instead of sleeping (µs).
     pub spin_us: u64,
+    /// Poll the whole cycle instead of sleeping (real-time priority only in the spin window).
+    pub busy_poll: bool,
     /// Real-time hardening: SCHED_FIFO priority and CPU (mlockall too).
     pub realtime: Option<(i32, Option<usize>)>,
     /// Write an HdrHistogram interval log here (1 s intervals, compute and exposure→command).
@@ -599,6 +601,7 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
     let opts = truepose_controller::RunOptions {
         rate_hz,
         spin_us: args.spin_us,
+        busy: args.busy_poll,
         hdr_log: args.hdr_log.as_deref(),
         progress: args.progress,
         rt_cpu: args.realtime.and_then(|(_, cpu)| cpu),

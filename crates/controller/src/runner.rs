@@ -212,6 +212,10 @@ pub struct RunOptions<'a> {
     pub rate_hz: f64,
     /// Spin this long before each deadline instead of sleeping (µs).
     pub spin_us: u64,
+    /// Never sleep: poll the inputs the whole cycle, at SCHED_OTHER (nice −20) outside the
+    /// `spin_us` window (so the kernel's real-time throttling never sees a busy SCHED_FIFO thread)
+    /// and at the thread's real-time priority inside it.
+    pub busy: bool,
     /// Write an HdrHistogram interval log here.
     pub hdr_log: Option<&'a std::path::Path>,
     /// Print one line per finished target on standard error (from the telemetry thread).
@@ -517,19 +521,77 @@ fn take_targets(
     Ok(got)
 }
 
-/// Sleeps until `spin_ns` before the deadline, then spins to it calling `poll`: the wake-up
-/// latency of a sleeping (virtual) CPU is paid before the deadline instead of after it, and the
-/// inputs arriving in the spin are handled when they arrive. Stops at `poll`'s first error.
-fn wait_until(deadline_ns: u64, spin_ns: u64, mut poll: impl FnMut() -> Result<(), String>) -> Result<(), String> {
-    let wake = deadline_ns.saturating_sub(spin_ns);
-    let ts = libc::timespec {
-        tv_sec: (wake / 1_000_000_000) as libc::time_t,
-        tv_nsec: (wake % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: clock_nanosleep reads the timespec we own; a null remainder is allowed with TIMER_ABSTIME.
+/// How the loop waits for its deadline.
+#[derive(Debug, Clone, Copy)]
+enum Wait {
+    /// Sleep until the spin window.
+    Sleep,
+    /// Poll until the spin window too, at normal priority; `Some(priority)`: the thread's
+    /// SCHED_FIFO priority, taken back for the spin window and the cycle.
+    Busy(Option<i32>),
+}
+
+/// The calling thread's SCHED_FIFO priority, if it runs under SCHED_FIFO.
+fn fifo_priority() -> Option<i32> {
+    let mut policy = 0;
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pthread_getschedparam writes into the two locals we own.
+    #[allow(unsafe_code)]
+    let r = unsafe { libc::pthread_getschedparam(libc::pthread_self(), &mut policy, &mut param) };
+    (r == 0 && policy == libc::SCHED_FIFO).then_some(param.sched_priority)
+}
+
+/// Sets the calling thread's policy (SCHED_FIFO at `priority`, or SCHED_OTHER).
+fn set_policy(priority: Option<i32>) {
+    let (policy, p) = priority.map_or((libc::SCHED_OTHER, 0), |p| (libc::SCHED_FIFO, p));
+    let param = libc::sched_param { sched_priority: p };
+    // SAFETY: a plain syscall on the current thread with a valid parameter; the thread held this
+    // policy before (it is only given back), so it is permitted.
     #[allow(unsafe_code)]
     unsafe {
-        libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut());
+        libc::pthread_setschedparam(libc::pthread_self(), policy, &param);
+    }
+}
+
+/// Waits until `spin_ns` before the deadline (sleeping, or polling at normal priority), then
+/// spins to it calling `poll`: the wake-up latency of a sleeping (virtual) CPU is paid before the
+/// deadline instead of after it, and the inputs arriving in the spin are handled when they arrive.
+/// Stops at `poll`'s first error.
+fn wait_until(
+    deadline_ns: u64,
+    spin_ns: u64,
+    wait: Wait,
+    mut poll: impl FnMut() -> Result<(), String>,
+) -> Result<(), String> {
+    let wake = deadline_ns.saturating_sub(spin_ns);
+    match wait {
+        Wait::Sleep => {
+            let ts = libc::timespec {
+                tv_sec: (wake / 1_000_000_000) as libc::time_t,
+                tv_nsec: (wake % 1_000_000_000) as libc::c_long,
+            };
+            // SAFETY: clock_nanosleep reads the timespec we own; a null remainder is allowed with TIMER_ABSTIME.
+            #[allow(unsafe_code)]
+            unsafe {
+                libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut());
+            }
+        }
+        Wait::Busy(priority) => {
+            if now_ns() < wake {
+                if priority.is_some() {
+                    set_policy(None);
+                }
+                let mut r: Result<(), String> = Ok(());
+                while r.is_ok() && now_ns() < wake {
+                    r = poll();
+                    std::hint::spin_loop();
+                }
+                if priority.is_some() {
+                    set_policy(priority);
+                }
+                r?;
+            }
+        }
     }
     while now_ns() < deadline_ns {
         poll()?;
@@ -625,6 +687,17 @@ pub fn run(
         })
     };
     let robot_timeout_ns = ctl.config().robot_timeout_ns;
+    let wait = if opts.busy { Wait::Busy(fifo_priority()) } else { Wait::Sleep };
+    if let Wait::Busy(Some(_)) = wait {
+        // Outside the window the thread polls under SCHED_OTHER: at the highest normal priority,
+        // so that other normal threads on its CPU take as little of it as the scheduler allows.
+        // SAFETY: plain syscalls on the calling thread; a refusal only leaves the nice value.
+        #[allow(unsafe_code)]
+        unsafe {
+            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+            libc::setpriority(libc::PRIO_PROCESS, tid, -20);
+        }
+    }
     let mut deadline = now_ns() + period_ns;
     let (mut cycles, mut overruns, mut flags_seen) = (0u64, 0u64, 0u32);
     let mut last_start = 0u64;
@@ -648,7 +721,7 @@ pub fn run(
             link.wait_state(2 * period_ns);
             Ok(())
         } else {
-            wait_until(deadline, opts.spin_us * 1000, || {
+            wait_until(deadline, opts.spin_us * 1000, wait, || {
                 let t = now_ns();
                 let got = inputs.read(ctl, link, t)?;
                 if got {
@@ -778,5 +851,54 @@ pub fn run(
         state_to_command: percentiles(&t.state),
         link: link.stats(),
         flags_seen,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// (first poll, last poll, polls, returned) in ns relative to the call, waiting 6 ms with a
+    /// 1 ms spin window.
+    fn waited(wait: Wait) -> (u64, u64, u64, u64) {
+        let t0 = now_ns();
+        let deadline = t0 + 6_000_000;
+        let (mut first, mut last, mut n) = (0, 0, 0u64);
+        wait_until(deadline, 1_000_000, wait, || {
+            let t = now_ns() - t0;
+            if n == 0 {
+                first = t;
+            }
+            last = t;
+            n += 1;
+            Ok(())
+        })
+        .unwrap();
+        (first, last, n, now_ns() - t0)
+    }
+
+    #[test]
+    fn sleeping_polls_only_in_the_spin_window_and_busy_polls_all_along() {
+        let (first, last, n, back) = waited(Wait::Sleep);
+        assert!(first >= 5_000_000, "a sleeping wait polls from the window on (first poll at {first} ns)");
+        assert!(n > 10 && last < 6_100_000 && back >= 6_000_000, "{n} polls, last at {last} ns, back at {back} ns");
+        let (first, last, n, back) = waited(Wait::Busy(None));
+        assert!(first < 1_000_000, "a busy wait polls from the start (first poll at {first} ns)");
+        assert!(n > 100 && last < 6_100_000 && back >= 6_000_000, "{n} polls, last at {last} ns, back at {back} ns");
+    }
+
+    #[test]
+    fn a_failing_poll_ends_the_wait_with_its_error() {
+        for wait in [Wait::Sleep, Wait::Busy(None)] {
+            let t0 = now_ns();
+            let mut n = 0;
+            let r = wait_until(t0 + 6_000_000, 1_000_000, wait, || {
+                n += 1;
+                if n == 3 { Err("link down".to_owned()) } else { Ok(()) }
+            });
+            assert_eq!(r, Err("link down".to_owned()));
+            assert_eq!(n, 3, "no poll after the error");
+            assert!(now_ns() - t0 < 6_000_000, "the wait ends at the error, not at the deadline");
+        }
     }
 }
