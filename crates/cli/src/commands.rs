@@ -478,7 +478,7 @@ pub fn demo(dir: &Path, seed: u64, poses: usize, online: bool) -> Result<String>
     }
     if let Some((_, _, _, _, _, r)) = rows.last() {
         s.push_str(&format!(
-            "   online loop (1000 µs spin): compute per cycle (deadline → command) p50 {:.1} µs, p99.9 {:.1} µs; all work p50 {:.1} µs, p99.9 {:.1} µs\n",
+            "   online loop (1000 µs spin, unpinned, normal priority; bench/README.md: pinned and busy-polling): compute per cycle (deadline → command) p50 {:.1} µs, p99.9 {:.1} µs; all work p50 {:.1} µs, p99.9 {:.1} µs\n",
             r.compute.p50_us, r.compute.p999_us, r.work.p50_us, r.work.p999_us
         ));
         s.push_str(&format!(
