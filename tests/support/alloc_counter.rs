@@ -8,6 +8,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 pub struct Counting;
 
 thread_local! {
+    static IN: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
     static ARMED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
     static ALLOCS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
@@ -18,6 +19,12 @@ unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         if ARMED.with(|a| a.get()) {
             ALLOCS.with(|n| n.set(n.get() + 1));
+            let n = ALLOCS.with(|n| n.get());
+            if (n == 20000 || n == 20001 || n == 20002) && !IN.with(|i| i.get()) {
+                IN.with(|i| i.set(true));
+                eprintln!("ALLOC {n}: size {}\n{}", layout.size(), std::backtrace::Backtrace::force_capture());
+                IN.with(|i| i.set(false));
+            }
         }
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }

@@ -415,13 +415,18 @@ impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
         Ok(())
     }
 
-    /// Loans a sample and gives it back unsent: the next [`Publisher::send`] finds the loan path,
-    /// the returned samples and the data segment in the cache and the TLB. For the spin before
-    /// a real-time deadline; nobody sees anything.
+    /// Connects to subscribers that appeared since the last call (iceoryx2 otherwise does it in
+    /// the next send, and a new connection allocates and maps memory), then loans a sample and
+    /// gives it back unsent: the next [`Publisher::send`] finds the loan path, the returned
+    /// samples and the data segment in the cache and the TLB. For the spin before a real-time
+    /// deadline, and before the loop starts; nobody sees anything.
     ///
     /// # Real-time
-    /// Non-blocking, allocation-free.
+    /// Non-blocking. Allocates only to connect a new subscriber, and (iceoryx2 0.10) one small
+    /// block per loan, as every send does (the controller's real-time pool serves those).
     pub fn warm(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        let _ = self.port.update_connections();
         let _ = self.port.loan_uninit();
     }
 }
@@ -444,6 +449,17 @@ impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
             Ok(None) => Ok(None),
             Err(err) => Err(BusError::Iceoryx(format!("receive: {err:?}"))),
         }
+    }
+
+    /// Connects to publishers that appeared since the last call (iceoryx2 otherwise does it in
+    /// the next receive, and a new connection allocates and maps memory). For before a real-time
+    /// loop starts and for the spin before its deadlines.
+    ///
+    /// # Real-time
+    /// Non-blocking; allocates only to connect a new publisher.
+    pub fn connect(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        let _ = self.port.update_connections();
     }
 
     /// Publishers currently registered on the service (a dead one stays until cleaned up).

@@ -771,6 +771,11 @@ fn run(cli: Cli) -> anyhow::Result<String> {
     }
 }
 
+/// Small allocations of the controller's real-time loop (iceoryx2 allocates per loaned sample)
+/// come from a fixed pool instead of `malloc`; see `truepose_controller::rt_alloc`.
+#[global_allocator]
+static ALLOCATOR: truepose_controller::RtPool = truepose_controller::RtPool;
+
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(text) => {

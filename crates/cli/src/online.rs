@@ -632,14 +632,14 @@ pub fn run(args: &RunArgs) -> Result<(String, bool)> {
         report.state_to_command.p50_us,
         report.state_to_command.p999_us
     ));
-    let (c, w, j) = (&report.compute, &report.work, &report.period_jitter);
+    let (c, w, j, a) = (&report.compute, &report.work, &report.period_jitter, &report.loop_allocations);
     s.push_str(&format!(
         "  cycle compute (deadline → command) p50 {:.2} µs p99.9 {:.2} µs; all work p50 {:.2} µs p99.9 {:.2} µs\n",
         c.p50_us, c.p999_us, w.p50_us, w.p999_us
     ));
     s.push_str(&format!(
-        "  period jitter p50 {:.1} µs p99.9 {:.1} µs; exposure→command p50 {:.0} µs\n",
-        j.p50_us, j.p999_us, report.exposure_to_command.p50_us
+        "  period jitter p50 {:.1} µs p99.9 {:.1} µs; exposure→command p50 {:.0} µs; loop allocations: {} from the real-time pool, {} from the system\n",
+        j.p50_us, j.p999_us, report.exposure_to_command.p50_us, a.pool, a.system
     ));
     Ok((s, ok))
 }

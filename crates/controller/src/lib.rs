@@ -24,9 +24,11 @@
 #![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
 
 pub mod control;
+pub mod rt_alloc;
 pub mod rtde_link;
 pub mod runner;
 
 pub use control::{Config, Controller, Event, Fault, Mode, PushError, TargetReport, Tick};
+pub use rt_alloc::RtPool;
 pub use rtde_link::{RtdeLink, UrAddress};
-pub use runner::{LinkError, LinkStats, RobotLink, RunOptions, RunReport, harden, run};
+pub use runner::{LinkError, LinkStats, LoopAllocations, RobotLink, RunOptions, RunReport, harden, run};

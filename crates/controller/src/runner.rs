@@ -47,8 +47,9 @@ pub trait RobotLink {
     fn paces(&self) -> bool {
         false
     }
-    /// Called while the loop spins before a deadline: touch what the next [`RobotLink::send`]
-    /// touches, so that the send after the deadline finds it in the cache (sends nothing).
+    /// Called once before the loop and while it spins before a deadline: connect to peers that
+    /// joined and touch what the next [`RobotLink::send`] touches, so that the send after the
+    /// deadline neither connects nor finds its memory cold (sends nothing).
     ///
     /// # Real-time
     /// Implementations must not block or allocate.
@@ -115,6 +116,7 @@ impl RobotLink for IceoryxLink {
     }
 
     fn warm(&mut self) {
+        self.state.connect();
         self.command.warm();
     }
 
@@ -201,8 +203,21 @@ pub struct RunReport {
     pub state_to_command: Percentiles,
     /// What the robot link counted (states received, cycles lost on the wire).
     pub link: LinkStats,
+    /// Heap allocations the loop thread made in its cycles: from the real-time pool
+    /// ([`crate::RtPool`]; iceoryx2 allocates one small block per loaned sample) and from the
+    /// system allocator (none when the pool is the global allocator).
+    pub loop_allocations: LoopAllocations,
     /// Status flags seen during the run (OR of all cycles).
     pub flags_seen: u32,
+}
+
+/// Heap allocations made by the loop thread in its cycles (see [`crate::rt_alloc`]).
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+pub struct LoopAllocations {
+    /// Served by the real-time pool.
+    pub pool: u64,
+    /// Served by the system allocator (a `malloc` in the loop).
+    pub system: u64,
 }
 
 /// How [`run`] runs the loop.
@@ -479,6 +494,14 @@ impl Inputs<'_> {
         Ok(got)
     }
 
+    /// Connects the subscribers to publishers that joined.
+    fn connect(&self) {
+        self.tracker.connect();
+        if let Some(t) = self.targets {
+            t.connect();
+        }
+    }
+
     /// (a joint state arrived, the newest state's stamp, the newest tracker sample's age) since
     /// the last call.
     fn take_cycle(&mut self) -> (bool, u64, u64) {
@@ -520,6 +543,9 @@ fn take_targets(
     }
     Ok(got)
 }
+
+/// The command path is warmed this long before the deadline (ns).
+const WARM_AHEAD_NS: u64 = 20_000;
 
 /// How the loop waits for its deadline.
 #[derive(Debug, Clone, Copy)]
@@ -713,10 +739,20 @@ pub fn run(
         newest_state_ns: 0,
         newest_age_ns: 0,
     };
+    // Connections to the publishers and subscribers already there are made here, not in a cycle.
+    link.warm();
+    status_out.warm();
+    tracker.connect();
+    if let Some(t) = targets {
+        t.connect();
+    }
+    let allocations_before = crate::rt_alloc::counts();
+    crate::rt_alloc::enter();
     let outcome: String = loop {
         // Before the deadline: inputs are taken as they arrive (the spin keeps their code and
         // the shared memory warm), so the cycle itself mostly finds them handled.
         let mut early_ns = 0;
+        let mut warmed = false;
         let waited = if link.paces() {
             link.wait_state(2 * period_ns);
             Ok(())
@@ -727,7 +763,14 @@ pub fn run(
                 if got {
                     early_ns += now_ns() - t;
                 }
-                link.warm();
+                // Once, just before the deadline: what the send will touch.
+                if !warmed && t + WARM_AHEAD_NS >= deadline {
+                    link.warm();
+                    // Peers that joined since (a restarted tracker, a monitor) are connected here.
+                    status_out.warm();
+                    inputs.connect();
+                    warmed = true;
+                }
                 Ok(())
             })
         };
@@ -815,6 +858,8 @@ pub fn run(
             }
         }
     };
+    crate::rt_alloc::leave();
+    let allocations = crate::rt_alloc::counts();
     if let Some(q) = last_q {
         let _ = link.stop(&q);
     }
@@ -850,6 +895,10 @@ pub fn run(
         exposure_to_command: percentiles(&t.latency),
         state_to_command: percentiles(&t.state),
         link: link.stats(),
+        loop_allocations: LoopAllocations {
+            pool: allocations.0 - allocations_before.0,
+            system: allocations.1 - allocations_before.1,
+        },
         flags_seen,
     }
 }
