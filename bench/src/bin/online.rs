@@ -63,7 +63,10 @@ fn main() {
         println!("    sample age when used  {}", p(&rep.sample_age));
         println!("    exposure → command    {}", p(&rep.exposure_to_command));
         let a = rep.loop_allocations;
-        println!("    loop allocations      {} from the real-time pool, {} from the system allocator", a.pool, a.system);
+        println!(
+            "    loop allocations      {} from the real-time pool, {} from the system allocator",
+            a.pool, a.system
+        );
     }
     if want("floor") {
         floor(&exe, &dir);
