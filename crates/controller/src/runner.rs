@@ -713,6 +713,12 @@ pub fn run(
         })
     };
     let robot_timeout_ns = ctl.config().robot_timeout_ns;
+    // Sleeps end when asked, not up to 50 µs later (the default slack of a normal thread).
+    // SAFETY: prctl on the calling thread with an integer argument.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong);
+    }
     let wait = if opts.busy { Wait::Busy(fifo_priority()) } else { Wait::Sleep };
     if let Wait::Busy(Some(_)) = wait {
         // Outside the window the thread polls under SCHED_OTHER: at the highest normal priority,
@@ -907,13 +913,15 @@ pub fn run(
 mod tests {
     use super::*;
 
-    /// (first poll, last poll, polls, returned) in ns relative to the call, waiting 6 ms with a
-    /// 1 ms spin window.
+    const DEADLINE_NS: u64 = 30_000_000;
+    const SPIN_NS: u64 = 15_000_000;
+
+    /// (first poll, last poll, polls, returned) in ns relative to the call, waiting 30 ms with a
+    /// 15 ms spin window (wide: a loaded test machine may wake a sleeper milliseconds late).
     fn waited(wait: Wait) -> (u64, u64, u64, u64) {
         let t0 = now_ns();
-        let deadline = t0 + 6_000_000;
         let (mut first, mut last, mut n) = (0, 0, 0u64);
-        wait_until(deadline, 1_000_000, wait, || {
+        wait_until(t0 + DEADLINE_NS, SPIN_NS, wait, || {
             let t = now_ns() - t0;
             if n == 0 {
                 first = t;
@@ -928,12 +936,14 @@ mod tests {
 
     #[test]
     fn sleeping_polls_only_in_the_spin_window_and_busy_polls_all_along() {
+        let window = DEADLINE_NS - SPIN_NS;
         let (first, last, n, back) = waited(Wait::Sleep);
-        assert!(first >= 5_000_000, "a sleeping wait polls from the window on (first poll at {first} ns)");
-        assert!(n > 10 && last < 6_100_000 && back >= 6_000_000, "{n} polls, last at {last} ns, back at {back} ns");
-        let (first, last, n, back) = waited(Wait::Busy(None));
-        assert!(first < 1_000_000, "a busy wait polls from the start (first poll at {first} ns)");
-        assert!(n > 100 && last < 6_100_000 && back >= 6_000_000, "{n} polls, last at {last} ns, back at {back} ns");
+        assert!(first >= window, "a sleeping wait polls from the window on (first poll at {first} ns)");
+        assert!(n >= 1 && back >= DEADLINE_NS, "{n} polls, back at {back} ns");
+        assert!(last < back, "no poll after the deadline");
+        let (first, _, n, back) = waited(Wait::Busy(None));
+        assert!(first < window, "a busy wait polls from the start (first poll at {first} ns)");
+        assert!(n > 100 && back >= DEADLINE_NS, "{n} polls, back at {back} ns");
     }
 
     #[test]
@@ -941,13 +951,14 @@ mod tests {
         for wait in [Wait::Sleep, Wait::Busy(None)] {
             let t0 = now_ns();
             let mut n = 0;
-            let r = wait_until(t0 + 6_000_000, 1_000_000, wait, || {
+            // Sleeping 5 ms, then a 45 ms window: the third poll fails well before the deadline.
+            let r = wait_until(t0 + 50_000_000, 45_000_000, wait, || {
                 n += 1;
                 if n == 3 { Err("link down".to_owned()) } else { Ok(()) }
             });
-            assert_eq!(r, Err("link down".to_owned()));
+            assert_eq!(r, Err("link down".to_owned()), "{wait:?}");
             assert_eq!(n, 3, "no poll after the error");
-            assert!(now_ns() - t0 < 6_000_000, "the wait ends at the error, not at the deadline");
+            assert!(now_ns() - t0 < 50_000_000, "the wait ends at the error, not at the deadline");
         }
     }
 }

@@ -16,8 +16,8 @@ use truepose_sim::robot::{NonGeometric, VirtualRobot};
 static GLOBAL: truepose_controller::RtPool = truepose_controller::RtPool;
 
 /// The real loop (`truepose_controller::run` over iceoryx2, with its telemetry and watch threads)
-/// against a virtual robot and tracker on another thread, at 5 kHz, stopped after `ms`.
-fn real_loop(domain: &str, ms: u64, busy: bool) -> truepose_controller::RunReport {
+/// against a virtual robot and tracker on another thread, at 5 kHz, stopped after `cycles`.
+fn real_loop(domain: &str, cycles: u64, busy: bool) -> truepose_controller::RunReport {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
     use truepose_bus::{Bus, ControllerStatus, JointCommand, JointState, Service, now_ns};
@@ -84,13 +84,31 @@ fn real_loop(domain: &str, ms: u64, busy: bool) -> truepose_controller::RunRepor
     let cfg = Config { samples_per_round: 5, max_step_rad: 0.000_4, ..Config::default() };
     let mut ctl = Controller::new(cfg, solver, Some(branch), &program, marker_from_tool);
     let stop = Arc::new(AtomicBool::new(false));
+    // Stops the loop once its status says it ran `cycles` (or after a minute, whatever the load).
+    // (Its subscriber exists before the loop starts: one joining mid-run is connected by the loop,
+    // which allocates.)
+    let (ready_tx, ready) = std::sync::mpsc::channel();
     let timer = {
-        let stop = stop.clone();
+        let (stop, domain) = (stop.clone(), domain.to_owned());
         std::thread::spawn(move || {
-            std::thread::sleep(std::time::Duration::from_millis(ms));
+            let bus = Bus::new(&domain, "stopper").unwrap();
+            let status = bus.subscriber::<ControllerStatus>(Service::Status).unwrap();
+            ready_tx.send(()).unwrap();
+            let t0 = std::time::Instant::now();
+            while t0.elapsed() < std::time::Duration::from_secs(60) {
+                let mut last = 0;
+                while let Some(s) = status.try_recv().unwrap() {
+                    last = s.seq;
+                }
+                if last >= cycles {
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
             stop.store(true, Ordering::Relaxed);
         })
     };
+    ready.recv().unwrap();
     let opts = truepose_controller::RunOptions {
         rate_hz: 5_000.0,
         spin_us: 50,
@@ -109,7 +127,7 @@ fn real_loop(domain: &str, ms: u64, busy: bool) -> truepose_controller::RunRepor
 #[test]
 fn the_real_loop_over_iceoryx2_never_calls_the_system_allocator() {
     for busy in [false, true] {
-        let r = real_loop(&format!("alloc{}{}", std::process::id(), u8::from(busy)), 3_000, busy);
+        let r = real_loop(&format!("alloc{}{}", std::process::id(), u8::from(busy)), 10_500, busy);
         assert_eq!(r.outcome, "stopped");
         assert!(r.cycles >= 10_000, "busy {busy}: {} cycles", r.cycles);
         assert!(r.link.states_received > 5_000 && r.sample_age.count > 1_000, "the loop should see the cell: {r:?}");
