@@ -41,12 +41,7 @@ fn main() {
         }
         let (cal, holes) = (dir.join("cal.json"), dir.join("holes.csv"));
         let r = truepose_cli::online::run_cell(&exe, &dir, name, &cal, &holes, extra, sims).expect("run");
-        let p = |x: &truepose_controller::runner::Percentiles| {
-            format!(
-                "p50 {:>8.2} µs  p99 {:>8.2} µs  p99.9 {:>8.2} µs  max {:>8.2} µs  (n = {})",
-                x.p50_us, x.p99_us, x.p999_us, x.max_us, x.count
-            )
-        };
+        let p = |x| truepose_bench::report_percentiles(x, 2);
         let rep = &r.report;
         println!(
             "  {name}: {} — {} cycles, {} overruns, telemetry dropped {}",

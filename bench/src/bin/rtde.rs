@@ -73,12 +73,7 @@ fn main() {
         "  states received {} ({secs:.1} s of controller time), cycles lost on the wire {}",
         r.link.states_received, r.link.states_lost
     );
-    let p = |x: &truepose_controller::runner::Percentiles| {
-        format!(
-            "p50 {:>8.1} µs  p99 {:>8.1} µs  p99.9 {:>8.1} µs  max {:>8.1} µs  (n = {})",
-            x.p50_us, x.p99_us, x.p999_us, x.max_us, x.count
-        )
-    };
+    let p = |x| truepose_bench::report_percentiles(x, 1);
     println!("  state received → command sent  {}", p(&r.state_to_command));
     println!("  loop compute per cycle          {}", p(&r.compute));
     println!("  tracker exposure → command      {}", p(&r.exposure_to_command));

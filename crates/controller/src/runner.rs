@@ -333,18 +333,9 @@ fn write_interval_log(path: &std::path::Path, start: std::time::SystemTime, t: &
 /// there is another): a thread inherits SCHED_FIFO and the affinity of the real-time thread that
 /// spawned it, and must neither compete with it nor leave its caches to it cold.
 fn unharden(rt_cpu: Option<usize>) {
-    // SAFETY: plain syscalls on the current thread with valid, zero-initialised arguments.
-    #[allow(unsafe_code)]
-    unsafe {
-        let param = libc::sched_param { sched_priority: 0 };
-        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
-        for c in (0..n).filter(|&c| n == 1 || Some(c) != rt_cpu) {
-            libc::CPU_SET(c, &mut set);
-        }
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
+    let _ = set_policy(None);
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let _ = set_affinity((0..n).filter(|&c| n == 1 || Some(c) != rt_cpu));
 }
 
 fn progress_line(r: &TargetReport, total: Option<usize>) -> String {
@@ -568,14 +559,30 @@ fn fifo_priority() -> Option<i32> {
 }
 
 /// Sets the calling thread's policy (SCHED_FIFO at `priority`, or SCHED_OTHER).
-fn set_policy(priority: Option<i32>) {
+fn set_policy(priority: Option<i32>) -> std::io::Result<()> {
     let (policy, p) = priority.map_or((libc::SCHED_OTHER, 0), |p| (libc::SCHED_FIFO, p));
     let param = libc::sched_param { sched_priority: p };
-    // SAFETY: a plain syscall on the current thread with a valid parameter; the thread held this
-    // policy before (it is only given back), so it is permitted.
+    // SAFETY: a plain syscall on the current thread with a valid parameter.
+    #[allow(unsafe_code)]
+    let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), policy, &param) };
+    if r == 0 { Ok(()) } else { Err(std::io::Error::from_raw_os_error(r)) }
+}
+
+/// Lets the calling thread (and the threads it creates later) run on `cpus` only.
+fn set_affinity(cpus: impl IntoIterator<Item = usize>) -> std::io::Result<()> {
+    // SAFETY: sched_setaffinity on the calling thread with a cpu_set_t zero-initialised as the C
+    // API expects.
     #[allow(unsafe_code)]
     unsafe {
-        libc::pthread_setschedparam(libc::pthread_self(), policy, &param);
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for c in cpus {
+            libc::CPU_SET(c, &mut set);
+        }
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
     }
 }
 
@@ -605,7 +612,7 @@ fn wait_until(
         Wait::Busy(priority) => {
             if now_ns() < wake {
                 if priority.is_some() {
-                    set_policy(None);
+                    let _ = set_policy(None);
                 }
                 let mut r: Result<(), String> = Ok(());
                 while r.is_ok() && now_ns() < wake {
@@ -613,7 +620,7 @@ fn wait_until(
                     std::hint::spin_loop();
                 }
                 if priority.is_some() {
-                    set_policy(priority);
+                    let _ = set_policy(priority); // it held this policy before: permitted
                 }
                 r?;
             }
@@ -628,50 +635,30 @@ fn wait_until(
 
 /// Pins the calling thread (and the threads it creates later) to `cpu`.
 pub fn pin_to_cpu(cpu: usize) -> std::io::Result<()> {
-    // SAFETY: sched_setaffinity on the calling thread with a zero-initialised cpu_set_t.
-    #[allow(unsafe_code)]
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error())
-        }
-    }
+    set_affinity([cpu])
 }
 
 /// Real-time hardening of the calling thread: lock memory, SCHED_FIFO, pin to `cpu`.
 /// Returns one line per step saying whether it took effect (unprivileged runs are refused).
 pub fn harden(priority: i32, cpu: Option<usize>) -> Vec<String> {
     let mut out = Vec::new();
-    // SAFETY: plain syscalls on the current process and thread with valid arguments; the
-    // cpu_set_t is zero-initialised as the C API expects.
+    // SAFETY: mlockall on the current process with valid flags.
     #[allow(unsafe_code)]
-    unsafe {
-        let r = libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE);
-        out.push(if r == 0 {
-            "mlockall: locked".into()
-        } else {
-            format!("mlockall: refused ({})", std::io::Error::last_os_error())
+    let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    out.push(if r == 0 {
+        "mlockall: locked".into()
+    } else {
+        format!("mlockall: refused ({})", std::io::Error::last_os_error())
+    });
+    out.push(match set_policy(Some(priority)) {
+        Ok(()) => format!("SCHED_FIFO priority {priority}: set"),
+        Err(e) => format!("SCHED_FIFO: refused ({e})"),
+    });
+    if let Some(c) = cpu {
+        out.push(match pin_to_cpu(c) {
+            Ok(()) => format!("pinned to CPU {c}"),
+            Err(e) => format!("affinity: refused ({e})"),
         });
-        let param = libc::sched_param { sched_priority: priority };
-        let r = libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param);
-        out.push(if r == 0 {
-            format!("SCHED_FIFO priority {priority}: set")
-        } else {
-            format!("SCHED_FIFO: refused ({})", std::io::Error::from_raw_os_error(r))
-        });
-        if let Some(c) = cpu {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(c, &mut set);
-            let r = libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-            out.push(if r == 0 {
-                format!("pinned to CPU {c}")
-            } else {
-                format!("affinity: refused ({})", std::io::Error::last_os_error())
-            });
-        }
     }
     out
 }
@@ -748,10 +735,7 @@ pub fn run(
     // Connections to the publishers and subscribers already there are made here, not in a cycle.
     link.warm();
     status_out.warm();
-    tracker.connect();
-    if let Some(t) = targets {
-        t.connect();
-    }
+    inputs.connect();
     let allocations_before = crate::rt_alloc::counts();
     crate::rt_alloc::enter();
     let outcome: String = loop {
