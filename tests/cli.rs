@@ -333,3 +333,26 @@ fn demo_runs_the_pipeline_through_real_files() {
     assert!(out.contains("calibrated  20/20 holes succeed"), "{out}");
     assert!(out.contains("nominal      0/20 holes succeed"), "{out}");
 }
+
+/// `run`'s parameters have one default each; `config/controller.toml` holds exactly those, a
+/// file value wins over the default and a flag over the file; `--print-config` shows the result.
+#[test]
+fn run_parameters_come_from_defaults_then_the_file_then_the_flags() {
+    let shipped = Path::new(ROOT).join("config/controller.toml");
+    let defaults = ok(&["run", "--print-config"]);
+    assert_eq!(ok(&["run", "--print-config", "--config", s(&shipped)]), defaults, "the shipped file is the defaults");
+    assert!(defaults.contains("clamp_mm = 2.0") && defaults.contains("max_sample_age_ms = 100.0"), "{defaults}");
+    let dir = scratch("controller-config");
+    let file = dir.join("c.toml");
+    std::fs::write(&file, "clamp_mm = 1.5\nrounds = 3\n").unwrap();
+    let merged = ok(&["run", "--print-config", "--config", s(&file), "--rounds", "7"]);
+    assert!(merged.contains("clamp_mm = 1.5"), "the file wins over the default: {merged}");
+    assert!(merged.contains("rounds = 7"), "a flag wins over the file: {merged}");
+    assert!(merged.contains("samples = 100"), "the rest stays at the defaults: {merged}");
+    std::fs::write(&file, "clamp_nm = 1.5\n").unwrap();
+    let e = fails(&["run", "--print-config", "--config", s(&file)]);
+    assert!(e.contains("c.toml") && e.contains("clamp_nm"), "{e}");
+    std::fs::write(&file, "clamp_mm = -1.0\n").unwrap();
+    let e = fails(&["run", "--print-config", "--config", s(&file)]);
+    assert!(e.contains("--clamp-mm -1"), "{e}");
+}

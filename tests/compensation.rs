@@ -155,10 +155,11 @@ fn an_unreachable_target_fails_by_row_and_writes_nothing_unless_keep_going() {
 
 #[test]
 fn multi_hole_fails_with_nominal_joints_and_succeeds_with_calibrated_ones() {
-    let plate = Plate::default();
+    let truth = truepose_sim::VirtualCellSpec::embedded();
+    let plate = Plate::for_truth(&truth);
     let (mut nominal, mut calibrated, mut holes) = (0, 0, 0);
     for seed in 1..=10 {
-        let r = run(seed, &plate, 30).unwrap();
+        let r = run(&truth, seed, &plate, 30).unwrap();
         eprintln!(
             "seed {seed}: nominal {}/{} calibrated {}/{} (lateral max {:.3} mm)",
             r.nominal.succeeded,

@@ -121,7 +121,7 @@ fn collect_calibrate_and_run_over_rtde_and_natnet() {
         assert!(t.elapsed() < Duration::from_secs(60), "collect writes no rows");
         std::thread::sleep(Duration::from_millis(50));
     }
-    collect.signal(libc::SIGINT);
+    collect.signal(rustix::process::Signal::INT);
     assert!(!collect.wait(Duration::from_secs(10)));
     let first = std::fs::read_to_string(&meas).unwrap();
     let rows_first = first.lines().count() - 1;
@@ -166,7 +166,7 @@ fn collect_calibrate_and_run_over_rtde_and_natnet() {
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(r["link"]["states_lost"], 0, "RTDE cycles lost: {}", r["link"]);
     assert!(r["link"]["states_received"].as_u64().unwrap() > 1000);
-    c.robot.signal(libc::SIGTERM);
+    c.robot.signal(rustix::process::Signal::TERM);
     c.robot.wait(Duration::from_secs(10));
     let truth = read_truth(&c.truth);
     let reports = r["targets"].as_array().unwrap();
@@ -293,7 +293,7 @@ fn ur_rtde_the_standard_client_library_talks_to_the_virtual_controller() {
     c.recv_data(&mut vals).unwrap();
     assert_eq!(vals[0], truepose_rtde::Value::Double(0.625));
     assert_eq!(vals[1], truepose_rtde::Value::Int32(4242));
-    robot.signal(libc::SIGTERM);
+    robot.signal(rustix::process::Signal::TERM);
     assert!(robot.wait(Duration::from_secs(5)));
 }
 

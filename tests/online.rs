@@ -18,7 +18,16 @@ fn scratch(name: &str) -> PathBuf {
 
 /// The demo's calibration and multi-hole program (tool targets in the tracker frame).
 fn prepare(dir: &Path) {
-    let o = Command::new(BIN).args(["demo", "--dir", s(dir), "--skip-online"]).stdout(Stdio::null()).output().unwrap();
+    prepare_on(dir, None);
+}
+
+/// As [`prepare`], on the virtual cell of `truth` (the embedded one when `None`).
+fn prepare_on(dir: &Path, truth: Option<&Path>) {
+    let mut args = vec!["demo", "--dir", s(dir), "--skip-online"];
+    if let Some(t) = truth {
+        args.extend_from_slice(&["--truth", s(t)]);
+    }
+    let o = Command::new(BIN).args(&args).stdout(Stdio::null()).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
@@ -53,6 +62,8 @@ struct Spec<'a> {
     kill_robot_after: Option<Duration>,
     /// SIGINT the controller after this long.
     interrupt_after: Option<Duration>,
+    /// The simulators' virtual-cell file (the embedded one when `None`).
+    truth: Option<&'a Path>,
 }
 
 impl Default for Spec<'_> {
@@ -66,6 +77,7 @@ impl Default for Spec<'_> {
             kill_tracker_after: None,
             kill_robot_after: None,
             interrupt_after: None,
+            truth: None,
         }
     }
 }
@@ -75,11 +87,12 @@ fn run_spec(dir: &Path, spec: &Spec<'_>) -> Outcome {
     let domain = format!("e{}{}", std::process::id(), tag);
     let truth = dir.join(format!("truth-{tag}.csv"));
     let report = dir.join(format!("report-{tag}.json"));
-    let mut robot = Proc::spawn(
-        &["virtual-robot", "--domain", &domain, "--truth-log", s(&truth)],
-        &dir.join(format!("robot-{tag}.log")),
-    );
+    let cell: Vec<&str> = spec.truth.map_or(vec![], |t| vec!["--truth", s(t)]);
+    let mut rargs = vec!["virtual-robot", "--domain", &domain, "--truth-log", s(&truth)];
+    rargs.extend_from_slice(&cell);
+    let mut robot = Proc::spawn(&rargs, &dir.join(format!("robot-{tag}.log")));
     let mut targs = vec!["tracker-sim", "--domain", &domain, "--rate-hz", "1000"];
+    targs.extend_from_slice(&cell);
     targs.extend_from_slice(tracker_extra);
     let mut tracker = Proc::spawn(&targs, &dir.join(format!("tracker-{tag}.log")));
     std::thread::sleep(Duration::from_millis(300));
@@ -120,11 +133,7 @@ fn run_spec(dir: &Path, spec: &Spec<'_>) -> Outcome {
     }
     if let Some(after) = interrupt_after {
         std::thread::sleep(after);
-        // SAFETY: signalling our own child.
-        #[allow(unsafe_code)]
-        unsafe {
-            libc::kill(ctl.0.id() as libc::pid_t, libc::SIGINT);
-        }
+        ctl.signal(rustix::process::Signal::INT);
     }
     let ok = ctl.wait(Duration::from_secs(150));
     if let Some(sender) = sender.as_mut() {
@@ -216,6 +225,53 @@ fn online_loop_brings_every_hole_within_five_hundredths() {
     }
     eprintln!("with feedback: worst true tool error {worst_pos:.4} mm {worst_deg:.4}°; holes {holes_ok}/20");
     assert_eq!(holes_ok, 20);
+    assert!(worst_pos <= 0.05, "{worst_pos} mm");
+    assert!(worst_deg <= 0.02, "{worst_deg} deg");
+}
+
+/// The processes run on any virtual cell: on a second truth file (other errors, tilts and
+/// compliance), calibrated by the demo on that truth, the online loop reaches the same accuracy.
+#[test]
+fn a_second_virtual_cell_reaches_the_same_online_accuracy() {
+    let dir = scratch("truth2");
+    let alt = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/virtual-alt.toml");
+    prepare_on(&dir, Some(&alt));
+    // The offline step saw this truth: the identified tilt of joint 3 is the file's 0.2°, not the
+    // default cell's 0.12°.
+    let cal: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("cal.json")).unwrap()).unwrap();
+    let beta3 = cal["parameters"].as_array().unwrap().iter().find(|p| p["name"] == "j3.beta").unwrap()["value"]
+        .as_f64()
+        .unwrap();
+    assert!((beta3 - 0.2).abs() < 0.03, "identified j3.beta {beta3}°");
+    let program = dir.join("holes.csv");
+    let targets = read_targets(&program);
+    let on = |tag, run_extra| {
+        run_spec(&dir, &Spec { tag, program: &program, run_extra, truth: Some(&alt), ..Spec::default() })
+    };
+    // The simulators run the same truth: without feedback only the (larger) non-geometric errors
+    // remain — not the millimetres of another cell's geometry.
+    let open = on("alt-open", &["--no-feedback"]);
+    assert!(open.ok, "{}", open.report);
+    let mut open_worst = 0.0f64;
+    for t in open.report["targets"].as_array().unwrap() {
+        let i = t["index"].as_u64().unwrap() as usize;
+        if i % 4 == 1 || i % 4 == 2 {
+            open_worst = open_worst.max(truth_error(&open, &targets[i], t["done_ns"].as_u64().unwrap()).0);
+        }
+    }
+    eprintln!("second cell, calibrated model only: worst tool error at the holes {open_worst:.3} mm");
+    assert!((0.2..1.5).contains(&open_worst), "{open_worst} mm");
+    let closed = on("alt-closed", &[]);
+    assert!(closed.ok, "{}", closed.report);
+    let reports = closed.report["targets"].as_array().unwrap();
+    assert_eq!(reports.len(), 80);
+    let (mut worst_pos, mut worst_deg) = (0.0f64, 0.0f64);
+    for i in (0..80).filter(|i| i % 4 == 1 || i % 4 == 2) {
+        let (pos, _, angle) = truth_error(&closed, &targets[i], reports[i]["done_ns"].as_u64().unwrap());
+        worst_pos = worst_pos.max(pos);
+        worst_deg = worst_deg.max(angle);
+    }
+    eprintln!("second cell, with feedback: worst true tool error {worst_pos:.4} mm {worst_deg:.4}°");
     assert!(worst_pos <= 0.05, "{worst_pos} mm");
     assert!(worst_deg <= 0.02, "{worst_deg} deg");
 }

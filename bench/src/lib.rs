@@ -24,7 +24,7 @@ pub fn percentiles(h: &Histogram<u64>, scale: f64, unit: &str) -> String {
 }
 
 /// `p50 / p99 / p99.9 / max` of a controller report's percentiles (µs), `digits` after the point.
-pub fn report_percentiles(x: &truepose_controller::runner::Percentiles, digits: usize) -> String {
+pub fn report_percentiles(x: &truepose_controller::Percentiles, digits: usize) -> String {
     format!(
         "p50 {:>8.d$} µs  p99 {:>8.d$} µs  p99.9 {:>8.d$} µs  max {:>8.d$} µs  (n = {})",
         x.p50_us,

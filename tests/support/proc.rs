@@ -33,17 +33,13 @@ impl Proc {
     }
 
     /// Sends `sig`.
-    pub fn signal(&self, sig: libc::c_int) {
-        // SAFETY: signalling our own child.
-        #[allow(unsafe_code)]
-        unsafe {
-            libc::kill(self.0.id() as libc::pid_t, sig);
-        }
+    pub fn signal(&self, sig: rustix::process::Signal) {
+        signal(&self.0, sig);
     }
 
     /// SIGTERM, then SIGKILL after 5 s.
     pub fn terminate(&mut self) {
-        self.signal(libc::SIGTERM);
+        self.signal(rustix::process::Signal::TERM);
         let deadline = Instant::now() + Duration::from_secs(5);
         while Instant::now() < deadline {
             if self.0.try_wait().unwrap().is_some() {
@@ -74,5 +70,12 @@ impl Drop for Proc {
         if self.0.try_wait().ok().flatten().is_none() {
             self.terminate();
         }
+    }
+}
+
+/// Sends `sig` to a child.
+pub fn signal(child: &std::process::Child, sig: rustix::process::Signal) {
+    if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
+        let _ = rustix::process::kill_process(pid, sig);
     }
 }

@@ -8,8 +8,8 @@
 use nalgebra::SVector;
 use std::time::Instant;
 use truepose_bench::{histogram, machine, percentiles};
-use truepose_cli::commands::{CalibrateArgs, calibrate};
-use truepose_cli::compensate::{CompensateArgs, TargetFrame, TargetPoint, compensate};
+use truepose_cli::cmd::calibrate::{CalibrateArgs, run as calibrate};
+use truepose_cli::cmd::compensate::{CompensateArgs, TargetFrame, TargetPoint, run as compensate};
 use truepose_io::calfile::CalibrationFile;
 
 const TARGETS: usize = 100_000;
@@ -21,12 +21,13 @@ fn main() {
     let cell = dir.join("paper.toml");
     std::fs::write(&robot, truepose_model::builtin::UR10_TOML).expect("write");
     std::fs::write(&cell, truepose_model::builtin::PAPER_CELL_TOML).expect("write");
-    let sc = truepose_cli::scenario::Scenario::tilted([0.12, -0.08], truepose_model::builtin::ur10());
+    let truth = truepose_sim::VirtualCellSpec::embedded();
+    let sc = truepose_cli::scenario::Scenario::from_truth(&truth, truepose_model::builtin::ur10());
     let (_, data) = sc.measure(1).expect("measure");
     let meas = dir.join("meas.csv");
     std::fs::write(&meas, truepose_io::write_measurements(&data)).expect("write");
     let cal = dir.join("cal.json");
-    calibrate(&CalibrateArgs { robot, cell, data: meas, out: cal.clone(), robust: true }).expect("calibrate");
+    calibrate(&CalibrateArgs { robot, cell, data: meas, out: cal.clone(), no_robust: false }).expect("calibrate");
     let model: truepose_model::Kinematics<6> = CalibrationFile::load(&cal).expect("load").model().expect("model");
     // A program: a smooth tool path (about 0.5 mm between targets), as an offline program writes it.
     let q0 = SVector::<f64, 6>::from([0.4, -1.2, 1.3, -1.6, 1.2, 0.3]);

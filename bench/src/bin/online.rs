@@ -40,7 +40,7 @@ fn main() {
             continue;
         }
         let (cal, holes) = (dir.join("cal.json"), dir.join("holes.csv"));
-        let r = truepose_cli::online::run_cell(&exe, &dir, name, &cal, &holes, extra, sims).expect("run");
+        let r = truepose_cli::cell_run::run_cell(&exe, &dir, name, &cal, &holes, extra, sims).expect("run");
         let p = |x| truepose_bench::report_percentiles(x, 2);
         let rep = &r.report;
         println!(

@@ -13,156 +13,9 @@
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 
-/// One tracker measurement of the marker, in the tracker frame.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("truepose::TrackerSample")]
-#[repr(C)]
-pub struct TrackerSample {
-    /// Sequence number, +1 per exposure (gaps are dropouts or overflow).
-    pub seq: u64,
-    /// Exposure time (CLOCK_MONOTONIC ns).
-    pub exposure_ns: u64,
-    /// Publish time (CLOCK_MONOTONIC ns).
-    pub publish_ns: u64,
-    /// Marker origin (mm).
-    pub position_mm: [f64; 3],
-    /// Marker orientation, unit quaternion `[w, x, y, z]`.
-    pub quaternion: [f64; 4],
-    /// 1 when the marker was tracked, 0 when occluded (position and orientation meaningless).
-    pub valid: u32,
-    /// Padding.
-    pub reserved: u32,
-}
+mod payload;
 
-/// A joint command to the robot.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("truepose::JointCommand")]
-#[repr(C)]
-pub struct JointCommand {
-    /// Sequence number.
-    pub seq: u64,
-    /// Send time (CLOCK_MONOTONIC ns).
-    pub sent_ns: u64,
-    /// Joint targets (rad).
-    pub q_rad: [f64; 6],
-    /// [`JointCommand::STOP`] ends the stream (the robot holds its position).
-    pub flags: u32,
-    /// Padding.
-    pub reserved: u32,
-}
-
-impl JointCommand {
-    /// Flag: stop streaming, hold position.
-    pub const STOP: u32 = 1;
-}
-
-/// The robot's joint state.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("truepose::JointState")]
-#[repr(C)]
-pub struct JointState {
-    /// Sequence number.
-    pub seq: u64,
-    /// Sample time (CLOCK_MONOTONIC ns).
-    pub stamp_ns: u64,
-    /// Measured joint angles (rad).
-    pub q_rad: [f64; 6],
-    /// Measured joint velocities (rad/s).
-    pub qd_rad_s: [f64; 6],
-    /// Sequence number of the last command applied.
-    pub command_seq: u64,
-}
-
-/// The virtual robot's true pose (simulation only: the tracker simulator observes it, tests check
-/// against it; a real cell has no such service).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("truepose::GroundTruth")]
-#[repr(C)]
-pub struct GroundTruth {
-    /// Sequence number.
-    pub seq: u64,
-    /// Time of this pose (CLOCK_MONOTONIC ns).
-    pub stamp_ns: u64,
-    /// True marker origin in the tracker frame (mm).
-    pub marker_mm: [f64; 3],
-    /// True marker orientation `[w, x, y, z]`.
-    pub marker_quaternion: [f64; 4],
-    /// True tool centre point in the tracker frame (mm).
-    pub tool_mm: [f64; 3],
-    /// True tool orientation `[w, x, y, z]`.
-    pub tool_quaternion: [f64; 4],
-}
-
-/// The controller's status, once per cycle.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("truepose::ControllerStatus")]
-#[repr(C)]
-pub struct ControllerStatus {
-    /// Sequence number (cycle count).
-    pub seq: u64,
-    /// Cycle time (CLOCK_MONOTONIC ns).
-    pub stamp_ns: u64,
-    /// Index of the current target in the program.
-    pub target_index: u32,
-    /// Correction round of the current target.
-    pub round: u32,
-    /// [`status`] bits.
-    pub flags: u32,
-    /// Targets received so far (a streamed program's flow control).
-    pub program_len: u32,
-    /// Current correction, translation (mm) and rotation vector (rad), tracker frame.
-    pub correction: [f64; 6],
-    /// Last measured tool position error (mm) and orientation error (deg) of the current target
-    /// (static mode: the last round's tracker average; path mode: what the correction did not hold
-    /// at the last sample); NaN before the first measurement of a target.
-    pub error_mm_deg: [f64; 2],
-}
-
-/// One target of a program streamed to the controller (`truepose send-program` → `truepose run
-/// --program-service`): a tool (or marker) pose in the tracker frame.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("truepose::Target")]
-#[repr(C)]
-pub struct Target {
-    /// Position in the program, from 0; the controller faults on a gap.
-    pub index: u64,
-    /// Identifies the program: when the sender first heard the controller (CLOCK_MONOTONIC ns). A controller ignores
-    /// programs sent before it started (the service's history) and faults on a second sender.
-    pub program_id: u64,
-    /// Position (mm).
-    pub position_mm: [f64; 3],
-    /// Orientation, unit quaternion `[w, x, y, z]`.
-    pub quaternion: [f64; 4],
-    /// [`Target::LAST`].
-    pub flags: u32,
-    /// Padding.
-    pub reserved: u32,
-}
-
-impl Target {
-    /// The program's last target.
-    pub const LAST: u32 = 1;
-}
-
-/// Bits of [`ControllerStatus::flags`].
-pub mod status {
-    /// The tracker's samples are older than the limit: correction frozen.
-    pub const TRACKER_STALE: u32 = 1 << 0;
-    /// The tracker publisher is gone (dead or absent): correction frozen.
-    pub const TRACKER_DEAD: u32 = 1 << 1;
-    /// A sample jumped far beyond the noise and was rejected.
-    pub const OUTLIER_REJECTED: u32 = 1 << 2;
-    /// The correction reached its clamp.
-    pub const CLAMPED: u32 = 1 << 3;
-    /// IK failed: last command held, program stopped.
-    pub const IK_FAULT: u32 = 1 << 4;
-    /// The program finished.
-    pub const DONE: u32 = 1 << 5;
-    /// Stopped on a signal.
-    pub const STOPPED: u32 = 1 << 6;
-    /// The robot's state stream is gone.
-    pub const ROBOT_DEAD: u32 = 1 << 7;
-}
+pub use payload::{ControllerStatus, GroundTruth, JointCommand, JointState, Target, TrackerSample, status};
 
 /// The services and their QoS.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -225,12 +78,7 @@ fn e<E: std::fmt::Debug>(step: &str) -> impl Fn(E) -> BusError + '_ {
 
 /// `CLOCK_MONOTONIC` in nanoseconds, comparable across processes on this host.
 pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on Linux.
-    #[allow(unsafe_code)]
-    unsafe {
-        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
-    }
+    let ts = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 

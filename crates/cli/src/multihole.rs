@@ -1,6 +1,6 @@
 //! The multi-hole insertion scenario: a plate with a grid of holes in the cell, an offline
 //! program per hole (approach 20 mm above, insert 10 mm, retract), executed by the virtual UR10
-//! (true geometry plus ±0.05 mm repeatability noise) with joints from the nominal model and from
+//! (true geometry plus the virtual cell's repeatability noise) with joints from the nominal model and from
 //! the calibrated one (identified from simulated tracker data).
 //!
 //! A hole succeeds when, at the hole entry and at full insertion, the tool tip's lateral error
@@ -8,7 +8,7 @@
 //! angle tolerance of the hole axis. The axial error is reported but does not decide: along the
 //! axis the insertion motion itself takes it up.
 
-use crate::compensate::{Models, correct};
+use crate::cmd::compensate::{Models, correct};
 use crate::scenario::Scenario;
 use anyhow::Result;
 use nalgebra::{SVector, Vector3};
@@ -18,6 +18,7 @@ use truepose_identify::{Options, Problem, identify};
 use truepose_ik::{Branch, Elbow, Shoulder, Wrist};
 use truepose_model::pose::{Pose, from_rot, rot_x, rot_y, trans};
 use truepose_model::{ErrorParams, Kinematics, Point};
+use truepose_sim::VirtualCellSpec;
 
 /// The plate and the task.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -40,8 +41,10 @@ pub struct Plate {
     pub repeatability_mm: f64,
 }
 
-impl Default for Plate {
-    fn default() -> Self {
+impl Plate {
+    /// The demo's plate (4 × 5 holes, 60 mm pitch, 0.2 mm clearance, 0.1° axis tolerance, 20 mm
+    /// approach, 10 mm depth), executed with the virtual cell's offline repeatability.
+    pub fn for_truth(truth: &VirtualCellSpec) -> Self {
         Self {
             rows: 4,
             cols: 5,
@@ -50,7 +53,7 @@ impl Default for Plate {
             angle_tol_deg: 0.1,
             approach_mm: 20.0,
             depth_mm: 10.0,
-            repeatability_mm: 0.05,
+            repeatability_mm: truth.offline_repeatability_mm,
         }
     }
 }
@@ -174,8 +177,8 @@ pub const BRANCH: Branch = Branch { shoulder: Shoulder::Right, elbow: Elbow::Up,
 
 /// Runs the scenario for one seed: calibrate from simulated tracker data, then execute the
 /// program with nominal and with calibrated joints.
-pub fn run(seed: u64, plate: &Plate, calibration_poses: usize) -> Result<MultiHole> {
-    let sc = Scenario { poses: calibration_poses, ..Scenario::tilted([0.12, -0.08], truepose_model::builtin::ur10()) };
+pub fn run(truth: &VirtualCellSpec, seed: u64, plate: &Plate, calibration_poses: usize) -> Result<MultiHole> {
+    let sc = Scenario { poses: calibration_poses, ..Scenario::from_truth(truth, truth.robot.clone()) };
     let (cell, data) = sc.measure(seed)?;
     let id = identify(&Problem { robot: &sc.fit_robot, cell: &sc.cell, data: &data }, &Options::default())?;
     let calibrated = id.model(&sc.fit_robot)?;
@@ -204,7 +207,7 @@ pub fn run(seed: u64, plate: &Plate, calibration_poses: usize) -> Result<MultiHo
 /// Text table of several seeds.
 pub fn table(runs: &[MultiHole]) -> String {
     let mut s = String::new();
-    let p = runs.first().map(|r| r.plate).unwrap_or_default();
+    let Some(p) = runs.first().map(|r| r.plate) else { return s };
     s.push_str(&format!(
         "truepose simulate multi-hole: {}×{} holes, {} mm pitch, clearance {} mm, axis tolerance {}°, repeatability ±{} mm\n",
         p.rows, p.cols, p.pitch_mm, p.clearance_mm, p.angle_tol_deg, p.repeatability_mm

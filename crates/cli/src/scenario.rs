@@ -5,7 +5,7 @@ use serde::Serialize;
 use truepose_identify::{Identification, Options, PerAxis, Problem, identify};
 use truepose_model::params::ParamId;
 use truepose_model::{CellDescription, ErrorParams, Measurement, NominalFrames, RobotDescription};
-use truepose_sim::{NoiseModel, VirtualCell, random_configurations, rng};
+use truepose_sim::{NoiseModel, VirtualCell, VirtualCellSpec, random_configurations, rng};
 
 /// Held-out poses used for evaluation in every scenario.
 pub const HELD_OUT_POSES: usize = 100;
@@ -67,31 +67,36 @@ pub struct Outcome {
 }
 
 impl Scenario {
-    /// The paper's study: 36-parameter UR10, paper cell, paper errors and noise, 30 poses.
-    pub fn paper() -> Self {
-        let robot = truepose_model::builtin::ur10_paper();
+    /// The simulated cell of a virtual-cell file, fitted with `fit_robot`: the file's robot,
+    /// errors, cell and measurement noise, 30 poses.
+    pub fn from_truth(truth: &VirtualCellSpec, fit_robot: RobotDescription) -> Self {
         Self {
-            truth_robot: robot.clone(),
-            truth_errors: truepose_sim::paper_errors(6),
-            fit_robot: robot,
-            cell: truepose_model::builtin::paper_cell(),
-            noise: NoiseModel::PAPER,
+            truth_robot: truth.robot.clone(),
+            truth_errors: truth.errors.clone(),
+            fit_robot,
+            cell: truth.cell.clone(),
+            noise: truth.measurement_noise,
             poses: 30,
             held_out: HELD_OUT_POSES,
         }
     }
 
-    /// A truth with Hayati tilts on the parallel joints 3 and 4 (deg), built on the complete
-    /// UR10 model; fitted with `fit_robot`.
+    /// The paper's study (`config/cells/paper-study.toml`): 36-parameter UR10, paper cell, paper
+    /// errors and noise, 30 poses.
+    pub fn paper() -> Self {
+        let truth = VirtualCellSpec::paper_study();
+        Self::from_truth(&truth, truth.robot.clone())
+    }
+
+    /// The paper's study with Hayati tilts on the parallel joints 3 and 4 (deg), built on the
+    /// complete UR10 model; fitted with `fit_robot`.
     pub fn tilted(tilts_deg: [f64; 2], fit_robot: RobotDescription) -> Self {
+        let study = Self::paper();
         Self {
             truth_robot: truepose_model::builtin::ur10(),
-            truth_errors: truepose_sim::with_tilts(
-                truepose_sim::paper_errors(6),
-                &[(3, tilts_deg[0]), (4, tilts_deg[1])],
-            ),
+            truth_errors: truepose_sim::with_tilts(study.truth_errors.clone(), &[(3, tilts_deg[0]), (4, tilts_deg[1])]),
             fit_robot,
-            ..Self::paper()
+            ..study
         }
     }
 

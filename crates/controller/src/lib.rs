@@ -23,12 +23,22 @@
 
 #![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
 
+pub mod config;
 pub mod control;
+pub mod events;
+pub mod link;
+pub mod report;
 pub mod rt_alloc;
-pub mod rtde_link;
+pub mod rt_thread;
 pub mod runner;
+pub mod telemetry;
 
-pub use control::{Config, Controller, Event, Fault, Mode, PushError, TargetReport, Tick};
+pub use config::{Config, Mode};
+pub use control::Controller;
+pub use events::{Event, Fault, PushError, TargetReport, Tick};
+pub use link::{IceoryxLink, LinkError, LinkStats, RobotLink, RtdeLink, UrAddress};
+pub use report::{LoopAllocations, RunReport};
 pub use rt_alloc::RtPool;
-pub use rtde_link::{RtdeLink, UrAddress};
-pub use runner::{LinkError, LinkStats, LoopAllocations, RobotLink, RunOptions, RunReport, harden, run};
+pub use rt_thread::{harden, pin_to_cpu};
+pub use runner::{Ports, RunOptions, run};
+pub use telemetry::Percentiles;

@@ -8,7 +8,7 @@ use truepose_bus::TrackerSample;
 use truepose_controller::{Config, Controller, Event, Mode};
 use truepose_ik::{Branch, Elbow, Shoulder, Solver, UrGeometry, Wrist};
 use truepose_model::{Kinematics, NominalFrames, Point, Pose, builtin};
-use truepose_sim::robot::{NonGeometric, VirtualRobot};
+use truepose_sim::robot::VirtualRobot;
 
 #[path = "../../../tests/support/alloc_counter.rs"]
 mod alloc_counter;
@@ -24,7 +24,9 @@ fn closed_loop(mode: Mode, cycles: usize, mut measure: impl FnMut(usize, bool)) 
     let truth_errors = truepose_sim::with_tilts(truepose_sim::paper_errors(6), &[(3, 0.1), (4, -0.1)]);
     let calibrated = Kinematics::<6>::new(&robot, &frames, &truth_errors).unwrap();
     let q0 = SVector::<f64, 6>::from([0.2, -1.3, 1.5, -1.8, 1.57, 0.0]);
-    let mut vr = VirtualRobot::new(&robot, &frames, &truth_errors, NonGeometric::default(), q0, 1).unwrap();
+    let mut vr =
+        VirtualRobot::new(&robot, &frames, &truth_errors, truepose_sim::VirtualCellSpec::embedded().effects, q0, 1)
+            .unwrap();
     let program: Vec<Pose> =
         (0..200).map(|i| calibrated.tracker_from_tool(&(q0 + SVector::repeat(0.002 * (i % 20) as f64)))).collect();
     let solver = Solver::new(&calibrated, Point::Tool, UrGeometry::from_robot(&robot));

@@ -10,7 +10,7 @@ use truepose_bus::TrackerSample;
 use truepose_controller::{Config, Controller};
 use truepose_ik::{Branch, Elbow, Shoulder, Solver, UrGeometry, Wrist};
 use truepose_model::{Kinematics, NominalFrames, Point, Pose, builtin};
-use truepose_sim::robot::{NonGeometric, VirtualRobot};
+use truepose_sim::robot::VirtualRobot;
 
 #[global_allocator]
 static GLOBAL: truepose_controller::RtPool = truepose_controller::RtPool;
@@ -37,7 +37,9 @@ fn real_loop(domain: &str, cycles: u64, busy: bool) -> truepose_controller::RunR
             let state = bus.publisher::<JointState>(Service::State).unwrap();
             let tracker = bus.publisher::<TrackerSample>(Service::Tracker).unwrap();
             let command = bus.subscriber::<JointCommand>(Service::Command).unwrap();
-            let mut vr = VirtualRobot::new(&robot, &frames, &errors, NonGeometric::default(), q0, 1).unwrap();
+            let mut vr =
+                VirtualRobot::new(&robot, &frames, &errors, truepose_sim::VirtualCellSpec::embedded().effects, q0, 1)
+                    .unwrap();
             let mut seq = 0u64;
             while !quit.load(Ordering::Relaxed) {
                 while let Some(c) = command.try_recv().unwrap() {
@@ -70,7 +72,7 @@ fn real_loop(domain: &str, cycles: u64, busy: bool) -> truepose_controller::RunR
         })
     };
     let bus = Bus::new(domain, "controller").unwrap();
-    let mut link = truepose_controller::runner::IceoryxLink::new(&bus).unwrap();
+    let mut link = truepose_controller::IceoryxLink::new(&bus).unwrap();
     let tracker = bus.subscriber::<TrackerSample>(Service::Tracker).unwrap();
     let status = bus.publisher::<ControllerStatus>(Service::Status).unwrap();
     // The first state, so that the loop starts with the robot there.
@@ -117,7 +119,15 @@ fn real_loop(domain: &str, cycles: u64, busy: bool) -> truepose_controller::RunR
         progress: false,
         rt_cpu: None,
     };
-    let report = truepose_controller::run(&mut ctl, &mut link, &bus, &tracker, None, &status, &opts, &stop);
+    let ports = truepose_controller::Ports {
+        link: &mut link,
+        bus: &bus,
+        tracker: &tracker,
+        targets: None,
+        status: &status,
+        stop: &stop,
+    };
+    let report = truepose_controller::run(&mut ctl, ports, &opts);
     timer.join().unwrap();
     quit.store(true, Ordering::Relaxed);
     cell.join().unwrap();

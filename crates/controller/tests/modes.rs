@@ -9,7 +9,7 @@ use truepose_bus::{TrackerSample, status};
 use truepose_controller::{Config, Controller, Event, Mode, PushError};
 use truepose_ik::{Branch, Elbow, Shoulder, Solver, UrGeometry, Wrist};
 use truepose_model::{Kinematics, NominalFrames, Point, Pose, builtin};
-use truepose_sim::robot::{NonGeometric, VirtualRobot};
+use truepose_sim::robot::VirtualRobot;
 
 const BRANCH: Branch = Branch { shoulder: Shoulder::Right, elbow: Elbow::Up, wrist: Wrist::NoFlip };
 
@@ -26,7 +26,8 @@ fn cell() -> Cell {
     let errors = truepose_sim::paper_errors(6);
     let model = Kinematics::<6>::new(&robot, &frames, &errors).unwrap();
     let q0 = SVector::<f64, 6>::from([0.2, -1.3, 1.5, -1.8, 1.57, 0.0]);
-    let vr = VirtualRobot::new(&robot, &frames, &errors, NonGeometric::default(), q0, 1).unwrap();
+    let vr =
+        VirtualRobot::new(&robot, &frames, &errors, truepose_sim::VirtualCellSpec::embedded().effects, q0, 1).unwrap();
     Cell { model, robot: vr, q0 }
 }
 

@@ -16,6 +16,7 @@
 pub mod analysis;
 mod design;
 pub mod metrics;
+pub mod problem;
 pub mod solve;
 
 pub use analysis::{Combination, Group, Identifiability};

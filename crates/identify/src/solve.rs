@@ -8,17 +8,14 @@
 //! The 1σ of every estimate comes from `(Jᵀ W J)⁻¹` with the a priori noise (and the a posteriori
 //! variance factor is reported beside it).
 
-use crate::analysis::{self, Identifiability};
+use crate::analysis;
 use crate::design::Design;
 use crate::metrics::PerAxis;
 use faer::prelude::Solve;
 use faer::{Mat, Side};
 use nalgebra::{Matrix3, Vector3};
-use serde::{Deserialize, Serialize};
-use truepose_model::params::{ParamId, active_params};
-use truepose_model::{
-    CellDescription, ErrorParams, Kinematics, KinematicsError, Measurement, NominalFrames, Pose, RobotDescription,
-};
+use truepose_model::params::active_params;
+use truepose_model::{ErrorParams, Kinematics, Measurement, NominalFrames, Pose};
 
 /// √(χ²₆ 0.99), √(χ²₃ 0.99): Huber threshold per pose (in σ).
 const HUBER_K: [f64; 2] = [4.100_230_9, 3.368_214_2];
@@ -35,195 +32,9 @@ fn kind(dof: usize) -> usize {
     if dof == 6 { 0 } else { 1 }
 }
 
-/// Where the nominal `tracker_from_base` came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum BaseSource {
-    /// The cell file.
-    Cell,
-    /// The first full-pose measurement: `T_M_B = T_M_R · (T_B_E(q) · T_E_R)⁻¹` (the paper's way).
-    FirstMeasurement,
-    /// A least-squares point fit (Kabsch) of all positions (position-only data).
-    PointFit,
-}
-
-/// What to identify.
-#[derive(Debug, Clone, Copy)]
-pub struct Problem<'a, const N: usize> {
-    /// The robot model (its parameter set: [`active_params`]).
-    pub robot: &'a RobotDescription,
-    /// Nominal frames and tracker noise.
-    pub cell: &'a CellDescription,
-    /// The measurements.
-    pub data: &'a [Measurement<N>],
-}
-
-/// Solver options.
-#[derive(Debug, Clone)]
-pub struct Options {
-    /// Huber loss (default on).
-    pub robust: bool,
-    /// Exclude detected outliers and refit (default on).
-    pub exclude_outliers: bool,
-    /// LM iteration limit per fit (default 100).
-    pub max_iterations: usize,
-    /// Candidate parameters; the robot's own set when `None`.
-    pub parameters: Option<Vec<ParamId>>,
-}
-
-impl Default for Options {
-    fn default() -> Self {
-        Self { robust: true, exclude_outliers: true, max_iterations: 100, parameters: None }
-    }
-}
-
-/// How the final fit ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Convergence {
-    /// The step fell below tolerance.
-    Step,
-    /// The cost stopped decreasing.
-    Cost,
-}
-
-/// A measurement flagged as an outlier.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Outlier {
-    /// 0-based index into the dataset.
-    pub index: usize,
-    /// Whitened residual norm (in σ).
-    pub norm_sigma: f64,
-    /// Position error (mm).
-    pub position_error_mm: f64,
-    /// Orientation error (deg), for full-pose measurements.
-    pub orientation_error_deg: Option<f64>,
-}
-
-/// Residual and convergence statistics.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FitSummary {
-    /// LM iterations over all rounds.
-    pub iterations: usize,
-    /// Robust-scale and outlier rounds.
-    pub rounds: usize,
-    /// How the last fit stopped.
-    pub convergence: Convergence,
-    /// Cost at the nominal model (Σ ρ, in σ²).
-    pub initial_cost: f64,
-    /// Cost at the solution.
-    pub final_cost: f64,
-    /// Robust scale `c` of the Huber threshold (1 when the noise figures fit the data).
-    pub robust_scale: f64,
-    /// A posteriori variance factor `Σ r² / (equations − parameters)` over inliers (≈ 1 when
-    /// the cell's noise figures are right).
-    pub variance_factor: f64,
-    /// Equations used (inliers).
-    pub equations: usize,
-    /// Measurements used (inliers).
-    pub poses_used: usize,
-    /// Outliers (excluded when the option is on).
-    pub outliers: Vec<Outlier>,
-    /// RMS position residual over inliers (mm).
-    pub rms_position_mm: f64,
-    /// RMS orientation residual over inliers (deg), full-pose data only.
-    pub rms_orientation_deg: Option<f64>,
-    /// Largest position residual over inliers (mm).
-    pub max_position_mm: f64,
-    /// Per-axis mean absolute error of the nominal model on the inliers.
-    pub before: PerAxis,
-    /// Per-axis mean absolute error of the calibrated model on the inliers.
-    pub after: PerAxis,
-}
-
-/// One estimated parameter.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Estimate {
-    /// The parameter.
-    pub id: ParamId,
-    /// Estimated error (mm or rad).
-    pub value: f64,
-    /// 1σ (mm or rad), from the a priori noise.
-    pub sigma: f64,
-}
-
-/// The result of an identification.
-#[derive(Debug, Clone)]
-pub struct Identification<const N: usize> {
-    /// Nominal frames used (with the resolved nominal base).
-    pub frames: NominalFrames,
-    /// Where the nominal base came from.
-    pub base_source: BaseSource,
-    /// The full error vector: estimates, all other parameters 0.
-    pub errors: ErrorParams,
-    /// Estimated parameters with 1σ, in the order of `analysis.estimated`.
-    pub estimates: Vec<Estimate>,
-    /// Covariance of the estimates (row-major, internal units).
-    pub covariance: Vec<f64>,
-    /// Identifiability analysis.
-    pub analysis: Identifiability,
-    /// Fit statistics.
-    pub fit: FitSummary,
-}
-
-impl<const N: usize> Identification<N> {
-    /// The calibrated model.
-    pub fn model(&self, robot: &RobotDescription) -> Result<Kinematics<N>, KinematicsError> {
-        Kinematics::new(robot, &self.frames, &self.errors)
-    }
-
-    /// 1σ of a combination (or parameter) carried by `p`, if `p` was estimated.
-    pub fn sigma_of(&self, p: ParamId) -> Option<f64> {
-        self.estimates.iter().find(|e| e.id == p).map(|e| e.sigma)
-    }
-}
-
-/// Why an identification failed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum IdentifyError {
-    /// No measurements.
-    #[error("the dataset has no measurements")]
-    NoData,
-    /// A measurement holds a NaN or infinity.
-    #[error("measurement {index} (0-based) holds a non-finite number")]
-    NonFinite {
-        /// 0-based index.
-        index: usize,
-    },
-    /// Too few equations for the identifiable parameters.
-    #[error(
-        "{poses} poses give {equations} equations, but the model has {identifiable} identifiable parameters: \
-         at least {needed} poses are needed (three times that is a sound calibration)"
-    )]
-    NotEnoughPoses {
-        /// Measurements given.
-        poses: usize,
-        /// Equations they give.
-        equations: usize,
-        /// Identifiable parameters of the model for this measurement kind.
-        identifiable: usize,
-        /// Minimum number of poses.
-        needed: usize,
-    },
-    /// The nominal base could not be estimated.
-    #[error("cannot estimate the nominal tracker_from_base: {0}")]
-    Base(String),
-    /// LM did not converge within the iteration limit.
-    #[error("Levenberg–Marquardt did not converge in {iterations} iterations (cost {cost:.6e})")]
-    NotConverged {
-        /// Iterations run.
-        iterations: usize,
-        /// Cost reached.
-        cost: f64,
-    },
-    /// A linear-algebra step failed.
-    #[error("linear algebra failed: {0}")]
-    Numerical(String),
-    /// The robot does not fit the model type.
-    #[error(transparent)]
-    Model(#[from] KinematicsError),
-}
+pub use crate::problem::{
+    BaseSource, Convergence, Estimate, FitSummary, Identification, IdentifyError, Options, Outlier, Problem,
+};
 
 /// Nominal `tracker_from_base` from the data when the cell does not give one.
 fn resolve_base<const N: usize>(problem: &Problem<'_, N>) -> Result<(Pose, BaseSource), IdentifyError> {

@@ -39,6 +39,20 @@ pub fn trans(x: f64, y: f64, z: f64) -> Pose {
     Pose::from_parts(Translation3::new(x, y, z), Rotation3::identity())
 }
 
+/// A pose from a position (mm) and a `[w, x, y, z]` quaternion (normalised here; the caller
+/// validates a payload before, see the bus validators).
+pub fn pose_from_wxyz(position_mm: [f64; 3], wxyz: [f64; 4]) -> Pose {
+    let [w, x, y, z] = wxyz;
+    let r = UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z));
+    Pose::from_parts(Vector3::from(position_mm).into(), r.to_rotation_matrix())
+}
+
+/// A pose's rotation as a `[w, x, y, z]` unit quaternion (the bus payloads' and files' order).
+pub fn wxyz_of(p: &Pose) -> [f64; 4] {
+    let q = UnitQuaternion::from_rotation_matrix(&p.rotation);
+    [q.w, q.i, q.j, q.k]
+}
+
 /// A pure rotation as a pose.
 #[inline]
 pub fn from_rot(r: Rotation3<f64>) -> Pose {

@@ -247,18 +247,5 @@ impl Server {
 
 /// IP_MULTICAST_IF: send multicast from `iface` (std has no setter).
 fn set_multicast_if(s: &UdpSocket, iface: Ipv4Addr) -> std::io::Result<()> {
-    use std::os::fd::AsRawFd;
-    let addr = libc::in_addr { s_addr: u32::from_ne_bytes(iface.octets()) };
-    // SAFETY: setsockopt on a socket we own, with a pointer to a local in_addr and its size.
-    #[allow(unsafe_code)]
-    let r = unsafe {
-        libc::setsockopt(
-            s.as_raw_fd(),
-            libc::IPPROTO_IP,
-            libc::IP_MULTICAST_IF,
-            (&addr as *const libc::in_addr).cast(),
-            std::mem::size_of::<libc::in_addr>() as libc::socklen_t,
-        )
-    };
-    if r == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) }
+    Ok(rustix::net::sockopt::set_ip_multicast_if(s, &iface)?)
 }

@@ -10,8 +10,11 @@
 #![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
 
 pub mod robot;
+pub mod truth;
 
-use nalgebra::{Rotation3, SVector, Vector3};
+pub use truth::{TrackerSpec, TruthError, VirtualCellSpec};
+
+use nalgebra::{Rotation3, SVector, UnitQuaternion, Vector3};
 use rand::RngExt;
 use rand::prelude::*;
 use rand_distr::{Distribution, StandardNormal};
@@ -118,6 +121,44 @@ impl NoiseModel {
     pub fn perturb_point(&self, truth: &Vector3<f64>, rng: &mut impl Rng) -> Vector3<f64> {
         truth + self.vector(self.position_mm, rng)
     }
+}
+
+/// Per-sample noise of an online tracker: Gaussian position noise whose 1σ per axis depends on
+/// the distance from the tracker (each band's 3-D accuracy split evenly over the three axes,
+/// σ = accuracy/√3; method.md), and Gaussian orientation noise, a small rotation about the
+/// marker origin.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrackerNoise {
+    /// (distance below which the band applies (mm), 3-D accuracy there (mm)), in increasing
+    /// distance; the last band reaches every distance.
+    pub accuracy_by_distance: Vec<(f64, f64)>,
+    /// Orientation noise, 1σ per axis (deg).
+    pub orientation_sigma_deg: f64,
+}
+
+impl TrackerNoise {
+    /// 1σ per position axis at `distance_mm` from the tracker (mm).
+    pub fn position_sigma_mm(&self, distance_mm: f64) -> f64 {
+        let band = self.accuracy_by_distance.iter().find(|(below, _)| distance_mm < *below);
+        band.or(self.accuracy_by_distance.last()).map_or(0.0, |(_, a)| a / 3f64.sqrt())
+    }
+
+    /// A noisy observation of the marker position `p` (mm, tracker frame).
+    pub fn position(&self, p: &Vector3<f64>, rng: &mut impl Rng) -> Vector3<f64> {
+        let s = self.position_sigma_mm(p.norm());
+        p + Vector3::new(gaussian(s, rng), gaussian(s, rng), gaussian(s, rng))
+    }
+
+    /// A noisy observation of the marker orientation `r`.
+    pub fn orientation(&self, r: &UnitQuaternion<f64>, rng: &mut impl Rng) -> UnitQuaternion<f64> {
+        let s = self.orientation_sigma_deg.to_radians();
+        UnitQuaternion::from_scaled_axis(Vector3::new(gaussian(s, rng), gaussian(s, rng), gaussian(s, rng))) * r
+    }
+}
+
+fn gaussian(sigma: f64, rng: &mut impl Rng) -> f64 {
+    let z: f64 = StandardNormal.sample(rng);
+    z * sigma
 }
 
 /// The injected errors of the paper's study: base 0.5 mm / 0.5° on all six, every joint

@@ -37,33 +37,11 @@ pub struct NonGeometric {
     pub max_velocity_rad_s: f64,
 }
 
-impl Default for NonGeometric {
-    fn default() -> Self {
-        // About half a millimetre of sag at full reach, 0.1 mm of thermal growth, ±0.03 mm
-        // repeatability.
-        Self {
-            compliance_j2_rad: 4e-4,
-            compliance_j3_rad: 2.5e-4,
-            thermal_rise_k: 4.0,
-            thermal_tau_s: 60.0,
-            expansion_per_k: 23e-6,
-            repeatability_rad: 2e-5,
-            servo_tau_s: 0.01,
-            max_velocity_rad_s: 1.5,
-        }
-    }
-}
-
 impl NonGeometric {
-    /// No non-geometric effects (an ideal servo aside).
-    pub fn none() -> Self {
-        Self {
-            compliance_j2_rad: 0.0,
-            compliance_j3_rad: 0.0,
-            thermal_rise_k: 0.0,
-            repeatability_rad: 0.0,
-            ..Self::default()
-        }
+    /// The same servo without the effects a geometric model cannot hold: no compliance, no
+    /// thermal growth, perfect repeatability.
+    pub fn geometric_only(self) -> Self {
+        Self { compliance_j2_rad: 0.0, compliance_j3_rad: 0.0, thermal_rise_k: 0.0, repeatability_rad: 0.0, ..self }
     }
 }
 
@@ -207,12 +185,13 @@ mod tests {
         let frames = NominalFrames::paper();
         let e = crate::paper_errors(6);
         let q0 = SVector::<f64, 6>::from([0.0, -0.2, 0.1, -1.5, 1.5, 0.0]);
-        let mut stiff = VirtualRobot::new(&robot, &frames, &e, NonGeometric::none(), q0, 1).unwrap();
+        let effects = crate::VirtualCellSpec::embedded().effects;
+        let mut stiff = VirtualRobot::new(&robot, &frames, &e, effects.geometric_only(), q0, 1).unwrap();
         let mut soft = VirtualRobot::new(
             &robot,
             &frames,
             &e,
-            NonGeometric { thermal_rise_k: 0.0, repeatability_rad: 0.0, ..Default::default() },
+            NonGeometric { thermal_rise_k: 0.0, repeatability_rad: 0.0, ..effects },
             q0,
             1,
         )

@@ -5,6 +5,7 @@
 //! with a flush and an fsync, so that a crash loses at most the pose in progress. `--resume`
 //! continues an interrupted collection on the same plan.
 
+use crate::args::BusOptions;
 use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::{Quaternion, SVector, Vector3};
 use rand::RngExt;
@@ -13,33 +14,50 @@ use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use truepose_bus::{Bus, Service, TrackerSample, now_ns};
 use truepose_controller::RobotLink;
+use truepose_controller::UrAddress;
 use truepose_model::{CellDescription, Kinematics, NominalFrames, RobotDescription};
 
-/// Options of `truepose collect`.
-#[derive(Debug, Clone)]
+/// Automated data collection: drive the robot through planned poses, average the tracker at
+/// each, append every row to the measurement file (flushed and fsynced).
+#[derive(clap::Args, Debug, Clone)]
 pub struct CollectArgs {
-    /// Bus domain (tracker samples).
-    pub domain: String,
-    /// The robot.
-    pub robot: truepose_controller::UrAddress,
-    /// Robot description (joint limits, nominal geometry for planning).
-    pub robot_description: RobotDescription,
-    /// Cell description (where the robot stands in the tracker frame, the marker).
-    pub cell: CellDescription,
-    /// Poses to collect.
+    #[command(flatten)]
+    pub bus: BusOptions,
+    /// The robot: a UR controller at ur://HOST[:RTDE_PORT].
+    #[arg(long, value_parser = crate::args::ur_address)]
+    pub robot: UrAddress,
+    /// Poses to collect (in total, with --resume).
+    #[arg(long)]
     pub poses: usize,
-    /// Measurement file to write (or to continue with `resume`).
+    /// Measurement file (CSV: q1_deg..q6_deg,x_mm,y_mm,z_mm,qw,qx,qy,qz).
+    #[arg(long)]
     pub out: PathBuf,
-    /// Continue an interrupted collection.
+    /// Continue an interrupted collection of the same plan (same --seed and --poses).
+    #[arg(long)]
     pub resume: bool,
-    /// Seed of the plan (the same seed gives the same poses, which `--resume` relies on).
+    /// Robot description for planning (TOML); the built-in UR10 when absent.
+    #[arg(long)]
+    pub description: Option<PathBuf>,
+    /// Cell description (TOML); the demo cell when absent.
+    #[arg(long)]
+    pub cell: Option<PathBuf>,
+    /// Seed of the plan (the same seed gives the same poses, which --resume relies on).
+    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Tracker samples averaged per pose.
-    pub samples: usize,
-    /// Largest joint speed while moving (rad/s).
-    pub speed_rad_s: f64,
-    /// Show a progress bar.
-    pub progress: bool,
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+    pub samples: u64,
+    /// Largest joint speed while moving (deg/s, 0 < speed ≤ 180).
+    #[arg(long, default_value_t = 60.0, value_parser = speed_deg_s)]
+    pub speed_deg_s: f64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn speed_deg_s(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}`: a number"))?;
+    if v > 0.0 && v <= 180.0 { Ok(v) } else { Err(format!("{v}: 0 < speed ≤ 180")) }
 }
 
 /// The header of the measurement file.
@@ -149,8 +167,13 @@ fn resume_file(path: &std::path::Path) -> Result<usize> {
 }
 
 /// Runs the collection; returns a summary.
-pub fn collect(args: &CollectArgs) -> Result<String> {
-    let stop = crate::online::install_signal_handlers();
+pub fn run(args: &CollectArgs) -> Result<String> {
+    let (robot_description, _) = crate::inputs::robot_or_default(args.description.as_deref())?;
+    let (cell, _) = crate::inputs::cell_or_default(args.cell.as_deref())?;
+    let domain = &args.bus.domain;
+    let samples = args.samples as usize;
+    let speed_rad_s = args.speed_deg_s.to_radians();
+    let stop = crate::process::stop_flag()?;
     if args.poses == 0 {
         bail!("--poses must be at least 1");
     }
@@ -168,7 +191,7 @@ pub fn collect(args: &CollectArgs) -> Result<String> {
     if done_before >= args.poses {
         return Ok(format!("collect: {} already holds {done_before} of {} poses\n", args.out.display(), args.poses));
     }
-    let bus = Bus::new(&args.domain, "collect")?;
+    let bus = Bus::new(domain, "collect")?;
     let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
     let timeout = std::time::Duration::from_secs(10);
     let mut link = truepose_controller::RtdeLink::connect(&args.robot, timeout)
@@ -189,7 +212,7 @@ pub fn collect(args: &CollectArgs) -> Result<String> {
     let start = q_now.unwrap_or_default();
     // The plan is a function of the seed only (nearest-neighbour order from the zero position),
     // so a resumed collection continues the same plan wherever the robot is now.
-    let plan = plan(&args.robot_description, &args.cell, args.poses, args.seed, &SVector::zeros())?;
+    let plan = plan(&robot_description, &cell, args.poses, args.seed, &SVector::zeros())?;
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -199,7 +222,7 @@ pub fn collect(args: &CollectArgs) -> Result<String> {
         file.write_all(format!("{HEADER}\n").as_bytes())?;
         file.sync_all()?;
     }
-    let bar = if args.progress {
+    let bar = if !args.quiet {
         let b = indicatif::ProgressBar::new(args.poses as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template(
@@ -224,7 +247,7 @@ pub fn collect(args: &CollectArgs) -> Result<String> {
                 bail!("stopped; {} rows in {} (continue with --resume)", i, args.out.display());
             }
             let d = goal - cmd;
-            let step = args.speed_rad_s * period_s;
+            let step = speed_rad_s * period_s;
             cmd += if d.amax() > step { d * (step / d.amax()) } else { d };
             link.send(&cmd).map_err(|e| anyhow!("{e}"))?;
             poll(&mut link, &mut q_now, &mut qd_now)?;
@@ -258,7 +281,7 @@ pub fn collect(args: &CollectArgs) -> Result<String> {
         let mut mean = truepose_model::PoseMean::default();
         let (mut sum_j, mut nj) = (SVector::<f64, 6>::zeros(), 0usize);
         let sample_deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
-        while (mean.count() as usize) < args.samples {
+        while (mean.count() as usize) < samples {
             link.send(&cmd).map_err(|e| anyhow!("{e}"))?;
             poll(&mut link, &mut q_now, &mut qd_now)?;
             if let Some(q) = q_now {
@@ -277,8 +300,8 @@ pub fn collect(args: &CollectArgs) -> Result<String> {
                     "pose {}: {} of {} tracker samples in 5 s (is the tracker publishing on domain `{}`, and can it see the marker?)",
                     i + 1,
                     mean.count(),
-                    args.samples,
-                    args.domain
+                    samples,
+                    domain
                 );
             }
         }

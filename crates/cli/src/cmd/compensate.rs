@@ -30,7 +30,8 @@ pub enum TargetPoint {
 }
 
 impl TargetPoint {
-    fn point(self) -> Point {
+    /// The model's point.
+    pub fn point(self) -> Point {
         match self {
             TargetPoint::Marker => Point::Marker,
             TargetPoint::Tool => Point::Tool,
@@ -120,27 +121,34 @@ pub fn correct(
         .collect()
 }
 
-/// Options of `truepose compensate`.
-#[derive(Debug, Clone)]
+/// Joints from the calibrated model for every target of an offline program.
+#[derive(clap::Args, Debug, Clone)]
 pub struct CompensateArgs {
     /// Calibration file.
+    #[arg(long)]
     pub calibration: PathBuf,
-    /// Targets CSV (`x_mm,y_mm,z_mm,qw,qx,qy,qz`).
+    /// Targets (CSV: x_mm,y_mm,z_mm,qw,qx,qy,qz).
+    #[arg(long)]
     pub targets: PathBuf,
-    /// Output joints CSV.
+    /// Output joints CSV (q1_deg..q6_deg, nominal deviation, status), written atomically.
+    #[arg(long)]
     pub out: PathBuf,
-    /// Frame of the targets.
+    /// Frame the targets are given in.
+    #[arg(long, value_enum, default_value = "tracker")]
     pub frame: TargetFrame,
-    /// Point of the targets.
+    /// Point the targets refer to.
+    #[arg(long, value_enum, default_value = "marker")]
     pub point: TargetPoint,
-    /// IK branch; automatic when `None`.
+    /// IK branch as shoulder,elbow,wrist: left|right,up|down,noflip|flip; automatic when absent.
+    #[arg(long, value_parser = crate::args::branch)]
     pub branch: Option<Branch>,
-    /// Write the file even when targets fail (their rows carry the reason and no joints).
+    /// Write the output even if some targets fail (their rows carry the reason, no joints).
+    #[arg(long)]
     pub keep_going: bool,
 }
 
 /// `truepose compensate`. Returns the summary text.
-pub fn compensate(args: &CompensateArgs) -> Result<String> {
+pub fn run(args: &CompensateArgs) -> Result<String> {
     let cal = CalibrationFile::load(&args.calibration)?;
     let models = Models::from_file(&cal).map_err(|e| anyhow!("{}: {e}", args.calibration.display()))?;
     let rows = read_poses(&args.targets)?;

@@ -8,7 +8,7 @@
 //! connection, or the servo program stopping on the controller, is a [`LinkError`] at the next
 //! poll: the runner stops and sends nothing more.
 
-use crate::runner::{LinkError, LinkStats, RobotLink};
+use super::{LinkError, LinkStats, RobotLink};
 use nalgebra::SVector;
 use std::time::Duration;
 use truepose_bus::now_ns;
@@ -16,7 +16,7 @@ use truepose_rtde::client::{Reader, Writer};
 use truepose_rtde::{Client, Recipe, Value, dashboard, server};
 
 /// The servo program, with `{{step_s}}` and `{{watchdog_hz}}` placeholders.
-pub const SERVO_SCRIPT: &str = include_str!("../../../config/urscript/truepose_servo.script");
+pub const SERVO_SCRIPT: &str = include_str!("../../../../config/urscript/truepose_servo.script");
 
 /// The watchdog rate the servo program demands (Hz).
 pub const WATCHDOG_HZ: u32 = 10;

@@ -1,176 +1,18 @@
 //! The controller's logic, free of I/O (see the crate docs).
 
-use nalgebra::{Quaternion, Rotation3, SVector, UnitQuaternion, Vector3, Vector6};
-use serde::{Deserialize, Serialize};
+use nalgebra::{Quaternion, Rotation3, SVector, Vector3, Vector6};
 use truepose_bus::{TrackerSample, status};
 use truepose_ik::{Branch, IkError, Solver};
 use truepose_model::pose::pose_error;
 use truepose_model::{Pose, PoseMean};
 
-/// Joint-state history kept for matching tracker exposures (1 s at 1 kHz).
-pub const HISTORY: usize = 1024;
+mod history;
+mod path;
 
-/// How targets are corrected.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub enum Mode {
-    /// Correction rounds per target: converge, settle, proceed (insertion).
-    Static,
-    /// The targets are waypoints of a path: the first is approached as a static target, then the
-    /// path is followed at constant speed (linear in position, slerp in orientation) while every
-    /// tracker sample updates the correction through a first-order filter; the last waypoint is
-    /// again a static target.
-    Path,
-}
-
-/// Controller settings. Units in the names.
-#[derive(Debug, Clone, Copy, Serialize)]
-pub struct Config {
-    /// Mode.
-    pub mode: Mode,
-    /// Use tracker feedback (false: calibrated model only).
-    pub feedback: bool,
-    /// Correction rounds per target, at most.
-    pub max_rounds: u32,
-    /// Tracker samples averaged per round.
-    pub samples_per_round: u32,
-    /// Settled: every joint within this of its goal (rad) …
-    pub settle_rad: f64,
-    /// … and slower than this (rad/s).
-    pub settle_velocity_rad_s: f64,
-    /// Converged: tool position error below this (mm) …
-    pub converge_mm: f64,
-    /// … and orientation error below this (deg).
-    pub converge_deg: f64,
-    /// Correction gain per round (1 = full step).
-    pub gain: f64,
-    /// Largest correction, translation (mm).
-    pub clamp_mm: f64,
-    /// Largest correction, rotation (deg).
-    pub clamp_deg: f64,
-    /// Samples older than this (exposure to use) are not used (ns).
-    pub max_sample_age_ns: u64,
-    /// No fresh sample for this long: tracker stale, correction frozen (ns).
-    pub tracker_timeout_ns: u64,
-    /// A sample further than this from the round's running mean is rejected (mm).
-    pub outlier_mm: f64,
-    /// Largest joint step per cycle (rad).
-    pub max_step_rad: f64,
-    /// The robot must settle within this after a new goal (ns), else the program faults.
-    pub settle_timeout_ns: u64,
-    /// Path mode: speed along the path, translation (mm/s) …
-    pub path_speed_mm_s: f64,
-    /// … and rotation (deg/s); a segment takes the longer of the two.
-    pub path_speed_deg_s: f64,
-    /// Path mode: time constant of the correction filter (ns).
-    pub path_tau_ns: u64,
-    /// No joint state for this long: the robot link is dead, the program stops (ns; used by the runner).
-    pub robot_timeout_ns: u64,
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Self {
-            mode: Mode::Static,
-            feedback: true,
-            max_rounds: 5,
-            samples_per_round: 100,
-            settle_rad: 5e-6,
-            settle_velocity_rad_s: 2e-3,
-            converge_mm: 0.03,
-            converge_deg: 0.01,
-            gain: 1.0,
-            clamp_mm: 2.0,
-            clamp_deg: 0.5,
-            max_sample_age_ns: 100_000_000,
-            tracker_timeout_ns: 300_000_000,
-            outlier_mm: 1.0,
-            max_step_rad: 0.004,
-            settle_timeout_ns: 5_000_000_000,
-            path_speed_mm_s: 20.0,
-            path_speed_deg_s: 5.0,
-            path_tau_ns: 200_000_000,
-            robot_timeout_ns: 100_000_000,
-        }
-    }
-}
-
-/// Why the program stopped early.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub enum Fault {
-    /// IK failed for a target (index, reason).
-    Ik {
-        /// Target index.
-        target: usize,
-        /// The reason.
-        #[serde(skip)]
-        error: IkError,
-    },
-    /// The robot did not settle at a goal in time.
-    NotSettling {
-        /// Target index.
-        target: usize,
-    },
-}
-
-/// [`Controller::push_target`] refused a target.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-pub enum PushError {
-    /// The program buffer is full (its capacity was fixed at creation, so the loop never allocates).
-    #[error("the program buffer is full ({0} targets)")]
-    Full(usize),
-    /// The program was already complete.
-    #[error("the program is already complete")]
-    Complete,
-}
-
-/// What happened to one target.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TargetReport {
-    /// Index in the program.
-    pub index: usize,
-    /// Correction rounds run (0 without feedback, and for waypoints passed in path mode).
-    pub rounds: u32,
-    /// Error within tolerance at the end.
-    pub converged: bool,
-    /// Feedback was frozen (stale or dead tracker) while at this target.
-    pub frozen: bool,
-    /// Last tracker-averaged tool position error (mm); absent without a measurement. For a
-    /// waypoint passed in path mode: the tool error the correction did not hold at the last
-    /// sample (measured tool against the corrected model at the robot's joints at exposure).
-    pub error_mm: Option<f64>,
-    /// As `error_mm`, orientation (deg).
-    pub error_deg: Option<f64>,
-    /// When the target was finished (CLOCK_MONOTONIC ns).
-    pub done_ns: u64,
-    /// Correction applied at the end: translation (mm).
-    pub correction_mm: [f64; 3],
-}
-
-/// Something worth telling the operator (returned by [`Controller::tick`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Event {
-    /// A target was finished.
-    TargetDone(TargetReport),
-    /// The program is complete.
-    Done,
-    /// The program stopped with a fault.
-    Faulted(Fault),
-}
-
-/// The result of one cycle.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Tick {
-    /// The joint command to send (rad); `None` once done or faulted before any command.
-    pub command: Option<SVector<f64, 6>>,
-    /// [`status`] bits.
-    pub flags: u32,
-    /// An event of this cycle.
-    pub event: Option<Event>,
-    /// The target finished in this cycle, if any (also when the next one then faults).
-    pub finished: Option<TargetReport>,
-    /// Exposure time of the newest tracker sample used this cycle (0 if none).
-    pub used_exposure_ns: u64,
-}
+pub use crate::config::{Config, Mode};
+pub use crate::events::{Event, Fault, PushError, TargetReport, Tick};
+pub use history::HISTORY;
+use history::StateRing;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
@@ -184,60 +26,6 @@ enum Phase {
     Waiting,
     Done,
     Faulted,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct StateRing {
-    stamps: [u64; HISTORY],
-    q: [SVector<f64, 6>; HISTORY],
-    head: usize,
-    len: usize,
-}
-
-impl StateRing {
-    fn push(&mut self, t: u64, q: SVector<f64, 6>) {
-        self.stamps[self.head] = t;
-        self.q[self.head] = q;
-        self.head = (self.head + 1) % HISTORY;
-        self.len = (self.len + 1).min(HISTORY);
-    }
-
-    /// The joints at `t`, interpolated linearly between the states around it; `None` when `t` is
-    /// outside the history (older than its oldest entry, or more than `ahead_ns` after the newest).
-    fn interpolated(&self, t: u64, ahead_ns: u64) -> Option<SVector<f64, 6>> {
-        let mut newer: Option<usize> = None;
-        for k in 0..self.len {
-            let i = (self.head + HISTORY - 1 - k) % HISTORY;
-            if self.stamps[i] <= t {
-                return Some(match newer {
-                    None if t - self.stamps[i] <= ahead_ns => self.q[i],
-                    None => return None,
-                    Some(j) => {
-                        let span = (self.stamps[j] - self.stamps[i]).max(1) as f64;
-                        let w = (t - self.stamps[i]) as f64 / span;
-                        self.q[i] + (self.q[j] - self.q[i]) * w
-                    }
-                });
-            }
-            newer = Some(i);
-        }
-        None
-    }
-
-    /// The state nearest to `t` and its distance in time (ns).
-    fn at(&self, t: u64) -> Option<(SVector<f64, 6>, u64)> {
-        let mut best: Option<(SVector<f64, 6>, u64)> = None;
-        for k in 0..self.len {
-            let i = (self.head + HISTORY - 1 - k) % HISTORY;
-            let d = self.stamps[i].abs_diff(t);
-            if best.is_none_or(|(_, bd)| d < bd) {
-                best = Some((self.q[i], d));
-            } else if self.stamps[i] < t {
-                break; // older entries only get further away
-            }
-        }
-        best
-    }
 }
 
 /// The controller. See the crate docs.
@@ -335,7 +123,7 @@ impl<'a> Controller<'a> {
             q_sent: None,
             q_state: None,
             qd_state: SVector::zeros(),
-            history: Box::new(StateRing { stamps: [0; HISTORY], q: [SVector::zeros(); HISTORY], head: 0, len: 0 }),
+            history: Box::new(StateRing::new()),
             goal_since_ns: 0,
             measuring_since_ns: 0,
             mean: PoseMean::default(),
@@ -459,40 +247,6 @@ impl<'a> Controller<'a> {
         self.used_this_cycle_ns = s.exposure_ns;
     }
 
-    /// Path mode: one sample updates the correction towards the model error it shows
-    /// (first-order filter with time constant `path_tau_ns`, bounded, outliers rejected).
-    fn path_feedback(&mut self, s: &TrackerSample) {
-        if !self.cfg.feedback {
-            return;
-        }
-        // The robot moves: the joints at the exposure, interpolated between joint states.
-        let Some(q) = self.history.interpolated(s.exposure_ns, 3_000_000) else { return };
-        let model_tool = self.solver.model().tracker_from_marker(&q) * self.marker_from_tool;
-        let [w, x, y, z] = s.quaternion;
-        let measured = Pose::from_parts(
-            Vector3::from(s.position_mm).into(),
-            UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)).to_rotation_matrix(),
-        ) * self.marker_from_tool;
-        // The correction that would make this sample right, and how far it is from the current one.
-        let e = pose_error(&model_tool, &measured);
-        let innovation = e - self.correction;
-        let (ip, ir) = (innovation.fixed_rows::<3>(0).norm(), innovation.fixed_rows::<3>(3).norm().to_degrees());
-        if ip > self.cfg.outlier_mm {
-            self.cycle_flags |= status::OUTLIER_REJECTED;
-            return;
-        }
-        let dt = if self.last_used_exposure_ns == 0 {
-            self.cfg.path_tau_ns
-        } else {
-            (s.exposure_ns - self.last_used_exposure_ns).min(self.cfg.path_tau_ns)
-        };
-        let alpha = 1.0 - (-(dt as f64) / self.cfg.path_tau_ns.max(1) as f64).exp();
-        self.set_correction(self.correction + innovation * alpha);
-        self.last_error = Some((ip, ir));
-        self.last_used_exposure_ns = s.exposure_ns;
-        self.used_this_cycle_ns = s.exposure_ns;
-    }
-
     /// Sets the correction within its clamp (raising [`status::CLAMPED`] when it bites).
     fn set_correction(&mut self, c: Vector6<f64>) {
         let (cp, a) = clamp_vec(Vector3::new(c[0], c[1], c[2]), self.cfg.clamp_mm);
@@ -509,21 +263,6 @@ impl<'a> Controller<'a> {
         out.translation.vector += Vector3::new(c[0], c[1], c[2]);
         out.rotation = Rotation3::new(Vector3::new(c[3], c[4], c[5])) * t.rotation;
         out
-    }
-
-    /// Path mode: the reference on the current segment.
-    fn path_reference(&self) -> Pose {
-        let (a, b) = (&self.program[self.index], &self.program[self.index + 1]);
-        let p = a.translation.vector.lerp(&b.translation.vector, self.along);
-        Pose::from_parts(p.into(), a.rotation.slerp(&b.rotation, self.along))
-    }
-
-    /// Path mode: time the segment from `i` to `i + 1` takes (s).
-    fn segment_duration_s(&self, i: usize) -> f64 {
-        let (a, b) = (&self.program[i], &self.program[i + 1]);
-        let l = (b.translation.vector - a.translation.vector).norm();
-        let angle = (b.rotation * a.rotation.inverse()).angle().to_degrees();
-        (l / self.cfg.path_speed_mm_s).max(angle / self.cfg.path_speed_deg_s)
     }
 
     fn solve_to(&mut self, target: &Pose) -> Result<(), IkError> {
@@ -568,48 +307,6 @@ impl<'a> Controller<'a> {
         {
             self.solve_failed = Some(e);
         }
-    }
-
-    /// Path mode: advances along the path by the time since the last tick (at most one waypoint
-    /// per cycle) and solves the corrected reference; returns the event of this cycle.
-    fn track(&mut self, now_ns: u64, dt: f64, feedback_ok: bool) -> Option<Event> {
-        if !feedback_ok {
-            self.frozen |= self.cfg.feedback;
-        }
-        let mut event = None;
-        if self.index + 1 < self.program.len() {
-            let d = self.segment_duration_s(self.index);
-            self.along = if d > 0.0 { self.along + dt / d } else { 1.0 };
-            if self.along >= 1.0 {
-                self.along = 0.0;
-                self.index += 1;
-                let report = TargetReport {
-                    index: self.index,
-                    rounds: 0,
-                    converged: feedback_ok,
-                    frozen: self.frozen,
-                    error_mm: self.last_error.map(|e| e.0),
-                    error_deg: self.last_error.map(|e| e.1),
-                    done_ns: now_ns,
-                    correction_mm: [self.correction[0], self.correction[1], self.correction[2]],
-                };
-                self.frozen = false;
-                if self.index + 1 >= self.program.len() && self.complete {
-                    // The last waypoint: a static target again (settle, and converge with feedback).
-                    self.phase = Phase::Moving;
-                    self.round = 0;
-                    self.last_error = None;
-                    self.request_goal(now_ns);
-                    return None;
-                }
-                self.finished = Some(report);
-                event = Some(Event::TargetDone(report));
-            }
-        }
-        let reference =
-            if self.index + 1 < self.program.len() { self.path_reference() } else { self.program[self.index] };
-        self.request(reference, now_ns);
-        event
     }
 
     /// Finishes the current target (its report goes out with this tick) and moves on to the next
@@ -669,7 +366,7 @@ impl<'a> Controller<'a> {
         let used = std::mem::take(&mut self.used_this_cycle_ns);
         self.flags &= !(status::TRACKER_STALE | status::TRACKER_DEAD | status::OUTLIER_REJECTED);
         self.flags |= std::mem::take(&mut self.cycle_flags);
-        let stale = self.cfg.feedback && now_ns.saturating_sub(self.last_fresh_ns) > self.cfg.tracker_timeout_ns;
+        let stale = self.cfg.feedback && now_ns.saturating_sub(self.last_fresh_ns) > self.cfg.tracker_timeout_ns();
         if self.cfg.feedback && self.tracker_dead {
             self.flags |= status::TRACKER_DEAD;
         } else if stale {

@@ -1,0 +1,236 @@
+//! `truepose demo`: the whole pipeline on the virtual cell, through real files — measure,
+//! calibrate, predict held-out poses, compensate a multi-hole program, execute it, and run it
+//! online (the three processes) without and with tracker feedback.
+
+use crate::args::TruthOptions;
+use crate::inputs::DOF;
+use crate::scenario::Scenario;
+use anyhow::{Context, Result, anyhow};
+use std::path::PathBuf;
+use truepose_io::calfile::CalibrationFile;
+use truepose_io::{read_joints, write_atomic, write_poses};
+use truepose_model::Kinematics;
+
+/// The whole pipeline on the virtual UR10 cell, through real files.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DemoArgs {
+    /// Directory for the demo's files.
+    #[arg(long, default_value = "truepose-demo")]
+    pub dir: PathBuf,
+    /// Seed of the virtual cell.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Calibration poses.
+    #[arg(long, default_value_t = 30)]
+    pub poses: usize,
+    /// Skip the online step (the three processes over shared memory).
+    #[arg(long)]
+    pub skip_online: bool,
+    #[command(flatten)]
+    pub truth: TruthOptions,
+}
+
+/// `truepose demo`: the whole pipeline on the virtual cell, through real files in `dir`.
+pub fn run(args: &DemoArgs) -> Result<String> {
+    let (dir, seed, poses, online) = (args.dir.as_path(), args.seed, args.poses, !args.skip_online);
+    let truth = args.truth.load()?;
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create the demo directory", dir.display()))?;
+    let robot_path = dir.join("ur10.toml");
+    let cell_path = dir.join("paper.toml");
+    write_atomic(&robot_path, truepose_model::builtin::UR10_TOML.as_bytes())?;
+    write_atomic(&cell_path, truepose_model::builtin::PAPER_CELL_TOML.as_bytes())?;
+    // The virtual cell (config/cells/virtual.toml unless --truth): calibrated with the shipped
+    // robot and cell files.
+    let sc = Scenario { poses, ..Scenario::from_truth(&truth, truepose_model::builtin::ur10()) };
+    let (cell, data) = sc.measure(seed)?;
+    let meas = dir.join("meas.csv");
+    write_atomic(&meas, truepose_io::write_measurements(&data).as_bytes())?;
+    let cal = dir.join("cal.json");
+    let mut s = String::from("truepose demo: virtual UR10 + simulated tracker -> calibrate -> predict\n\n");
+    s.push_str(&format!("1. measured {poses} poses on the virtual cell -> {}\n\n2. ", meas.display()));
+    s.push_str(&super::calibrate::run(&super::calibrate::CalibrateArgs {
+        robot: robot_path,
+        cell: cell_path,
+        data: meas,
+        out: cal.clone(),
+        no_robust: false,
+    })?);
+    // Held-out configurations, predicted from the calibration file, compared with the truth.
+    let mut r = truepose_sim::rng(seed ^ 0x5eed);
+    let held = truepose_sim::random_configurations(cell.truth.limits(), crate::scenario::HELD_OUT_POSES, &mut r);
+    let joints = dir.join("joints.csv");
+    let mut jt = String::from("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n");
+    for q in &held {
+        let row: Vec<String> = q.iter().map(|v| format!("{:.9}", v.to_degrees())).collect();
+        jt.push_str(&row.join(","));
+        jt.push('\n');
+    }
+    write_atomic(&joints, jt.as_bytes())?;
+    let predicted = dir.join("predicted.csv");
+    super::predict::run(&super::predict::PredictArgs {
+        calibration: cal.clone(),
+        joints: joints.clone(),
+        out: Some(predicted.clone()),
+    })?;
+    let calfile = CalibrationFile::load(&cal)?;
+    let calibrated: Kinematics<DOF> = calfile.model()?;
+    let nominal = Kinematics::<DOF>::new(
+        &calfile.robot_description,
+        calibrated.nominal_frames(),
+        &truepose_model::ErrorParams::zeros(DOF),
+    )?;
+    let ba = crate::scenario::BeforeAfter {
+        nominal: truepose_identify::PerAxis::against_model(&nominal, &cell.truth, &held),
+        calibrated: truepose_identify::PerAxis::against_model(&calibrated, &cell.truth, &held),
+    };
+    s.push_str(&format!(
+        "\n3. predicted {} held-out poses from {} -> {}\n   error against the virtual robot's true poses (x y z mm, rx ry rz deg):\n",
+        held.len(),
+        cal.display(),
+        predicted.display()
+    ));
+    for (name, p) in [("nominal", &ba.nominal), ("calibrated", &ba.calibrated)] {
+        let r = p.orientation_deg.unwrap_or([0.0; 3]);
+        s.push_str(&format!(
+            "     {name:<11} {:>7.4} {:>7.4} {:>7.4}   {:>6.4} {:>6.4} {:>6.4}\n",
+            p.position_mm[0], p.position_mm[1], p.position_mm[2], r[0], r[1], r[2]
+        ));
+    }
+
+    // 4. Multi-hole insertion: the offline program as a targets file, compensated through the
+    //    calibration file, executed on the virtual robot.
+    let plate = crate::multihole::Plate::for_truth(&truth);
+    let holes = crate::multihole::holes(nominal.tracker_from_base(), &plate);
+    let program: Vec<truepose_model::Pose> = holes.iter().flat_map(|h| crate::multihole::program(h, &plate)).collect();
+    let targets = dir.join("holes.csv");
+    write_atomic(&targets, write_poses(&program).as_bytes())?;
+    let hole_joints = dir.join("hole-joints.csv");
+    let summary = super::compensate::run(&super::compensate::CompensateArgs {
+        calibration: cal.clone(),
+        targets: targets.clone(),
+        out: hole_joints.clone(),
+        frame: super::compensate::TargetFrame::Tracker,
+        point: super::compensate::TargetPoint::Tool,
+        branch: Some(crate::multihole::BRANCH),
+        keep_going: false,
+    })?;
+    let calibrated_q = read_joints::<DOF>(&hole_joints)?;
+    let models = super::compensate::Models {
+        calibrated: nominal.clone(),
+        nominal: nominal.clone(),
+        ur: truepose_ik::UrGeometry::from_robot(&calfile.robot_description),
+    };
+    let nominal_q: Vec<_> =
+        super::compensate::correct(&models, truepose_model::Point::Tool, &program, Some(crate::multihole::BRANCH))
+            .into_iter()
+            .map(|r| r.map(|c| c.q).map_err(|_| ()))
+            .collect();
+    let mut rng = truepose_sim::rng(seed ^ 0x401e);
+    let calibrated_ex = crate::multihole::execute(
+        &cell.truth,
+        &calibrated_q.into_iter().map(Ok).collect::<Vec<_>>(),
+        &holes,
+        &plate,
+        &mut rng,
+    );
+    let nominal_ex = crate::multihole::execute(&cell.truth, &nominal_q, &holes, &plate, &mut rng);
+    s.push_str(&format!(
+        "\n4. multi-hole insertion: {} holes ({} targets) -> {}\n   {}",
+        holes.len(),
+        program.len(),
+        targets.display(),
+        summary
+    ));
+    s.push_str(&format!(
+        "   executed on the virtual robot (clearance {} mm, axis tolerance {}°, repeatability ±{} mm):\n",
+        plate.clearance_mm, plate.angle_tol_deg, plate.repeatability_mm
+    ));
+    for (name, e) in [("nominal", &nominal_ex), ("calibrated", &calibrated_ex)] {
+        s.push_str(&format!(
+            "     {name:<11} {:>2}/{} holes succeed; lateral error mean {:.4} mm, max {:.4} mm; axis error mean {:.4}°\n",
+            e.succeeded, e.holes, e.lateral_mean_mm, e.lateral_max_mm, e.angle_mean_deg
+        ));
+    }
+    if !online {
+        return Ok(s);
+    }
+
+    // 5. Online: the three processes (virtual robot with compliance, thermal growth and servo
+    //    lag; tracker simulator at 1 kHz; controller at 500 Hz) over iceoryx2, the same program.
+    s.push_str("\n5. online: virtual-robot + tracker-sim + run over shared memory, the same program\n");
+    let mut rows = Vec::new();
+    // The simulators run on the same virtual cell.
+    let sim_extra: Vec<&str> = match &args.truth.truth {
+        Some(p) => vec!["--truth", p.to_str().ok_or_else(|| anyhow!("--truth: the path is not UTF-8"))?],
+        None => vec![],
+    };
+    for (name, feedback) in [("offline (calibrated model only)", false), ("online (tracker feedback)", true)] {
+        let exe = std::env::current_exe()?;
+        // The loop spins the last 1000 µs before each deadline, taking the inputs as they arrive
+        // (no real-time priority or pinning: `bench/` measures those).
+        let extra: &[&str] = if feedback { &["--spin-us", "1000"] } else { &["--spin-us", "1000", "--no-feedback"] };
+        let cell_run = crate::cell_run::run_cell(
+            &exe,
+            dir,
+            if feedback { "online" } else { "offline" },
+            &cal,
+            &targets,
+            extra,
+            &sim_extra,
+        )?;
+        let (mut worst, mut sum, mut worst_deg, mut ok, mut n) = (0.0f64, 0.0, 0.0f64, 0, 0);
+        for h in 0..holes.len() {
+            let mut hole_ok = true;
+            for k in [1usize, 2] {
+                let i = 4 * h + k;
+                let Some(truth) = cell_run.truth_at_target(i) else {
+                    hole_ok = false;
+                    continue;
+                };
+                let (lat, _, ang) = crate::multihole::errors_of(&truth, &program[i]);
+                let e = (truth.translation.vector - program[i].translation.vector).norm();
+                worst = worst.max(e);
+                worst_deg = worst_deg.max(ang);
+                sum += e;
+                n += 1;
+                hole_ok &= lat < plate.clearance_mm && ang < plate.angle_tol_deg;
+            }
+            ok += usize::from(hole_ok);
+        }
+        rows.push((name, ok, sum / n.max(1) as f64, worst, worst_deg, cell_run.report.clone()));
+        s.push_str(&format!("   {}", cell_run.summary));
+    }
+    s.push_str(&format!(
+        "\n   true tool error at hole entry and full depth, {} holes (virtual robot's ground truth):\n   {:<34} {:>7} {:>10} {:>10} {:>10}\n",
+        holes.len(),
+        "",
+        "holes",
+        "mean mm",
+        "max mm",
+        "max deg"
+    ));
+    s.push_str(&format!(
+        "   {:<34} {:>3}/{:<3} {:>10.4} {:>10.4} {:>10.4}   (lateral error; geometric truth only)\n",
+        "before (nominal model)",
+        nominal_ex.succeeded,
+        nominal_ex.holes,
+        nominal_ex.lateral_mean_mm,
+        nominal_ex.lateral_max_mm,
+        nominal_ex.angle_max_deg
+    ));
+    for (name, ok, mean, worst, worst_deg, _) in &rows {
+        s.push_str(&format!("   {name:<34} {ok:>3}/{:<3} {mean:>10.4} {worst:>10.4} {worst_deg:>10.4}\n", holes.len()));
+    }
+    if let Some((_, _, _, _, _, r)) = rows.last() {
+        s.push_str(&format!(
+            "   online loop (1000 µs spin, unpinned, normal priority; bench/README.md: pinned and busy-polling): compute per cycle (deadline → command) p50 {:.1} µs, p99.9 {:.1} µs; all work p50 {:.1} µs, p99.9 {:.1} µs\n",
+            r.compute.p50_us, r.compute.p999_us, r.work.p50_us, r.work.p999_us
+        ));
+        s.push_str(&format!(
+            "   tracker exposure → command p50 {:.2} ms, p99 {:.2} ms\n",
+            r.exposure_to_command.p50_us / 1e3,
+            r.exposure_to_command.p99_us / 1e3
+        ));
+    }
+    Ok(s)
+}

@@ -1,0 +1,15 @@
+//! One module per command, each with one `#[derive(clap::Args)]` struct that the command uses
+//! directly and a `run` function; `main.rs` only dispatches.
+
+pub mod calibrate;
+pub mod collect;
+pub mod compensate;
+pub mod demo;
+pub mod predict;
+pub mod run;
+pub mod send_program;
+pub mod simulate;
+pub mod tracker_bridge;
+pub mod tracker_sim;
+pub mod virtual_robot;
+pub mod virtual_ur;

@@ -1,0 +1,213 @@
+//! `truepose tracker-sim`: the simulated tracker of the virtual cell as its own process. It
+//! observes the virtual robot's true marker pose (the truth service), adds the virtual cell's
+//! tracker noise (`truepose_sim::TrackerNoise`: by distance, and orientation), latency and
+//! dropouts, and publishes tracker samples with their exposure time — or serves them as NatNet.
+
+use crate::args::{BusOptions, TruthOptions, pin};
+use crate::inputs::{pose_from_wxyz, wxyz_of};
+use crate::process::{elapsed_s, sleep_until, stop_flag, within};
+use anyhow::{Context, Result, anyhow, bail};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use rand::RngExt;
+use std::collections::VecDeque;
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
+use std::sync::atomic::Ordering;
+use truepose_bus::{Bus, GroundTruth, Service, TrackerSample, now_ns};
+use truepose_model::Pose;
+
+/// Ground-truth states kept to match an exposure time (about 2 s at 500 Hz).
+const RING: usize = 1024;
+
+/// The simulated tracker as its own process: publishes marker samples of the virtual cell.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrackerSimArgs {
+    #[command(flatten)]
+    pub bus: BusOptions,
+    #[command(flatten)]
+    pub truth: TruthOptions,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 2)]
+    pub seed: u64,
+    /// Sample rate (Hz, up to 1000); the virtual cell's (40) when absent.
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
+    /// Exposure-to-publish latency (ms); the virtual cell's (3) when absent.
+    #[arg(long)]
+    pub latency_ms: Option<f64>,
+    /// Probability of an occluded sample; the virtual cell's (0.01) when absent.
+    #[arg(long)]
+    pub dropout: Option<f64>,
+    /// Orientation noise, 1σ per axis (deg); the virtual cell's (0.01) when absent.
+    #[arg(long)]
+    pub orientation_sigma_deg: Option<f64>,
+    /// Fault injection: after this many seconds keep publishing one old sample.
+    #[arg(long)]
+    pub freeze_after_s: Option<f64>,
+    /// Fault injection: at this time add --outlier-mm to --outlier-count samples.
+    #[arg(long)]
+    pub outlier_at_s: Option<f64>,
+    /// Size of the outlier burst (mm).
+    #[arg(long, default_value_t = 5.0)]
+    pub outlier_mm: f64,
+    /// Samples in the outlier burst.
+    #[arg(long, default_value_t = 20)]
+    pub outlier_count: u32,
+    /// Stop after this many seconds (0: on SIGINT/SIGTERM).
+    #[arg(long, default_value_t = 0.0)]
+    pub duration_s: f64,
+    /// Pin the process to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Serve the samples as an OptiTrack NatNet stream instead of publishing them on the bus
+    /// (read them with `tracker-bridge`).
+    #[arg(long)]
+    pub natnet: bool,
+    /// NatNet command address (Motive: port 1510).
+    #[arg(long, default_value = "127.0.0.1:1510", requires = "natnet", value_parser = crate::args::natnet_addr)]
+    pub natnet_addr: SocketAddr,
+    /// NatNet stream version: 3.0, 3.1, 4.0, 4.1, 4.2.
+    #[arg(long, default_value = "4.1", requires = "natnet", value_parser = crate::args::natnet_version)]
+    pub natnet_version: [u8; 4],
+    /// Stream to a multicast group GROUP:PORT (e.g. 239.255.42.99:1511) instead of unicast.
+    #[arg(long, requires = "natnet", value_parser = crate::args::multicast_group)]
+    pub multicast: Option<SocketAddrV4>,
+    /// Interface address for multicast.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub iface: Ipv4Addr,
+}
+
+/// How `tracker-sim --natnet` serves.
+#[derive(Debug, Clone)]
+pub struct NatNetServe {
+    /// Command socket address (port 1510 on Motive).
+    pub addr: std::net::SocketAddr,
+    /// Stream version (3.x or 4.x).
+    pub version: [u8; 4],
+    /// Multicast: group, data port, interface; unicast when absent.
+    pub multicast: Option<(std::net::Ipv4Addr, u16, std::net::Ipv4Addr)>,
+}
+
+/// Where samples go: the bus, or a NatNet stream in the cell's NatNet frame.
+#[allow(clippy::large_enum_variant)] // one per process, never moved
+enum TrackerOut {
+    Bus(truepose_bus::Publisher<TrackerSample>),
+    NatNet { server: truepose_natnet::Server, natnet_from_tracker: Pose, rigid_body_id: i32 },
+}
+
+impl TrackerOut {
+    fn send(&mut self, s: &TrackerSample) -> Result<()> {
+        match self {
+            TrackerOut::Bus(p) => Ok(p.send(*s)?),
+            TrackerOut::NatNet { server, natnet_from_tracker, rigid_body_id } => {
+                server.poll()?;
+                let pose = *natnet_from_tracker * pose_from_wxyz(s.position_mm, s.quaternion);
+                let p = pose.translation.vector / 1000.0;
+                let [qw, qx, qy, qz] = wxyz_of(&pose);
+                let frame = truepose_natnet::Frame {
+                    frame_number: s.seq as i32,
+                    rigid_bodies: vec![truepose_natnet::RigidBody {
+                        id: *rigid_body_id,
+                        position_m: [p.x as f32, p.y as f32, p.z as f32],
+                        quaternion_xyzw: [qx as f32, qy as f32, qz as f32, qw as f32],
+                        mean_error_m: 0.0001,
+                        params: i16::from(s.valid != 0),
+                    }],
+                    timestamp_s: s.exposure_ns as f64 * 1e-9,
+                    // Ticks of CLOCK_MONOTONIC ns (the server info says 1e9 ticks/s).
+                    mid_exposure_ticks: s.exposure_ns,
+                    data_received_ticks: s.publish_ns,
+                    transmit_ticks: now_ns(),
+                    ..Default::default()
+                };
+                server.send_frame(&frame)?;
+                Ok(())
+            }
+        }
+    }
+}
+
+/// `truepose tracker-sim`: observes the virtual robot's true marker pose, adds noise by distance,
+/// latency and dropouts, and publishes tracker samples with their exposure time.
+pub fn run(args: &TrackerSimArgs) -> Result<String> {
+    pin(args.cpu)?;
+    let stop = stop_flag()?;
+    let spec = args.truth.load()?;
+    let rate_hz = args.rate_hz.unwrap_or(spec.tracker.rate_hz);
+    if !(rate_hz > 0.0 && rate_hz <= 1000.0) {
+        bail!("--rate-hz {rate_hz}: 0 < rate ≤ 1000");
+    }
+    let latency_ms = args.latency_ms.unwrap_or(spec.tracker.latency_ms);
+    let dropout = args.dropout.unwrap_or(spec.tracker.dropout);
+    let mut noise = spec.tracker.noise.clone();
+    if let Some(s) = args.orientation_sigma_deg {
+        noise.orientation_sigma_deg = s;
+    }
+    let natnet = args.natnet.then(|| NatNetServe {
+        addr: args.natnet_addr,
+        version: args.natnet_version,
+        multicast: crate::args::multicast(args.multicast, args.iface),
+    });
+    let bus = Bus::new(&args.bus.domain, "tracker-sim")?;
+    let truth = bus.subscriber::<GroundTruth>(Service::Truth)?;
+    let mut out = match &natnet {
+        None => TrackerOut::Bus(bus.publisher::<TrackerSample>(Service::Tracker)?),
+        Some(n) => {
+            let m = spec.cell.natnet.ok_or_else(|| anyhow!("{}: the cell has no [natnet] table", spec.origin))?;
+            let server = truepose_natnet::Server::bind(n.addr, n.version, 1_000_000_000, n.multicast)
+                .with_context(|| format!("tracker-sim --natnet: bind {}", n.addr))?;
+            TrackerOut::NatNet {
+                server,
+                natnet_from_tracker: m.tracker_from_natnet().inverse(),
+                rigid_body_id: m.rigid_body_id,
+            }
+        }
+    };
+    let mut rng = truepose_sim::rng(args.seed);
+    let period = (1e9 / rate_hz) as u64;
+    let latency = (latency_ms * 1e6) as u64;
+    let mut ring: VecDeque<GroundTruth> = VecDeque::with_capacity(RING);
+    let t0 = now_ns();
+    let mut deadline = t0;
+    let (mut seq, mut frozen, mut burst) = (0u64, None::<TrackerSample>, 0u32);
+    while !stop.load(Ordering::Relaxed) && within(args.duration_s, t0) {
+        deadline += period;
+        sleep_until(deadline);
+        while let Some(g) = truth.try_recv()? {
+            if ring.len() == RING {
+                ring.pop_front();
+            }
+            ring.push_back(g);
+        }
+        let elapsed = elapsed_s(t0);
+        if let Some(f) = frozen {
+            out.send(&TrackerSample { publish_ns: now_ns(), ..f })?;
+            continue;
+        }
+        // The exposure happened `latency` ago: take the truth nearest to it.
+        let exposure = now_ns().saturating_sub(latency);
+        let Some(g) = ring.iter().min_by_key(|g| g.stamp_ns.abs_diff(exposure)) else { continue };
+        seq += 1;
+        let valid = !rng.random_bool(dropout.clamp(0.0, 1.0));
+        let mut pos = noise.position(&Vector3::from(g.marker_mm), &mut rng);
+        if args.outlier_at_s.is_some_and(|t| elapsed >= t) && burst < args.outlier_count {
+            pos.x += args.outlier_mm;
+            burst += 1;
+        }
+        let [w, x, y, z] = g.marker_quaternion;
+        let noisy = noise.orientation(&UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)), &mut rng);
+        let sample = TrackerSample {
+            seq,
+            exposure_ns: g.stamp_ns,
+            publish_ns: now_ns(),
+            position_mm: pos.into(),
+            quaternion: [noisy.w, noisy.i, noisy.j, noisy.k],
+            valid: u32::from(valid),
+            reserved: 0,
+        };
+        out.send(&sample)?;
+        if args.freeze_after_s.is_some_and(|t| elapsed >= t) {
+            frozen = Some(sample);
+        }
+    }
+    Ok(format!("tracker-sim: stopped after {seq} samples\n"))
+}

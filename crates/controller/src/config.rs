@@ -1,0 +1,108 @@
+//! The controller's settings: one place for every default and derived rule. Internal units
+//! (ns, rad, mm) are in the field names; the command line and `config/controller.toml` take the
+//! user's units and convert once (`truepose run`).
+
+use serde::Serialize;
+
+/// How targets are corrected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Mode {
+    /// Correction rounds per target: converge, settle, proceed (insertion).
+    Static,
+    /// The targets are waypoints of a path: the first is approached as a static target, then the
+    /// path is followed at constant speed (linear in position, slerp in orientation) while every
+    /// tracker sample updates the correction through a first-order filter; the last waypoint is
+    /// again a static target.
+    Path,
+}
+
+/// Controller settings. Units in the names.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Config {
+    /// Mode.
+    pub mode: Mode,
+    /// Use tracker feedback (false: calibrated model only).
+    pub feedback: bool,
+    /// Correction rounds per target, at most.
+    pub max_rounds: u32,
+    /// Tracker samples averaged per round.
+    pub samples_per_round: u32,
+    /// Settled: every joint within this of its goal (rad) …
+    pub settle_rad: f64,
+    /// … and slower than this (rad/s).
+    pub settle_velocity_rad_s: f64,
+    /// Converged: tool position error below this (mm) …
+    pub converge_mm: f64,
+    /// … and orientation error below this (deg).
+    pub converge_deg: f64,
+    /// Correction gain per round (1 = full step).
+    pub gain: f64,
+    /// Largest correction, translation (mm).
+    pub clamp_mm: f64,
+    /// Largest correction, rotation (deg).
+    pub clamp_deg: f64,
+    /// Samples older than this (exposure to use) are not used (ns).
+    pub max_sample_age_ns: u64,
+    /// No fresh sample for this long: tracker stale, correction frozen (ns).
+    /// A sample further than this from the round's running mean is rejected (mm).
+    pub outlier_mm: f64,
+    /// Largest joint speed commanded (rad/s).
+    pub max_joint_speed_rad_s: f64,
+    /// Largest joint step per cycle (rad): [`Config::for_rate`] derives it from
+    /// `max_joint_speed_rad_s` and the loop rate.
+    pub max_step_rad: f64,
+    /// The robot must settle within this after a new goal (ns), else the program faults.
+    pub settle_timeout_ns: u64,
+    /// Path mode: speed along the path, translation (mm/s) …
+    pub path_speed_mm_s: f64,
+    /// … and rotation (deg/s); a segment takes the longer of the two.
+    pub path_speed_deg_s: f64,
+    /// Path mode: time constant of the correction filter (ns).
+    pub path_tau_ns: u64,
+    /// No joint state for this long: the robot link is dead, the program stops (ns; used by the runner).
+    pub robot_timeout_ns: u64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Static,
+            feedback: true,
+            max_rounds: 5,
+            samples_per_round: 100,
+            settle_rad: 5e-6,
+            settle_velocity_rad_s: 2e-3,
+            converge_mm: 0.03,
+            converge_deg: 0.01,
+            gain: 1.0,
+            clamp_mm: 2.0,
+            clamp_deg: 0.5,
+            max_sample_age_ns: 100_000_000,
+            outlier_mm: 1.0,
+            max_joint_speed_rad_s: 115f64.to_radians(),
+            max_step_rad: 115f64.to_radians() / DEFAULT_RATE_HZ,
+            settle_timeout_ns: 5_000_000_000,
+            path_speed_mm_s: 20.0,
+            path_speed_deg_s: 5.0,
+            path_tau_ns: 200_000_000,
+            robot_timeout_ns: 100_000_000,
+        }
+    }
+}
+
+/// The loop rate when the robot does not set one (Hz): an e-Series UR's.
+pub const DEFAULT_RATE_HZ: f64 = 500.0;
+
+impl Config {
+    /// The same settings for a loop at `rate_hz`: the joint step per cycle follows from the speed
+    /// limit.
+    pub fn for_rate(self, rate_hz: f64) -> Self {
+        Self { max_step_rad: self.max_joint_speed_rad_s / rate_hz, ..self }
+    }
+
+    /// No accepted sample for this long: the tracker is stale and the correction frozen (ns).
+    /// The rule: three times the largest sample age.
+    pub fn tracker_timeout_ns(&self) -> u64 {
+        self.max_sample_age_ns.saturating_mul(3)
+    }
+}

@@ -1,0 +1,83 @@
+//! What a tick returns: the command, an event, a finished target, a fault.
+
+use nalgebra::SVector;
+use serde::{Deserialize, Serialize};
+use truepose_ik::IkError;
+
+/// Why the program stopped early.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum Fault {
+    /// IK failed for a target (index, reason).
+    Ik {
+        /// Target index.
+        target: usize,
+        /// The reason.
+        #[serde(skip)]
+        error: IkError,
+    },
+    /// The robot did not settle at a goal in time.
+    NotSettling {
+        /// Target index.
+        target: usize,
+    },
+}
+
+/// [`Controller::push_target`] refused a target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PushError {
+    /// The program buffer is full (its capacity was fixed at creation, so the loop never allocates).
+    #[error("the program buffer is full ({0} targets)")]
+    Full(usize),
+    /// The program was already complete.
+    #[error("the program is already complete")]
+    Complete,
+}
+
+/// What happened to one target.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TargetReport {
+    /// Index in the program.
+    pub index: usize,
+    /// Correction rounds run (0 without feedback, and for waypoints passed in path mode).
+    pub rounds: u32,
+    /// Error within tolerance at the end.
+    pub converged: bool,
+    /// Feedback was frozen (stale or dead tracker) while at this target.
+    pub frozen: bool,
+    /// Last tracker-averaged tool position error (mm); absent without a measurement. For a
+    /// waypoint passed in path mode: the tool error the correction did not hold at the last
+    /// sample (measured tool against the corrected model at the robot's joints at exposure).
+    pub error_mm: Option<f64>,
+    /// As `error_mm`, orientation (deg).
+    pub error_deg: Option<f64>,
+    /// When the target was finished (CLOCK_MONOTONIC ns).
+    pub done_ns: u64,
+    /// Correction applied at the end: translation (mm).
+    pub correction_mm: [f64; 3],
+}
+
+/// Something worth telling the operator (returned by [`Controller::tick`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// A target was finished.
+    TargetDone(TargetReport),
+    /// The program is complete.
+    Done,
+    /// The program stopped with a fault.
+    Faulted(Fault),
+}
+
+/// The result of one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tick {
+    /// The joint command to send (rad); `None` once done or faulted before any command.
+    pub command: Option<SVector<f64, 6>>,
+    /// [`status`] bits.
+    pub flags: u32,
+    /// An event of this cycle.
+    pub event: Option<Event>,
+    /// The target finished in this cycle, if any (also when the next one then faults).
+    pub finished: Option<TargetReport>,
+    /// Exposure time of the newest tracker sample used this cycle (0 if none).
+    pub used_exposure_ns: u64,
+}

@@ -1,0 +1,345 @@
+//! The virtual cell as a file: the simulated truth that `virtual-robot`, `tracker-sim`, `demo`,
+//! `simulate multi-hole` and the tests run on (`config/cells/virtual.toml`, embedded; a user's
+//! own with `--truth FILE`). Nothing else in the code knows the truth's numbers.
+//!
+//! The file names the nominal robot and cell the truth is built on, the injected geometric errors
+//! by their stable names, the robot's non-geometric effects, the noise of offline measurements and
+//! the online tracker. Units are in the key names; error parameters use the calibration file's
+//! units (mm for `x y z a d`, degrees for `alpha beta gamma theta`).
+
+use crate::robot::NonGeometric;
+use crate::{NoiseModel, TrackerNoise};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use truepose_model::params::ParamId;
+use truepose_model::{CellDescription, ErrorParams, NominalFrames, RobotDescription, builtin};
+
+/// `config/cells/virtual.toml`: the demo's virtual UR10 cell.
+pub const VIRTUAL_TOML: &str = include_str!("../../../config/cells/virtual.toml");
+/// `config/cells/paper-study.toml`: the source paper's simulation study.
+pub const PAPER_STUDY_TOML: &str = include_str!("../../../config/cells/paper-study.toml");
+
+/// Why a virtual-cell file was refused.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TruthError {
+    /// The file could not be read.
+    #[error("{path}: cannot read virtual-cell file: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Malformed TOML, an unknown key, or a mistyped value (the message names line and column).
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value is out of range or a reference cannot be resolved.
+    #[error("{path}: `{key}`: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The key, as written in the file.
+        key: String,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    name: String,
+    robot: String,
+    cell: String,
+    measurement_noise: String,
+    #[serde(default)]
+    errors: BTreeMap<String, BTreeMap<String, f64>>,
+    robot_effects: Effects,
+    tracker: Tracker,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Effects {
+    compliance_j2_urad: f64,
+    compliance_j3_urad: f64,
+    thermal_rise_k: f64,
+    thermal_tau_s: f64,
+    expansion_per_k: f64,
+    repeatability_urad: f64,
+    offline_repeatability_mm: f64,
+    servo_tau_ms: f64,
+    max_velocity_deg_s: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Tracker {
+    rate_hz: f64,
+    latency_ms: f64,
+    dropout: f64,
+    orientation_sigma_deg: f64,
+    accuracy_by_distance: Vec<Band>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Band {
+    below_mm: f64,
+    accuracy_3d_mm: f64,
+}
+
+/// The simulated tracker of the online cell (`tracker-sim`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackerSpec {
+    /// Sample rate (Hz).
+    pub rate_hz: f64,
+    /// Exposure-to-publish latency (ms).
+    pub latency_ms: f64,
+    /// Probability of an occluded sample.
+    pub dropout: f64,
+    /// Per-sample noise: position by distance, orientation.
+    pub noise: TrackerNoise,
+}
+
+/// A virtual cell: the truth and its tracker.
+#[derive(Debug, Clone)]
+pub struct VirtualCellSpec {
+    /// Where it came from (a path, or `embedded config/cells/virtual.toml`).
+    pub origin: String,
+    /// The file's `name`.
+    pub name: String,
+    /// The nominal robot description the truth is built on.
+    pub robot: RobotDescription,
+    /// The nominal cell (frames, tool, the fit's noise figures, NatNet mapping).
+    pub cell: CellDescription,
+    /// Injected geometric errors (mm, rad).
+    pub errors: ErrorParams,
+    /// Non-geometric effects of the virtual robot.
+    pub effects: NonGeometric,
+    /// Repeatability of the offline executor (`simulate multi-hole`, the demo's step 4): uniform
+    /// per axis (± mm).
+    pub offline_repeatability_mm: f64,
+    /// Noise of one simulated offline measurement (an average of many samples).
+    pub measurement_noise: NoiseModel,
+    /// The online tracker.
+    pub tracker: TrackerSpec,
+}
+
+impl VirtualCellSpec {
+    /// The shipped default, `config/cells/virtual.toml`.
+    pub fn embedded() -> Self {
+        Self::embedded_file(VIRTUAL_TOML, "config/cells/virtual.toml")
+    }
+
+    /// The source paper's simulation study, `config/cells/paper-study.toml`.
+    pub fn paper_study() -> Self {
+        Self::embedded_file(PAPER_STUDY_TOML, "config/cells/paper-study.toml")
+    }
+
+    fn embedded_file(text: &str, name: &str) -> Self {
+        match Self::from_toml_str(text, Path::new(name), None) {
+            Ok(s) => Self { origin: format!("embedded {name}"), ..s },
+            Err(e) => panic!("embedded virtual-cell file {name} is invalid: {e}"),
+        }
+    }
+
+    /// Reads a virtual-cell file; relative robot and cell paths are taken from its directory.
+    pub fn from_file(path: &Path) -> Result<Self, TruthError> {
+        let text = std::fs::read_to_string(path).map_err(|source| TruthError::Io { path: path.to_owned(), source })?;
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Self::from_toml_str(&text, path, Some(&dir))
+    }
+
+    /// `--truth FILE` or the embedded default.
+    pub fn load(path: Option<&Path>) -> Result<Self, TruthError> {
+        path.map_or_else(|| Ok(Self::embedded()), Self::from_file)
+    }
+
+    /// Parses a virtual-cell file; `dir` resolves relative paths (`None`: built-in names only).
+    pub fn from_toml_str(text: &str, origin: &Path, dir: Option<&Path>) -> Result<Self, TruthError> {
+        let f: File =
+            toml::from_str(text).map_err(|e| TruthError::Parse { path: origin.to_owned(), message: e.to_string() })?;
+        let invalid =
+            |key: &str, message: String| TruthError::Invalid { path: origin.to_owned(), key: key.into(), message };
+        let robot = resolve_robot(&f.robot, dir).map_err(|m| invalid("robot", m))?;
+        let cell = resolve_cell(&f.cell, dir).map_err(|m| invalid("cell", m))?;
+        let n = robot.dof();
+        let mut errors = ErrorParams::zeros(n);
+        for (site, kinds) in &f.errors {
+            for (kind, v) in kinds {
+                let name = format!("{site}.{kind}");
+                let key = format!("errors.{name}");
+                let id = ParamId::parse(&name, n).ok_or_else(|| {
+                    invalid(&key, format!("not a parameter of a {n}-joint robot (base.x, j3.d, marker.gamma, ...)"))
+                })?;
+                if !(v.abs() <= 100.0) {
+                    return Err(invalid(&key, format!("{v}: an injected error within ±100 mm or ±100°")));
+                }
+                errors.set(id, id.unit().from_surface(*v));
+            }
+        }
+        let e = &f.robot_effects;
+        let positive = |key: &str, v: f64, max: f64| {
+            if v > 0.0 && v <= max { Ok(v) } else { Err(invalid(key, format!("{v}: 0 < value ≤ {max}"))) }
+        };
+        let non_negative = |key: &str, v: f64, max: f64| {
+            if (0.0..=max).contains(&v) { Ok(v) } else { Err(invalid(key, format!("{v}: 0 ≤ value ≤ {max}"))) }
+        };
+        let effects = NonGeometric {
+            compliance_j2_rad: non_negative("robot_effects.compliance_j2_urad", e.compliance_j2_urad, 1e5)? / 1e6,
+            compliance_j3_rad: non_negative("robot_effects.compliance_j3_urad", e.compliance_j3_urad, 1e5)? / 1e6,
+            thermal_rise_k: non_negative("robot_effects.thermal_rise_k", e.thermal_rise_k, 100.0)?,
+            thermal_tau_s: positive("robot_effects.thermal_tau_s", e.thermal_tau_s, 1e6)?,
+            expansion_per_k: non_negative("robot_effects.expansion_per_k", e.expansion_per_k, 1e-3)?,
+            repeatability_rad: non_negative("robot_effects.repeatability_urad", e.repeatability_urad, 1e4)? / 1e6,
+            servo_tau_s: non_negative("robot_effects.servo_tau_ms", e.servo_tau_ms, 1e4)? / 1e3,
+            max_velocity_rad_s: positive("robot_effects.max_velocity_deg_s", e.max_velocity_deg_s, 3600.0)?
+                .to_radians(),
+        };
+        let offline_repeatability_mm =
+            non_negative("robot_effects.offline_repeatability_mm", e.offline_repeatability_mm, 10.0)?;
+        let measurement_noise = NoiseModel::parse(&f.measurement_noise).map_err(|m| invalid("measurement_noise", m))?;
+        let t = &f.tracker;
+        if t.accuracy_by_distance.is_empty() {
+            return Err(invalid("tracker.accuracy_by_distance", "at least one band".into()));
+        }
+        let mut bands = Vec::with_capacity(t.accuracy_by_distance.len());
+        for (i, b) in t.accuracy_by_distance.iter().enumerate() {
+            let key = format!("tracker.accuracy_by_distance[{i}]");
+            if !(b.below_mm > bands.last().map_or(0.0, |&(d, _)| d)) {
+                return Err(invalid(&key, format!("below_mm {}: bands in increasing distance", b.below_mm)));
+            }
+            non_negative(&key, b.accuracy_3d_mm, 100.0)?;
+            bands.push((b.below_mm, b.accuracy_3d_mm));
+        }
+        if bands.last().is_some_and(|&(d, _)| d.is_finite()) {
+            return Err(invalid(
+                "tracker.accuracy_by_distance",
+                "the last band must reach every distance (below_mm = inf)".into(),
+            ));
+        }
+        let tracker = TrackerSpec {
+            rate_hz: positive("tracker.rate_hz", t.rate_hz, 1000.0)?,
+            latency_ms: non_negative("tracker.latency_ms", t.latency_ms, 1000.0)?,
+            dropout: non_negative("tracker.dropout", t.dropout, 1.0)?,
+            noise: TrackerNoise {
+                accuracy_by_distance: bands,
+                orientation_sigma_deg: non_negative("tracker.orientation_sigma_deg", t.orientation_sigma_deg, 10.0)?,
+            },
+        };
+        Ok(Self {
+            origin: origin.display().to_string(),
+            name: f.name,
+            robot,
+            cell,
+            errors,
+            effects,
+            offline_repeatability_mm,
+            measurement_noise,
+            tracker,
+        })
+    }
+
+    /// The truth's frames: the cell's nominal frames (the paper's placement where the cell
+    /// leaves the base to be estimated), with the injected base and marker errors on top.
+    pub fn frames(&self) -> NominalFrames {
+        NominalFrames::from_cell(&self.cell, NominalFrames::paper().tracker_from_base)
+    }
+}
+
+fn resolve_robot(name: &str, dir: Option<&Path>) -> Result<RobotDescription, String> {
+    match name {
+        "ur10" => Ok(builtin::ur10()),
+        "ur10-paper" => Ok(builtin::ur10_paper()),
+        "ur10-standard-dh" => Ok(builtin::ur10_standard_dh()),
+        path => match dir {
+            Some(d) => RobotDescription::from_file(&d.join(path)).map_err(|e| e.to_string()),
+            None => Err(format!("`{path}`: a built-in robot (ur10, ur10-paper, ur10-standard-dh)")),
+        },
+    }
+}
+
+fn resolve_cell(name: &str, dir: Option<&Path>) -> Result<CellDescription, String> {
+    match name {
+        "paper" => Ok(builtin::paper_cell()),
+        path => match dir {
+            Some(d) => CellDescription::from_file(&d.join(path)).map_err(|e| e.to_string()),
+            None => Err(format!("`{path}`: a built-in cell (paper)")),
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped file is the cell the code held before it became a file (the old
+    /// `NonGeometric::default()`, `Scenario::tilted([0.12, -0.08], ur10)`, the tracker's bands).
+    #[test]
+    fn the_shipped_virtual_cell_is_the_demo_truth() {
+        let v = VirtualCellSpec::embedded();
+        assert_eq!(v.robot, builtin::ur10());
+        assert_eq!(v.cell, builtin::paper_cell());
+        let errors = crate::with_tilts(crate::paper_errors(6), &[(3, 0.12), (4, -0.08)]);
+        assert_eq!(v.errors.as_slice(), errors.as_slice(), "injected errors, bit for bit");
+        let e = v.effects;
+        assert_eq!(
+            (e.compliance_j2_rad, e.compliance_j3_rad, e.thermal_rise_k, e.thermal_tau_s, e.expansion_per_k),
+            (4e-4, 2.5e-4, 4.0, 60.0, 23e-6)
+        );
+        assert_eq!((e.repeatability_rad, e.servo_tau_s), (2e-5, 0.01));
+        assert!((e.max_velocity_rad_s - 1.5).abs() < 1e-15, "{}", e.max_velocity_rad_s);
+        assert_eq!(v.offline_repeatability_mm, 0.05);
+        assert_eq!(v.measurement_noise, NoiseModel::PAPER);
+        let t = &v.tracker;
+        assert_eq!((t.rate_hz, t.latency_ms, t.dropout, t.noise.orientation_sigma_deg), (40.0, 3.0, 0.01, 0.01));
+        for (d, band) in [(2500.0, 0.08), (2999.0, 0.08), (3500.0, 0.14), (4500.0, 0.21), (9000.0, 0.21)] {
+            assert_eq!(t.noise.position_sigma_mm(d), band / 3f64.sqrt(), "at {d} mm");
+        }
+    }
+
+    #[test]
+    fn the_paper_study_is_the_papers() {
+        let p = VirtualCellSpec::paper_study();
+        assert_eq!(p.robot, builtin::ur10_paper());
+        assert_eq!(p.errors.as_slice(), crate::paper_errors(6).as_slice());
+        assert_eq!(p.measurement_noise, NoiseModel::PAPER);
+    }
+
+    #[test]
+    fn a_file_with_relative_paths_resolves_them_from_its_directory() {
+        let dir = std::env::temp_dir().join(format!("truepose-truth-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("r.toml"), builtin::UR10_TOML).unwrap();
+        let text = VIRTUAL_TOML.replace("robot = \"ur10\"", "robot = \"r.toml\"");
+        std::fs::write(dir.join("v.toml"), text).unwrap();
+        let v = VirtualCellSpec::from_file(&dir.join("v.toml")).unwrap();
+        assert_eq!(v.robot, builtin::ur10());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_bad_file_names_the_key() {
+        let bad = VIRTUAL_TOML.replace("thermal_tau_s = 60.0", "thermal_tau_s = -1.0");
+        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None).unwrap_err().to_string();
+        assert!(e.contains("v.toml") && e.contains("robot_effects.thermal_tau_s"), "{e}");
+        let bad = VIRTUAL_TOML.replace("[errors.base]", "[errors.bogus]");
+        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None).unwrap_err().to_string();
+        assert!(e.contains("errors.bogus."), "{e}");
+        let bad = VIRTUAL_TOML.replace("rate_hz = 40.0", "rate_hz = 40.0\nrate_khz = 1.0");
+        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None).unwrap_err().to_string();
+        assert!(e.contains("rate_khz"), "{e}");
+        let bad = VIRTUAL_TOML.replace("robot = \"ur10\"", "robot = \"ur5\"");
+        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None).unwrap_err().to_string();
+        assert!(e.contains("`robot`") && e.contains("ur5"), "{e}");
+    }
+}
