@@ -90,6 +90,9 @@ impl Default for Config {
     }
 }
 
+/// Room for a streamed program (targets), allocated before the loop starts.
+pub const DEFAULT_PROGRAM_CAPACITY: usize = 100_000;
+
 /// The loop rate when the robot does not set one (Hz): an e-Series UR's.
 pub const DEFAULT_RATE_HZ: f64 = 500.0;
 

@@ -108,7 +108,7 @@ pub struct RunParams {
     #[arg(long)]
     pub rt_cpu: Option<usize>,
     /// Room for a streamed program (targets; allocated before the loop starts).
-    #[arg(long, default_value_t = 100_000)]
+    #[arg(long, default_value_t = truepose_controller::config::DEFAULT_PROGRAM_CAPACITY)]
     pub program_capacity: usize,
 }
 

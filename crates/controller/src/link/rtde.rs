@@ -90,7 +90,7 @@ pub struct RtdeLink {
     reader: Reader,
     out: Recipe,
     fields: Vec<Value>,
-    pending: Vec<State>,
+    pending: std::collections::VecDeque<State>,
     lost: Option<String>,
     received: u64,
     gaps: u64,
@@ -171,7 +171,7 @@ impl RtdeLink {
             reader,
             out,
             fields: Vec::with_capacity(OUTPUTS.len()),
-            pending: Vec::with_capacity(PENDING),
+            pending: std::collections::VecDeque::with_capacity(PENDING),
             lost: None,
             received: 0,
             gaps: 0,
@@ -227,9 +227,9 @@ impl RtdeLink {
                 return;
             }
             if self.pending.len() == PENDING {
-                self.pending.remove(0);
+                self.pending.pop_front();
             }
-            self.pending.push((stamp, v[1].as_vector6().unwrap_or([0.0; 6]), v[2].as_vector6().unwrap_or([0.0; 6])));
+            self.pending.push_back((stamp, v[1].as_vector6().unwrap_or([0.0; 6]), v[2].as_vector6().unwrap_or([0.0; 6])));
         }
     }
 }
