@@ -207,8 +207,9 @@ fn a_dropped_rtde_connection_stops_the_program_and_a_reconnect_works() {
     let o = run_ur(&c, &cal, &program, &["--report-json", s(&report)]);
     assert!(!o.status.success(), "a dropped connection is a failure");
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    let outcome = r["outcome"].as_str().unwrap();
+    let outcome = r["outcome"]["message"].as_str().unwrap();
     assert!(outcome.contains("RTDE"), "{outcome}");
+    assert_eq!(r["outcome"]["kind"], "robot_link", "{outcome}");
     let done = r["targets"].as_array().unwrap().len();
     assert!(done > 0 && done < 80, "{done}");
     // The controller sent nothing more and the robot holds: its joints stay where they were.
@@ -332,6 +333,33 @@ fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
         &["tracker-bridge", "--domain", &domain, "--natnet", &natnet, "--multicast", &group, "--duration-s", "2"],
         &dir.join("bridge.log"),
     );
+    // An attacker on another local address replays frames with fresh timestamps and a marker
+    // far away, to the bridge's data port: never believed, never on the bus.
+    const FORGED: u64 = 200;
+    let data_port = base + 1;
+    let forger = std::thread::spawn(move || {
+        let sock = std::net::UdpSocket::bind("127.0.0.2:0").expect("bind 127.0.0.2");
+        for k in 0..FORGED {
+            let now = truepose_bus::now_ns();
+            let f = truepose_natnet::Frame {
+                frame_number: 1_000_000 + k as i32,
+                rigid_bodies: vec![truepose_natnet::RigidBody {
+                    id: 1,
+                    position_m: [9.0, 9.0, 9.0],
+                    quaternion_xyzw: [0.0, 0.0, 0.0, 1.0],
+                    mean_error_m: 0.0001,
+                    params: 1,
+                }],
+                mid_exposure_ticks: now,
+                data_received_ticks: now,
+                transmit_ticks: now,
+                ..Default::default()
+            };
+            let bytes = truepose_natnet::Message::Frame(truepose_natnet::codec::encode_frame(&f, 4, 1)).to_bytes();
+            let _ = sock.send_to(&bytes, ("127.0.0.1", data_port));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    });
     let mut truths: Vec<GroundTruth> = Vec::new();
     let mut got: Vec<TrackerSample> = Vec::new();
     let t = Instant::now();
@@ -347,6 +375,18 @@ fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
     assert!(bridge.wait(Duration::from_secs(10)), "{}", std::fs::read_to_string(dir.join("bridge.log")).unwrap());
     let log = std::fs::read_to_string(dir.join("bridge.log")).unwrap();
     assert!(log.contains("samples published"), "{log}");
+    forger.join().unwrap();
+    let dropped: u64 = log
+        .split(" packets from other addresses")
+        .next()
+        .and_then(|head| head.rsplit(", ").next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no count of foreign packets: {log}"));
+    assert!(dropped >= FORGED / 2, "{dropped} of {FORGED} forged frames counted as foreign: {log}");
+    assert!(
+        got.iter().all(|s| s.seq < 1_000_000 && s.position_mm.iter().all(|v| v.abs() < 8000.0)),
+        "a forged frame reached the bus"
+    );
     let valid: Vec<&TrackerSample> = got.iter().filter(|s| s.valid == 1).collect();
     assert!(valid.len() > 300, "{} samples over multicast", valid.len());
     let mut worst = 0.0f64;

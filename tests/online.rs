@@ -5,183 +5,16 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::Duration;
 
+#[path = "support/cell.rs"]
+mod cell;
 #[path = "support/proc.rs"]
 mod proc;
-use proc::{BIN, Proc, s};
+use cell::{Act, At, Spec, flags, prepare, prepare_on, read_targets, run_cell, run_spec, truth_error, write_targets};
+use proc::s;
 
 fn scratch(name: &str) -> PathBuf {
     proc::scratch("online", name)
-}
-
-/// The demo's calibration and multi-hole program (tool targets in the tracker frame).
-fn prepare(dir: &Path) {
-    prepare_on(dir, None);
-}
-
-/// As [`prepare`], on the virtual cell of `truth` (the embedded one when `None`).
-fn prepare_on(dir: &Path, truth: Option<&Path>) {
-    let mut args = vec!["demo", "--dir", s(dir), "--skip-online"];
-    if let Some(t) = truth {
-        args.extend_from_slice(&["--truth", s(t)]);
-    }
-    let o = Command::new(BIN).args(&args).stdout(Stdio::null()).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
-
-struct Outcome {
-    ok: bool,
-    report: serde_json::Value,
-    truth: Vec<(u64, [f64; 7])>,
-}
-
-/// One run: robot + tracker + controller on a fresh domain.
-fn run_cell(
-    dir: &Path,
-    tag: &str,
-    program: &Path,
-    run_extra: &[&str],
-    tracker_extra: &[&str],
-    kill_tracker_after: Option<Duration>,
-) -> Outcome {
-    run_spec(dir, &Spec { tag, program, run_extra, tracker_extra, kill_tracker_after, ..Spec::default() })
-}
-
-/// What one run does besides the defaults.
-struct Spec<'a> {
-    tag: &'a str,
-    program: &'a Path,
-    /// Stream the program with `truepose send-program` instead of `--program`.
-    streamed: bool,
-    run_extra: &'a [&'a str],
-    tracker_extra: &'a [&'a str],
-    kill_tracker_after: Option<Duration>,
-    /// SIGKILL the virtual robot after this long.
-    kill_robot_after: Option<Duration>,
-    /// SIGINT the controller after this long.
-    interrupt_after: Option<Duration>,
-    /// The simulators' virtual-cell file (the embedded one when `None`).
-    truth: Option<&'a Path>,
-}
-
-impl Default for Spec<'_> {
-    fn default() -> Self {
-        Spec {
-            tag: "",
-            program: Path::new(""),
-            streamed: false,
-            run_extra: &[],
-            tracker_extra: &[],
-            kill_tracker_after: None,
-            kill_robot_after: None,
-            interrupt_after: None,
-            truth: None,
-        }
-    }
-}
-
-fn run_spec(dir: &Path, spec: &Spec<'_>) -> Outcome {
-    let Spec { tag, program, run_extra, tracker_extra, kill_tracker_after, interrupt_after, .. } = *spec;
-    let domain = format!("e{}{}", std::process::id(), tag);
-    let truth = dir.join(format!("truth-{tag}.csv"));
-    let report = dir.join(format!("report-{tag}.json"));
-    let cell: Vec<&str> = spec.truth.map_or(vec![], |t| vec!["--truth", s(t)]);
-    let mut rargs = vec!["virtual-robot", "--domain", &domain, "--truth-log", s(&truth)];
-    rargs.extend_from_slice(&cell);
-    let mut robot = Proc::spawn(&rargs, &dir.join(format!("robot-{tag}.log")));
-    let mut targs = vec!["tracker-sim", "--domain", &domain, "--rate-hz", "1000"];
-    targs.extend_from_slice(&cell);
-    targs.extend_from_slice(tracker_extra);
-    let mut tracker = Proc::spawn(&targs, &dir.join(format!("tracker-{tag}.log")));
-    std::thread::sleep(Duration::from_millis(300));
-    let cal = dir.join("cal.json");
-    let mut rargs = vec![
-        "run",
-        "--domain",
-        &domain,
-        "--calibration",
-        s(&cal),
-        "--branch",
-        "right,up,noflip",
-        "--report-json",
-        s(&report),
-    ];
-    if spec.streamed {
-        rargs.push("--program-service");
-    } else {
-        rargs.extend_from_slice(&["--program", s(program)]);
-    }
-    rargs.extend_from_slice(run_extra);
-    let mut ctl = Proc::spawn(&rargs, &dir.join(format!("run-{tag}.log")));
-    let mut sender = spec.streamed.then(|| {
-        Proc::spawn(
-            &["send-program", "--domain", &domain, "--program", s(program)],
-            &dir.join(format!("send-{tag}.log")),
-        )
-    });
-    if let Some(after) = spec.kill_robot_after {
-        std::thread::sleep(after);
-        let _ = robot.0.kill();
-        let _ = robot.0.wait();
-    }
-    if let Some(after) = kill_tracker_after {
-        std::thread::sleep(after);
-        let _ = tracker.0.kill(); // SIGKILL: a dead publisher, no goodbye
-        let _ = tracker.0.wait();
-    }
-    if let Some(after) = interrupt_after {
-        std::thread::sleep(after);
-        ctl.signal(rustix::process::Signal::INT);
-    }
-    let ok = ctl.wait(Duration::from_secs(150));
-    if let Some(sender) = sender.as_mut() {
-        assert!(sender.wait(Duration::from_secs(10)), "send-program failed");
-    }
-    tracker.terminate();
-    robot.terminate();
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    let truth = std::fs::read_to_string(&truth)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .filter_map(|l| {
-            let v: Vec<&str> = l.split(',').collect();
-            (v.len() == 8).then(|| (v[0].parse().unwrap(), std::array::from_fn(|i| v[i + 1].parse().unwrap())))
-        })
-        .collect();
-    Outcome { ok, report, truth }
-}
-
-fn read_targets(path: &Path) -> Vec<[f64; 7]> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
-            std::array::from_fn(|i| v[i])
-        })
-        .collect()
-}
-
-/// True tool pose error at the time a target was finished: (position mm, lateral mm, angle deg).
-fn truth_error(o: &Outcome, target: &[f64; 7], done_ns: u64) -> (f64, f64, f64) {
-    // The last true pose before the target was finished (right after, the robot moves on).
-    let (_, t) = o.truth.iter().filter(|(stamp, _)| *stamp < done_ns).max_by_key(|(stamp, _)| *stamp).unwrap();
-    let d = [t[0] - target[0], t[1] - target[1], t[2] - target[2]];
-    let qt =
-        nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(target[3], target[4], target[5], target[6]));
-    let qr = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(t[3], t[4], t[5], t[6]));
-    let axis = qt * nalgebra::Vector3::z();
-    let dv = nalgebra::Vector3::new(d[0], d[1], d[2]);
-    let lateral = (dv - dv.dot(&axis) * axis).norm();
-    (dv.norm(), lateral, (qr * nalgebra::Vector3::z()).angle(&axis).to_degrees())
-}
-
-fn flags(o: &Outcome) -> u64 {
-    o.report["flags_seen"].as_u64().unwrap()
 }
 
 #[test]
@@ -192,7 +25,7 @@ fn online_loop_brings_every_hole_within_five_hundredths() {
     let targets = read_targets(&program);
     assert_eq!(targets.len(), 80);
     // Without feedback: the calibrated model alone leaves the non-geometric errors.
-    let open = run_cell(&dir, "open", &program, &["--no-feedback"], &[], None);
+    let open = run_cell(&dir, "open", &program, &["--no-feedback"], &[]);
     assert!(open.ok, "{}", open.report);
     let mut open_worst = 0.0f64;
     for t in open.report["targets"].as_array().unwrap() {
@@ -204,7 +37,7 @@ fn online_loop_brings_every_hole_within_five_hundredths() {
     eprintln!("calibrated model only: worst tool error at the holes {open_worst:.3} mm");
     assert!(open_worst >= 0.2, "the non-geometric errors should leave at least 0.2 mm: {open_worst}");
     // With feedback: every hole within 0.05 mm and 0.02°, in at most five rounds.
-    let closed = run_cell(&dir, "closed", &program, &[], &[], None);
+    let closed = run_cell(&dir, "closed", &program, &[], &[]);
     assert!(closed.ok, "{}", closed.report);
     let reports = closed.report["targets"].as_array().unwrap();
     assert_eq!(reports.len(), 80);
@@ -296,32 +129,44 @@ fn faults_are_handled_as_specified() {
     const DEAD: u64 = 2;
     const OUTLIER: u64 = 4;
 
-    // Tracker killed mid-run: the controller detects the dead publisher, freezes the correction,
-    // finishes the program on the calibrated model.
-    let o = run_cell(&dir, "kill", &short, &[], &[], Some(Duration::from_millis(1500)));
-    assert!(o.ok, "{}", o.report);
+    // Feedback optional: a tracker killed mid-program freezes the correction, the program
+    // finishes on the calibrated model, and the exit status says targets went unrefined (3).
+    let kill = At { target: 4, phase: None, act: Act::KillTracker };
+    let o = run_spec(
+        &dir,
+        &Spec { tag: "kill", program: &short, run_extra: &["--feedback-optional"], at: Some(kill), ..Spec::default() },
+    );
+    assert_eq!(o.code, Some(3), "{}", o.report["outcome"]);
+    assert_eq!(o.report["outcome"]["kind"], "done_unrefined");
     assert!(flags(&o) & DEAD != 0, "dead tracker not reported: {}", o.report["flags_seen"]);
     assert!(o.report["targets"].as_array().unwrap().iter().any(|t| t["frozen"].as_bool().unwrap()));
 
-    // Frozen tracker (stale samples): flagged stale, correction frozen, never used.
-    let o = run_cell(&dir, "freeze", &short, &[], &["--freeze-after-s", "1.0"], None);
-    assert!(o.ok, "{}", o.report);
+    // Feedback optional, a frozen tracker (the same old sample again and again): refused as out
+    // of order, flagged stale, the correction frozen.
+    let o = run_cell(&dir, "freeze", &short, &["--feedback-optional"], &["--freeze-at-target", "4"]);
+    assert_eq!(o.code, Some(3), "{}", o.report["outcome"]);
     assert!(flags(&o) & STALE != 0);
     assert!(flags(&o) & DEAD == 0);
+    assert!(
+        o.report["rejections"]["tracker_sample"]["out_of_order"].as_u64().unwrap() > 0,
+        "{}",
+        o.report["rejections"]
+    );
     assert!(o.report["targets"].as_array().unwrap().iter().any(|t| t["frozen"].as_bool().unwrap()));
 
-    // A 5 mm outlier burst: rejected, and the targets still converge.
+    // A 5 mm outlier burst of 200 samples from target 3 on: rejected, counted, and the targets
+    // still converge.
     let hdr = dir.join("loop.hlog");
     let o = run_cell(
         &dir,
         "outlier",
         &short,
         &["--hdr-log", s(&hdr)],
-        &["--outlier-at-s", "3.0", "--outlier-mm", "5", "--outlier-count", "1000"],
-        None,
+        &["--outlier-at-target", "3", "--outlier-mm", "5", "--outlier-count", "200"],
     );
     assert!(o.ok, "{}", o.report);
     assert!(flags(&o) & OUTLIER != 0);
+    assert!(o.report["rejections"]["tracker_sample"]["outlier"].as_u64().unwrap() > 0, "{}", o.report["rejections"]);
     // The HdrHistogram interval log: a header and tagged, base64-encoded interval histograms.
     let log = std::fs::read_to_string(&hdr).unwrap();
     assert!(log.contains("#[StartTime:"), "{log}");
@@ -331,33 +176,28 @@ fn faults_are_handled_as_specified() {
         assert!(t["error_mm"].as_f64().unwrap() < 0.1, "{t}");
     }
 
-    // SIGINT stops the stream cleanly: the report is written, the outcome says so.
+    // SIGINT at target 5 stops the stream cleanly: the report is written, the outcome says so,
+    // the exit status is 130.
     let holes = dir.join("holes.csv");
-    let o = run_spec(
-        &dir,
-        &Spec { tag: "sigint", program: &holes, interrupt_after: Some(Duration::from_millis(1500)), ..Spec::default() },
-    );
-    assert!(!o.ok);
-    assert_eq!(o.report["outcome"], "stopped");
+    let at = At { target: 5, phase: None, act: Act::Interrupt };
+    let o = run_spec(&dir, &Spec { tag: "sigint", program: &holes, at: Some(at), ..Spec::default() });
+    assert_eq!(o.code, Some(130));
+    assert_eq!(o.report["outcome"]["kind"], "stopped");
     assert!(o.report["targets"].as_array().unwrap().len() < 80);
 
     // An unreachable target: IK fault, last command held, program stopped, non-zero exit.
     let mut rows = all[..6].to_vec();
     rows[3][0] += 3000.0;
     let bad = write("unreachable.csv", &rows);
-    let o = run_cell(&dir, "unreach", &bad, &[], &[], None);
+    let o = run_cell(&dir, "unreach", &bad, &[], &[]);
     assert!(!o.ok);
-    assert!(o.report["outcome"].as_str().unwrap().contains("IK failed at target 3"), "{}", o.report["outcome"]);
+    assert!(
+        o.report["outcome"]["message"].as_str().unwrap().contains("IK failed at target 3"),
+        "{}",
+        o.report["outcome"]
+    );
+    assert_eq!(o.report["outcome"]["kind"], "ik_failed");
     assert_eq!(o.report["targets"].as_array().unwrap().len(), 3);
-}
-
-fn write_targets(path: &Path, rows: &[[f64; 7]]) {
-    let mut t = String::from("x_mm,y_mm,z_mm,qw,qx,qy,qz\n");
-    for r in rows {
-        t.push_str(&r.iter().map(|v| format!("{v:.9}")).collect::<Vec<_>>().join(","));
-        t.push('\n');
-    }
-    std::fs::write(path, t).unwrap();
 }
 
 /// Distance of `p` from the polyline `path` (positions, mm).
@@ -436,11 +276,12 @@ fn streamed_programs_path_mode_and_a_dead_robot() {
         &Spec {
             tag: "robot-dead",
             program: &holes,
-            kill_robot_after: Some(Duration::from_millis(1500)),
+            at: Some(At { target: 5, phase: None, act: Act::KillRobot }),
             ..Spec::default()
         },
     );
     assert!(!o.ok);
-    assert!(o.report["outcome"].as_str().unwrap().contains("no joint state"), "{}", o.report["outcome"]);
+    assert!(o.report["outcome"]["message"].as_str().unwrap().contains("no joint state"), "{}", o.report["outcome"]);
+    assert_eq!(o.report["outcome"]["kind"], "robot_lost");
     assert!(flags(&o) & 128 != 0, "ROBOT_DEAD not raised: {}", o.report["flags_seen"]);
 }

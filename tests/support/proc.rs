@@ -52,6 +52,20 @@ impl Proc {
     }
 
     /// Waits for exit under a watchdog; returns success.
+    #[allow(dead_code)]
+    /// Waits for the exit status (`None`: killed by a signal), at most `timeout` (then kills).
+    pub fn wait_code(&mut self, timeout: Duration) -> Option<i32> {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(s) = self.0.try_wait().unwrap() {
+                return s.code();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        panic!("watchdog: process did not finish within {timeout:?}");
+    }
+
     pub fn wait(&mut self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {

@@ -45,7 +45,7 @@ fn main() {
         let rep = &r.report;
         println!(
             "  {name}: {} — {} cycles, {} overruns, telemetry dropped {}",
-            rep.outcome, rep.cycles, rep.overruns, rep.telemetry_dropped
+            rep.outcome.message, rep.cycles, rep.overruns, rep.telemetry_dropped
         );
         println!("    compute per cycle     {}", p(&rep.compute));
         println!("      of which tick       {}", p(&rep.tick));

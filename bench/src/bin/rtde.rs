@@ -67,7 +67,7 @@ fn main() {
     };
     let r: truepose_controller::RunReport = serde_json::from_str(&text).expect("json");
     println!("truepose bench rtde — {} — virtual e-Series controller on loopback, 500 Hz", machine());
-    println!("  run: {} ({})", r.outcome, String::from_utf8_lossy(&out.stdout).lines().next().unwrap_or(""));
+    println!("  run: {} ({})", r.outcome.message, String::from_utf8_lossy(&out.stdout).lines().next().unwrap_or(""));
     let secs = r.link.states_received as f64 * r.link.period_ns as f64 * 1e-9;
     println!(
         "  states received {} ({secs:.1} s of controller time), cycles lost on the wire {}",

@@ -14,6 +14,7 @@ use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 
 mod payload;
+pub mod validate;
 
 pub use payload::{ControllerStatus, GroundTruth, JointCommand, JointState, Target, TrackerSample, status};
 
@@ -22,7 +23,8 @@ pub use payload::{ControllerStatus, GroundTruth, JointCommand, JointState, Targe
 pub enum Service {
     /// Tracker samples: one publisher, history 1, 64-deep queues (1 kHz for 64 ms).
     Tracker,
-    /// Joint commands: one publisher, history 1, 8-deep queue (the robot uses the newest).
+    /// Joint commands: one publisher (one controller per cell: a second `run` or `collect` on the
+    /// domain is refused), history 1, 8-deep queue (the robot uses the newest).
     Command,
     /// Joint states: one publisher, 512-deep queues (1 s at 500 Hz, for the state history).
     State,
@@ -54,6 +56,16 @@ impl Service {
         matches!(self, Service::Tracker)
     }
 
+    /// Who publishes here, in words (the error when the one publisher slot is taken).
+    pub fn holder(self) -> &'static str {
+        match self {
+            Service::Tracker => "a tracker (tracker-sim or tracker-bridge)",
+            Service::Command | Service::Status => "a controller (truepose run or collect)",
+            Service::State | Service::Truth => "a robot (virtual-robot)",
+            Service::Targets => "a program sender (send-program)",
+        }
+    }
+
     fn buffer(self) -> usize {
         match self {
             Service::Tracker | Service::Status => 64,
@@ -63,13 +75,40 @@ impl Service {
     }
 }
 
-/// Why the bus could not be set up.
+/// Why the bus could not be set up (not on the real-time path: messages may be strings).
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum BusError {
     /// iceoryx2 refused (names the step).
     #[error("iceoryx2: {0}")]
     Iceoryx(String),
+    /// The service's only publisher slot is taken: another process already publishes there.
+    #[error(
+        "domain `{domain}`: {holder} already runs on this domain (the {service} service has its one publisher); stop it or use another --domain"
+    )]
+    InUse {
+        /// The domain.
+        domain: String,
+        /// The service.
+        service: &'static str,
+        /// What holds it, in words.
+        holder: &'static str,
+    },
+}
+
+/// A send or receive failed (the real-time path: `Copy`, no strings).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum IoError {
+    /// Publishing a sample failed.
+    #[error("bus: send on {0} failed")]
+    Send(&'static str),
+    /// Notifying the event beside a sample failed.
+    #[error("bus: notify on {0} failed")]
+    Notify(&'static str),
+    /// Receiving failed.
+    #[error("bus: receive on {0} failed")]
+    Receive(&'static str),
 }
 
 fn e<E: std::fmt::Debug>(step: &str) -> impl Fn(E) -> BusError + '_ {
@@ -128,7 +167,7 @@ impl Bus {
         self.node
             .service_builder(&ServiceName::new(s.name()).map_err(e("service name"))?)
             .publish_subscribe::<T>()
-            .max_publishers(2)
+            .max_publishers(1)
             .max_subscribers(8)
             .history_size(1)
             .subscriber_max_buffer_size(s.buffer())
@@ -143,10 +182,19 @@ impl Bus {
         s: Service,
     ) -> Result<Publisher<T>, BusError> {
         let svc = self.service::<T>(s)?;
-        let port = svc.publisher_builder().create().map_err(e("publisher"))?;
+        // One publisher per service, enforced by the service itself (not by timing): a second
+        // controller, robot or tracker on the domain is refused here. A dead one's slot is freed.
+        self.cleanup_dead();
+        let port = svc.publisher_builder().create().map_err(|err| {
+            if svc.dynamic_config().number_of_publishers() >= 1 {
+                BusError::InUse { domain: self.domain.clone(), service: s.name(), holder: s.holder() }
+            } else {
+                BusError::Iceoryx(format!("publisher: {err:?}"))
+            }
+        })?;
         let notifier =
             if s.notifies() { Some(self.event(s)?.notifier_builder().create().map_err(e("notifier"))?) } else { None };
-        Ok(Publisher { port, notifier, last_notify_ns: std::cell::Cell::new(0), service: svc })
+        Ok(Publisher { port, notifier, last_notify_ns: std::cell::Cell::new(0), service: svc, name: s.name() })
     }
 
     /// The event service beside `s`'s data (same name): "a sample was sent", and the event of a
@@ -155,7 +203,7 @@ impl Bus {
         self.node
             .service_builder(&ServiceName::new(s.name()).map_err(e("service name"))?)
             .event()
-            .max_notifiers(2)
+            .max_notifiers(1)
             .max_listeners(8)
             .notifier_dead_event(EventId::new(DEAD_EVENT))
             .open_or_create()
@@ -220,7 +268,7 @@ impl Bus {
     ) -> Result<Subscriber<T>, BusError> {
         let svc = self.service::<T>(s)?;
         let port = svc.subscriber_builder().buffer_size(s.buffer()).create().map_err(e("subscriber"))?;
-        Ok(Subscriber { port, service: svc })
+        Ok(Subscriber { port, service: svc, name: s.name() })
     }
 
     /// The domain this node joined.
@@ -242,6 +290,7 @@ pub struct Publisher<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> {
     last_notify_ns: std::cell::Cell<u64>,
     #[allow(dead_code)]
     service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    name: &'static str,
 }
 
 impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
@@ -249,15 +298,15 @@ impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
     ///
     /// # Real-time
     /// Non-blocking (safe overflow), allocation-free.
-    pub fn send(&self, v: T) -> Result<(), BusError> {
-        self.port.send_copy(v).map_err(e("send"))?;
+    pub fn send(&self, v: T) -> Result<(), IoError> {
+        self.port.send_copy(v).map_err(|_| IoError::Send(self.name))?;
         if let Some(n) = &self.notifier {
             // A heartbeat, not a wake-up per sample: a listener woken at 1 kHz would compete with
             // the real-time thread that polls the data.
             let now = now_ns();
             if now.saturating_sub(self.last_notify_ns.get()) >= NOTIFY_EVERY_NS {
                 self.last_notify_ns.set(now);
-                n.notify().map_err(e("notify"))?;
+                n.notify().map_err(|_| IoError::Notify(self.name))?;
             }
         }
         Ok(())
@@ -284,6 +333,7 @@ impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Publisher<T> {
 pub struct Subscriber<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> {
     port: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
     service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    name: &'static str,
 }
 
 impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
@@ -291,11 +341,11 @@ impl<T: std::fmt::Debug + Copy + ZeroCopySend + 'static> Subscriber<T> {
     ///
     /// # Real-time
     /// Non-blocking, allocation-free.
-    pub fn try_recv(&self) -> Result<Option<T>, BusError> {
+    pub fn try_recv(&self) -> Result<Option<T>, IoError> {
         match self.port.receive() {
             Ok(Some(s)) => Ok(Some(*s.payload())),
             Ok(None) => Ok(None),
-            Err(err) => Err(BusError::Iceoryx(format!("receive: {err:?}"))),
+            Err(_) => Err(IoError::Receive(self.name)),
         }
     }
 
@@ -336,6 +386,22 @@ mod tests {
         }
         assert_eq!(got, (0..10).collect::<Vec<_>>());
         assert!(config("bad domain!").is_err());
+    }
+
+    #[test]
+    fn a_second_publisher_is_refused_naming_the_holder_and_the_first_is_undisturbed() {
+        let domain = format!("p{}", std::process::id());
+        let bus = Bus::new(&domain, "first").unwrap();
+        let other = Bus::new(&domain, "second").unwrap();
+        let sub = bus.subscriber::<JointCommand>(Service::Command).unwrap();
+        let first = bus.publisher::<JointCommand>(Service::Command).unwrap();
+        let e = other.publisher::<JointCommand>(Service::Command).unwrap_err();
+        assert!(matches!(e, BusError::InUse { service: "truepose/joint_command", .. }), "{e}");
+        assert!(e.to_string().contains("a controller"), "{e}");
+        first.send(JointCommand { seq: 7, ..Default::default() }).unwrap();
+        assert_eq!(sub.try_recv().unwrap().map(|c| c.seq), Some(7));
+        drop(first);
+        assert!(other.publisher::<JointCommand>(Service::Command).is_ok(), "a freed slot can be taken");
     }
 
     #[test]

@@ -106,6 +106,14 @@ pub struct ControllerStatus {
     /// (static mode: the last round's tracker average; path mode: what the correction did not hold
     /// at the last sample); NaN before the first measurement of a target.
     pub error_mm_deg: [f64; 2],
+    /// Tracker samples refused so far, by reason (`validate::SampleReject::index`: occluded,
+    /// non-finite, out of range, not unit, future, out of order, stale, and 7: outlier).
+    pub rejected_samples: [u32; 8],
+    /// Joint states refused so far, by reason (`validate::StateReject::index`: non-finite, out of
+    /// limits, too fast).
+    pub rejected_states: [u32; 3],
+    /// The controller's phase (`status::PHASE_*`).
+    pub phase: u32,
 }
 
 /// One target of a program streamed to the controller (`truepose send-program` → `truepose run
@@ -152,4 +160,23 @@ pub mod status {
     pub const STOPPED: u32 = 1 << 6;
     /// The robot's state stream is gone.
     pub const ROBOT_DEAD: u32 = 1 << 7;
+    /// A command failed the command guard and was not sent.
+    pub const COMMAND_REFUSED: u32 = 1 << 8;
+    /// A faulted program: the robot holds its last command.
+    pub const FAULTED: u32 = 1 << 9;
+
+    /// [`super::ControllerStatus::phase`]: waiting for the robot's state or the tracker's samples.
+    pub const PHASE_STARTING: u32 = 0;
+    /// Going to a static goal.
+    pub const PHASE_MOVING: u32 = 1;
+    /// Settled at a static goal, averaging tracker samples.
+    pub const PHASE_MEASURING: u32 = 2;
+    /// Path mode: following the path.
+    pub const PHASE_TRACKING: u32 = 3;
+    /// A streamed program waits for its next target.
+    pub const PHASE_WAITING: u32 = 4;
+    /// The program is done.
+    pub const PHASE_DONE: u32 = 5;
+    /// The program faulted.
+    pub const PHASE_FAULTED: u32 = 6;
 }

@@ -42,22 +42,21 @@ enum Command {
     Demo(cmd::demo::DemoArgs),
 }
 
-fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<String> {
+/// The command's text and exit status.
+fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<(String, u8)> {
+    let ok = |text: anyhow::Result<String>| text.map(|t| (t, 0));
     match cli.command {
-        Command::Calibrate(a) => cmd::calibrate::run(&a),
-        Command::Predict(a) => cmd::predict::run(&a),
-        Command::Compensate(a) => cmd::compensate::run(&a),
-        Command::VirtualRobot(a) => cmd::virtual_robot::run(&a),
-        Command::TrackerSim(a) => cmd::tracker_sim::run(&a),
-        Command::TrackerBridge(a) => cmd::tracker_bridge::run(&a),
-        Command::Collect(a) => cmd::collect::run(&a),
-        Command::SendProgram(a) => cmd::send_program::run(&a),
-        Command::Run(a) => {
-            let (text, ok) = cmd::run::run(&a, matches.subcommand_matches("run"))?;
-            if ok { Ok(text) } else { Err(anyhow::anyhow!("{text}")) }
-        }
-        Command::Simulate { scenario } => cmd::simulate::run(&scenario),
-        Command::Demo(a) => cmd::demo::run(&a),
+        Command::Calibrate(a) => ok(cmd::calibrate::run(&a)),
+        Command::Predict(a) => ok(cmd::predict::run(&a)),
+        Command::Compensate(a) => ok(cmd::compensate::run(&a)),
+        Command::VirtualRobot(a) => ok(cmd::virtual_robot::run(&a)),
+        Command::TrackerSim(a) => ok(cmd::tracker_sim::run(&a)),
+        Command::TrackerBridge(a) => ok(cmd::tracker_bridge::run(&a)),
+        Command::Collect(a) => ok(cmd::collect::run(&a)),
+        Command::SendProgram(a) => ok(cmd::send_program::run(&a)),
+        Command::Run(a) => cmd::run::run(&a, matches.subcommand_matches("run")),
+        Command::Simulate { scenario } => ok(cmd::simulate::run(&scenario)),
+        Command::Demo(a) => ok(cmd::demo::run(&a)),
     }
 }
 
@@ -89,9 +88,14 @@ fn main() -> ExitCode {
         Err(code) => return code,
     };
     match run(cli, &matches) {
-        Ok(text) => {
+        Ok((text, 0)) => {
             print!("{text}");
             ExitCode::SUCCESS
+        }
+        Ok((text, code)) => {
+            // A run that did not do what was asked: its summary goes to standard error.
+            eprint!("{text}");
+            ExitCode::from(code)
         }
         Err(e) => {
             eprintln!("truepose: error: {e:#}");

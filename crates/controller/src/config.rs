@@ -61,6 +61,16 @@ pub struct Config {
     pub path_tau_ns: u64,
     /// No joint state for this long: the robot link is dead, the program stops (ns; used by the runner).
     pub robot_timeout_ns: u64,
+    /// With feedback, a tracker that is lost (dead or stale) faults the program (the robot
+    /// holds); `false` ("feedback optional"): the correction freezes and the program goes on.
+    pub feedback_required: bool,
+    /// With feedback, the robot does not move before a valid tracker sample arrived; none within
+    /// this long faults before the start (ns).
+    pub tracker_wait_ns: u64,
+    /// A static target (or the path) that gets no accepted sample for this long faults (ns).
+    pub measure_timeout_ns: u64,
+    /// The command guard: a command may lead the robot's measured joints by at most this (rad).
+    pub max_lead_rad: f64,
 }
 
 impl Default for Config {
@@ -86,6 +96,10 @@ impl Default for Config {
             path_speed_deg_s: 5.0,
             path_tau_ns: 200_000_000,
             robot_timeout_ns: 100_000_000,
+            feedback_required: true,
+            tracker_wait_ns: 3_000_000_000,
+            measure_timeout_ns: 2_000_000_000,
+            max_lead_rad: 30f64.to_radians(),
         }
     }
 }
@@ -103,9 +117,23 @@ impl Config {
         Self { max_step_rad: self.max_joint_speed_rad_s / rate_hz, ..self }
     }
 
-    /// No accepted sample for this long: the tracker is stale and the correction frozen (ns).
+    /// No valid sample for this long: the tracker is stale and the correction frozen (ns).
     /// The rule: three times the largest sample age.
     pub fn tracker_timeout_ns(&self) -> u64 {
         self.max_sample_age_ns.saturating_mul(3)
+    }
+}
+
+impl Config {
+    /// The command guard for a loop at `rate_hz` on a robot with `limits_rad`: the speed limit,
+    /// the robot timeout as the largest state age, the largest lead.
+    pub fn guard(&self, limits_rad: [(f64, f64); 6], rate_hz: f64) -> crate::link::CommandGuard {
+        crate::link::CommandGuard {
+            limits_rad,
+            max_speed_rad_s: self.max_joint_speed_rad_s,
+            period_ns: (1e9 / rate_hz) as u64,
+            max_state_age_ns: self.robot_timeout_ns,
+            max_lead_rad: self.max_lead_rad,
+        }
     }
 }

@@ -20,6 +20,62 @@ pub enum Fault {
         /// Target index.
         target: usize,
     },
+    /// Feedback was asked for, and no valid tracker sample arrived before the start: the robot
+    /// was never moved.
+    TrackerAbsent {
+        /// How long the controller waited (ms).
+        waited_ms: u64,
+    },
+    /// Feedback was asked for, and the tracker stopped delivering valid samples during the
+    /// program (`dead`: its publisher is gone; otherwise its samples went stale).
+    TrackerLost {
+        /// Target index.
+        target: usize,
+        /// The publisher is gone (killed), not only silent (stalled).
+        dead: bool,
+    },
+    /// A static target (or the path) got no accepted tracker sample for the measure timeout:
+    /// every sample was refused.
+    MeasureTimeout {
+        /// Target index.
+        target: usize,
+    },
+}
+
+impl Fault {
+    /// The target it happened at (none before the start).
+    pub fn target(&self) -> Option<usize> {
+        match *self {
+            Fault::Ik { target, .. }
+            | Fault::NotSettling { target }
+            | Fault::TrackerLost { target, .. }
+            | Fault::MeasureTimeout { target } => Some(target),
+            Fault::TrackerAbsent { .. } => None,
+        }
+    }
+}
+
+impl std::fmt::Display for Fault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Fault::Ik { target, error } => write!(f, "IK failed at target {target}: {error}"),
+            Fault::NotSettling { target } => write!(f, "the robot did not settle at target {target}"),
+            Fault::TrackerAbsent { waited_ms } => write!(
+                f,
+                "no valid tracker sample within {waited_ms} ms before the start (is the tracker running on this domain? --no-feedback runs without one); the robot was not moved"
+            ),
+            Fault::TrackerLost { target, dead: true } => {
+                write!(f, "the tracker's publisher is gone (killed?) at target {target}; the robot holds")
+            }
+            Fault::TrackerLost { target, dead: false } => {
+                write!(f, "the tracker's samples went stale (stalled?) at target {target}; the robot holds")
+            }
+            Fault::MeasureTimeout { target } => write!(
+                f,
+                "no tracker sample was accepted at target {target} within the measure timeout (every sample refused); the robot holds"
+            ),
+        }
+    }
 }
 
 /// [`Controller::push_target`] refused a target.

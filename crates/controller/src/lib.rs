@@ -11,9 +11,15 @@
 //! error, update the correction with a bounded gain, repeat until the error is within tolerance.
 //! [`run`] drives it over a [`RobotLink`] and the tracker service at a fixed rate.
 //!
-//! Safety: the correction is clamped; stale samples or a dead tracker freeze it (the robot goes
-//! on with the calibrated model alone and a status flag says why); a sample far beyond the noise
-//! is rejected; an IK failure holds the last command and stops the program with a fault.
+//! Safety: every input is validated where it enters (`truepose_bus::validate`: tracker samples,
+//! joint states, streamed targets; a NaN fails every gate) and every refusal is counted by
+//! reason; every command passes the command guard ([`link::Guarded`]: finite, within the joint
+//! limits, a step the speed limit allows, based on a fresh robot state) just before it leaves,
+//! and one that fails is never sent. With feedback the robot does not move before the tracker
+//! has delivered; a tracker lost mid-program, a target whose samples are all refused, an IK
+//! failure or a refused command fault the program and the robot holds its last command
+//! ([`Outcome`], with documented exit statuses). The correction is clamped; a sample far beyond
+//! the noise is rejected as an outlier.
 //!
 //! # Real-time
 //! [`Controller::tick`], [`Controller::prepare`] and the `on_*` feeds allocate nothing (counted in
@@ -36,9 +42,11 @@ pub mod telemetry;
 pub use config::{Config, Mode};
 pub use control::Controller;
 pub use events::{Event, Fault, PushError, TargetReport, Tick};
-pub use link::{IceoryxLink, LinkError, LinkStats, RobotLink, RtdeLink, UrAddress};
-pub use report::{LoopAllocations, RunReport};
+pub use link::{
+    CommandGuard, ConnectError, GuardError, Guarded, IceoryxLink, LinkError, LinkStats, RobotLink, RtdeLink, UrAddress,
+};
+pub use report::{LoopAllocations, Outcome, OutcomeRecord, Rejections, RunReport, StreamError};
 pub use rt_alloc::RtPool;
 pub use rt_thread::{harden, pin_to_cpu};
-pub use runner::{Ports, RunOptions, run};
+pub use runner::{Inject, InjectKind, Ports, RunOptions, run};
 pub use telemetry::Percentiles;

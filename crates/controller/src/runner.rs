@@ -3,17 +3,15 @@
 //! solves the next goal after the send, and hands telemetry to [`crate::telemetry`]. Thread set-up
 //! and the wait itself are in [`crate::rt_thread`].
 
-use crate::control::{Controller, Event, Fault};
-use crate::link::RobotLink;
-use crate::report::{LoopAllocations, RunReport};
+use crate::control::{Controller, Event};
+use crate::link::{CommandGuard, Guarded, LinkError, RobotLink};
+use crate::report::{LoopAllocations, Outcome, Rejections, RunReport, StreamError};
 use crate::rt_thread::{self, Wait};
 use crate::telemetry::{Record, Telemetry, consume, percentiles, write_interval_log};
 use crossbeam::channel::{TrySendError, bounded};
-use nalgebra::SVector;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use truepose_bus::{Bus, ControllerStatus, Publisher, Service, Subscriber, Target, TrackerSample, now_ns, status};
-use truepose_model::Pose;
 
 /// How [`run`] runs the loop.
 #[derive(Debug, Clone, Copy)]
@@ -32,6 +30,43 @@ pub struct RunOptions<'a> {
     pub progress: bool,
     /// The CPU the loop is pinned to ([`harden`]): the helper threads keep off it.
     pub rt_cpu: Option<usize>,
+    /// The command guard every command passes just before it leaves.
+    pub guard: Option<CommandGuard>,
+    /// Fault injection (tests of the guard): corrupt the command at a target.
+    pub inject: Option<Inject>,
+}
+
+/// Fault injection for tests: the command of the first cycle at `target` is corrupted, as a
+/// faulty controller would send it, so that the command guard can be seen to refuse it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Inject {
+    /// The target index whose first command is corrupted.
+    pub target: usize,
+    /// How.
+    pub kind: InjectKind,
+}
+
+/// How an injected command is corrupt.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InjectKind {
+    /// Joint 1 becomes NaN.
+    NonFinite,
+    /// Joint 1 goes 10° beyond its upper limit.
+    OutOfLimits,
+    /// Joint 1 steps by 5°.
+    Step,
+}
+
+impl InjectKind {
+    /// Parses `non-finite`, `out-of-limits`, `step`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "non-finite" => Some(InjectKind::NonFinite),
+            "out-of-limits" => Some(InjectKind::OutOfLimits),
+            "step" => Some(InjectKind::Step),
+            _ => None,
+        }
+    }
 }
 
 impl Default for RunOptions<'_> {
@@ -43,6 +78,8 @@ impl Default for RunOptions<'_> {
             hdr_log: None,
             progress: false,
             rt_cpu: None,
+            guard: None,
+            inject: None,
         }
     }
 }
@@ -79,7 +116,16 @@ const WARM_AHEAD_NS: u64 = 20_000;
 ///
 /// [`Config::robot_timeout_ns`]: crate::Config::robot_timeout_ns
 pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) -> RunReport {
-    let Ports { link, bus, tracker, targets, status: status_out, stop } = ports;
+    let Ports { link: raw_link, bus, tracker, targets, status: status_out, stop } = ports;
+    // The guard wraps the link: the last code before a command leaves. Without one given, the
+    // controller's own configuration on the model's joint limits.
+    let guard = opts.guard.unwrap_or_else(|| {
+        let l = ctl.limits();
+        ctl.config().guard(l, opts.rate_hz)
+    });
+    let mut guarded = Guarded::new(raw_link, guard);
+    let link: &mut Guarded<'_> = &mut guarded;
+    let mut injected = false;
     let wall_start = std::time::SystemTime::now();
     let period_ns = (1e9 / opts.rate_hz) as u64;
     let (tx, rx) = bounded::<Record>(4096);
@@ -113,7 +159,6 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     let (mut cycles, mut overruns, mut flags_seen) = (0u64, 0u64, 0u32);
     let mut last_start = 0u64;
     let mut last_state_ns = now_ns();
-    let mut last_q: Option<SVector<f64, 6>> = None;
     let mut inputs = Inputs {
         tracker,
         targets,
@@ -130,7 +175,7 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     inputs.connect();
     let allocations_before = crate::rt_alloc::counts();
     crate::rt_alloc::enter();
-    let outcome: String = loop {
+    let outcome: Outcome = loop {
         // Before the deadline: inputs are taken as they arrive (the spin keeps their code and
         // the shared memory warm), so the cycle itself mostly finds them handled.
         let mut early_ns = 0;
@@ -166,7 +211,7 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         }
         deadline += period_ns;
         if stop.load(Ordering::Relaxed) {
-            break "stopped".into();
+            break Outcome::Stopped;
         }
         if let Err(e) = inputs.read(ctl, link, start) {
             break e;
@@ -176,24 +221,46 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
             last_state_ns = start;
         } else if start.saturating_sub(last_state_ns) > robot_timeout_ns {
             flags_seen |= status::ROBOT_DEAD;
-            break format!("robot link: no joint state for {} ms", robot_timeout_ns / 1_000_000);
+            break Outcome::RobotLost { timeout_ms: robot_timeout_ns / 1_000_000 };
         }
         let inputs_done = now_ns();
         ctl.set_tracker_dead(tracker_dead.load(Ordering::Relaxed));
         let tick = ctl.tick(start);
         let tick_done = now_ns();
         flags_seen |= tick.flags;
-        if let Some(q) = tick.command {
-            if let Err(e) = link.send(&q) {
-                break e.to_string();
+        // The target finished in this tick is on record whatever becomes of the command.
+        if let Some(r) = tick.finished
+            && let Err(TrySendError::Full(_)) = tx.try_send(Record::Target(r))
+        {
+            dropped += 1;
+        }
+        if let Some(mut q) = tick.command {
+            if let Some(inj) = opts.inject
+                && !injected
+                && ctl.target_index() == inj.target
+            {
+                injected = true;
+                q[0] = match inj.kind {
+                    crate::runner::InjectKind::NonFinite => f64::NAN,
+                    crate::runner::InjectKind::OutOfLimits => guard.limits_rad[0].1 + 10f64.to_radians(),
+                    crate::runner::InjectKind::Step => q[0] + 5f64.to_radians(),
+                };
             }
-            last_q = Some(q);
+            match link.send(&q) {
+                Ok(()) => {}
+                Err(LinkError::Refused(reason)) => {
+                    flags_seen |= status::COMMAND_REFUSED | status::FAULTED;
+                    break Outcome::CommandRefused { target: ctl.target_index(), reason };
+                }
+                Err(e) => break Outcome::RobotLink(e),
+            }
         }
         let sent = now_ns();
         // Off the command's latency: the solve of a goal this tick asked for (the next tick uses it).
         ctl.prepare();
         let prepared = now_ns();
         let c = ctl.correction();
+        let (rs, rj) = ctl.rejections();
         let _ = status_out.send(ControllerStatus {
             seq: cycles,
             stamp_ns: sent,
@@ -203,6 +270,9 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
             program_len: ctl.program_len() as u32,
             correction: [c[0], c[1], c[2], c[3], c[4], c[5]],
             error_mm_deg: ctl.last_error().map_or([f64::NAN; 2], |(mm, deg)| [mm, deg]),
+            rejected_samples: rs.map(|n| n.min(u32::MAX as u64) as u32),
+            rejected_states: rj.map(|n| n.min(u32::MAX as u64) as u32),
+            phase: ctl.phase_code(),
         });
         let latency = if tick.used_exposure_ns > 0 { sent.saturating_sub(tick.used_exposure_ns) } else { 0 };
         let end = now_ns();
@@ -224,43 +294,50 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
             dropped += 1;
         }
         cycles += 1;
-        if let Some(r) = tick.finished
-            && let Err(TrySendError::Full(_)) = tx.try_send(Record::Target(r))
-        {
-            dropped += 1;
-        }
         match tick.event {
             Some(Event::TargetDone(_)) | None => {}
-            Some(Event::Done) => break "done".into(),
-            Some(Event::Faulted(f)) => {
-                break match f {
-                    Fault::Ik { target, error } => format!("fault: IK failed at target {target}: {error}"),
-                    Fault::NotSettling { target } => format!("fault: the robot did not settle at target {target}"),
-                };
-            }
+            Some(Event::Done) => break Outcome::Done,
+            Some(Event::Faulted(f)) => break Outcome::Fault(f),
         }
     };
+    let ended_ns = now_ns();
     crate::rt_alloc::leave();
     let allocations = crate::rt_alloc::counts();
-    if let Some(q) = last_q {
-        let _ = link.stop(&q);
-    }
+    // The robot holds at the last command that passed the guard (a UR's servo program stops).
+    let _ = link.hold();
     drop(tx);
     watching.store(true, Ordering::Relaxed);
     let t = consumer.join().unwrap_or_else(|_| Telemetry::empty());
-    let mut outcome = outcome;
+    let mut problems = Vec::new();
     match watcher.join() {
         Ok(Ok(())) => {}
-        Ok(Err(e)) => outcome = format!("{outcome} (tracker watch: {e})"),
-        Err(_) => outcome = format!("{outcome} (tracker watch panicked)"),
+        Ok(Err(e)) => problems.push(format!("tracker watch: {e}")),
+        Err(_) => problems.push("tracker watch panicked".to_owned()),
     }
     if let Some(p) = opts.hdr_log
         && let Err(e) = write_interval_log(p, wall_start, &t)
     {
-        outcome = format!("{outcome} (hdr log {}: {e})", p.display());
+        problems.push(format!("{}: cannot write the HDR log: {e}", p.display()));
     }
+    // Feedback optional: the targets finished without a measurement make the run "unrefined".
+    let outcome = match outcome {
+        Outcome::Done if ctl.config().feedback && !ctl.config().feedback_required => {
+            match t.targets.iter().filter(|r| r.frozen).count() {
+                0 => Outcome::Done,
+                unrefined => Outcome::DoneUnrefined { unrefined },
+            }
+        }
+        o => o,
+    };
+    let (rs, rj) = ctl.rejections();
     RunReport {
-        outcome,
+        outcome: outcome.record(),
+        result: Some(outcome),
+        branch: ctl.branch().map(|b| b.to_string()),
+        rejections: Rejections::from_counts(&rs, &rj),
+        ended_ns,
+        last_sample_ns: ctl.last_sample_ns(),
+        problems,
         targets: t.targets,
         cycles,
         overruns,
@@ -303,20 +380,24 @@ impl Inputs<'_> {
     ///
     /// # Real-time
     /// Non-blocking, allocation-free.
-    fn read(&mut self, ctl: &mut Controller<'_>, link: &mut dyn RobotLink, now: u64) -> Result<bool, String> {
+    fn read(&mut self, ctl: &mut Controller<'_>, link: &mut dyn RobotLink, now: u64) -> Result<bool, Outcome> {
         let mut got = false;
         let (got_state, newest) = (&mut self.got_state, &mut self.newest_state_ns);
         link.poll(&mut |t, q, qd| {
-            ctl.on_joint_state(t, q, qd);
-            *got_state = true;
-            *newest = t;
+            // Only a state the validator accepts keeps the robot alive (a stream of NaN states
+            // times out like silence).
+            if ctl.on_joint_state(t, q, qd) {
+                *got_state = true;
+                *newest = t;
+            }
             got = true;
         })
-        .map_err(|e| e.to_string())?;
+        .map_err(Outcome::RobotLink)?;
         if let Some(sub) = self.targets {
             got |= take_targets(ctl, sub, &mut self.next_target, &mut self.program_id, self.started_ns)
-                .map_err(|e| format!("fault: targets stream: {e}"))?;
+                .map_err(Outcome::TargetsStream)?;
         }
+        // Every sample goes to the controller, which validates and counts it.
         while let Ok(Some(s)) = self.tracker.try_recv() {
             ctl.on_tracker(&s, now);
             self.newest_age_ns = now.saturating_sub(s.exposure_ns);
@@ -349,26 +430,24 @@ fn take_targets(
     next: &mut u64,
     program_id: &mut u64,
     started_ns: u64,
-) -> Result<bool, String> {
+) -> Result<bool, StreamError> {
     let mut got = false;
-    while let Some(t) = sub.try_recv().map_err(|e| e.to_string())? {
+    while let Some(t) = sub.try_recv().map_err(StreamError::Bus)? {
         if *next == 0 {
             if t.program_id < started_ns || t.index != 0 {
                 continue; // the history of a program sent before this run
             }
             *program_id = t.program_id;
         } else if t.program_id != *program_id {
-            return Err(format!("target {} belongs to another program (a second sender?)", t.index));
+            return Err(StreamError::Foreign(t.index));
         }
         if t.index != *next {
-            return Err(format!("target {} arrived after {}: targets were lost", t.index, *next - 1));
+            return Err(StreamError::Lost { got: t.index, after: *next - 1 });
         }
-        let [w, x, y, z] = t.quaternion;
-        let q = nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(w, x, y, z), 1e-6)
-            .filter(|_| t.position_mm.iter().all(|v| v.is_finite()))
-            .ok_or_else(|| format!("target {}: not a pose (position or quaternion invalid)", t.index))?;
-        let pose = Pose::from_parts(nalgebra::Vector3::from(t.position_mm).into(), q.to_rotation_matrix());
-        ctl.push_target(pose, t.flags & Target::LAST != 0).map_err(|e| format!("target {}: {e}", t.index))?;
+        truepose_bus::validate::target(&t).map_err(|_| StreamError::NotAPose(t.index))?;
+        let pose = truepose_model::pose::pose_from_wxyz(t.position_mm, t.quaternion);
+        ctl.push_target(pose, t.flags & Target::LAST != 0)
+            .map_err(|error| StreamError::Push { target: t.index, error })?;
         *next += 1;
         got = true;
     }

@@ -118,6 +118,7 @@ fn real_loop(domain: &str, cycles: u64, busy: bool) -> truepose_controller::RunR
         hdr_log: None,
         progress: false,
         rt_cpu: None,
+        ..Default::default()
     };
     let ports = truepose_controller::Ports {
         link: &mut link,
@@ -138,7 +139,7 @@ fn real_loop(domain: &str, cycles: u64, busy: bool) -> truepose_controller::RunR
 fn the_real_loop_over_iceoryx2_never_calls_the_system_allocator() {
     for busy in [false, true] {
         let r = real_loop(&format!("alloc{}{}", std::process::id(), u8::from(busy)), 10_500, busy);
-        assert_eq!(r.outcome, "stopped");
+        assert_eq!(r.outcome.kind, "stopped", "{:?}", r.outcome);
         assert!(r.cycles >= 10_000, "busy {busy}: {} cycles", r.cycles);
         assert!(r.link.states_received > 5_000 && r.sample_age.count > 1_000, "the loop should see the cell: {r:?}");
         assert!(!r.targets.is_empty() && r.targets.iter().all(|t| t.converged), "targets should converge: {r:?}");

@@ -67,6 +67,11 @@ pub struct Client {
     buf: Vec<u8>,
     /// Packets that were not NatNet or did not decode (skipped, counted).
     pub malformed: u64,
+    /// Packets from any address but the server's (dropped, counted): a tracker stream is
+    /// believed only from the server it was configured for.
+    pub foreign: u64,
+    /// The server's address, as its server-info reply came from it.
+    server_ip: std::net::IpAddr,
 }
 
 impl Client {
@@ -91,18 +96,20 @@ impl Client {
         cmd.send_to(&Message::Connect(ping).to_bytes(), server).map_err(io("send"))?;
         let mut buf = vec![0u8; 65536];
         let until = Instant::now() + timeout;
-        let info = loop {
+        let (info, server_ip) = loop {
             let left = until.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 return Err(ClientError::Timeout("server info"));
             }
             cmd.set_read_timeout(Some(left)).map_err(io("socket"))?;
             match cmd.recv_from(&mut buf) {
-                Ok((n, _)) => {
+                // Only the server we asked answers for it (unicast: the address connected to).
+                Ok((n, from)) if from.ip() == server.ip() => {
                     if let Ok(Message::ServerInfo(i)) = codec::decode(&buf[..n]) {
-                        break i;
+                        break (i, from.ip());
                     }
                 }
+                Ok(_) => {}
                 Err(e) if timed_out(&e) => return Err(ClientError::Timeout("server info")),
                 Err(e) => return Err(ClientError::Io { what: "receive", source: e }),
             }
@@ -111,7 +118,7 @@ impl Client {
         if !(major == 3 || major == 4) {
             return Err(DecodeError::Version(major, minor).into());
         }
-        Ok(Self { cmd, data, server, info, last_keepalive: Instant::now(), buf, malformed: 0 })
+        Ok(Self { cmd, data, server, info, last_keepalive: Instant::now(), buf, malformed: 0, foreign: 0, server_ip })
     }
 
     /// The server's description.
@@ -134,7 +141,13 @@ impl Client {
             let sock = self.data.as_ref().unwrap_or(&self.cmd);
             sock.set_read_timeout(Some(left)).map_err(io("socket"))?;
             let n = match sock.recv_from(&mut self.buf) {
-                Ok((n, _)) => n,
+                // Unicast and multicast alike: data counts only from the server's address (the one
+                // connected to, whose server-info reply it sent); anything else is dropped.
+                Ok((n, from)) if from.ip() == self.server_ip => n,
+                Ok(_) => {
+                    self.foreign += 1;
+                    continue;
+                }
                 Err(e) if timed_out(&e) => continue,
                 Err(e) => return Err(ClientError::Io { what: "receive", source: e }),
             };

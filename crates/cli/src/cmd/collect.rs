@@ -12,7 +12,20 @@ use rand::RngExt;
 use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
+use truepose_bus::validate::{self, SampleReject};
 use truepose_bus::{Bus, Service, TrackerSample, now_ns};
+
+/// Samples older than this when read are refused (ns), as the controller's default.
+const MAX_SAMPLE_AGE_NS: u64 = 100_000_000;
+
+fn refusals(counts: &[u64; 7]) -> String {
+    let r: Vec<String> = SampleReject::ALL
+        .iter()
+        .filter(|w| counts[w.index()] > 0)
+        .map(|w| format!("{} {}", w.name(), counts[w.index()]))
+        .collect();
+    if r.is_empty() { "none".into() } else { r.join(", ") }
+}
 use truepose_controller::RobotLink;
 use truepose_controller::UrAddress;
 use truepose_model::{CellDescription, Kinematics, NominalFrames, RobotDescription};
@@ -192,6 +205,8 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         return Ok(format!("collect: {} already holds {done_before} of {} poses\n", args.out.display(), args.poses));
     }
     let bus = Bus::new(domain, "collect")?;
+    // One controller per cell: collect drives the robot, so it holds the domain's command service.
+    let _claim = crate::cmd::run::claim_domain(&bus)?;
     let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
     let timeout = std::time::Duration::from_secs(10);
     let mut link = truepose_controller::RtdeLink::connect(&args.robot, timeout)
@@ -210,6 +225,7 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         poll(&mut link, &mut q_now, &mut qd_now)?;
     }
     let start = q_now.unwrap_or_default();
+    let mut refused = [0u64; 7];
     // The plan is a function of the seed only (nearest-neighbour order from the zero position),
     // so a resumed collection continues the same plan wherever the robot is now.
     let plan = plan(&robot_description, &cell, args.poses, args.seed, &SVector::zeros())?;
@@ -279,6 +295,7 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         let from = now_ns();
         while tracker.try_recv()?.is_some() {}
         let mut mean = truepose_model::PoseMean::default();
+        let mut last_exposure = from;
         let (mut sum_j, mut nj) = (SVector::<f64, 6>::zeros(), 0usize);
         let sample_deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
         while (mean.count() as usize) < samples {
@@ -289,19 +306,24 @@ pub fn run(args: &CollectArgs) -> Result<String> {
                 nj += 1;
             }
             while let Some(s) = tracker.try_recv()? {
-                if s.valid == 0 || s.exposure_ns < from {
+                // The same validator as the controller's; a sample exposed before the robot
+                // settled counts as out of order.
+                if let Err(why) = validate::tracker_sample(&s, now_ns(), last_exposure, MAX_SAMPLE_AGE_NS) {
+                    refused[why.index()] += 1;
                     continue;
                 }
+                last_exposure = s.exposure_ns;
                 let [w, x, y, z] = s.quaternion;
                 mean.add(Vector3::from(s.position_mm), Quaternion::new(w, x, y, z));
             }
             if std::time::Instant::now() > sample_deadline {
                 bail!(
-                    "pose {}: {} of {} tracker samples in 5 s (is the tracker publishing on domain `{}`, and can it see the marker?)",
+                    "pose {}: {} of {} tracker samples in 5 s (is the tracker publishing on domain `{}`, and can it see the marker?); refused: {}",
                     i + 1,
                     mean.count(),
                     samples,
-                    domain
+                    domain,
+                    refusals(&refused)
                 );
             }
         }
@@ -328,10 +350,11 @@ pub fn run(args: &CollectArgs) -> Result<String> {
     let _ = link.stop(&cmd);
     bar.finish();
     Ok(format!(
-        "collect: {} poses in {} ({} new, {:.1} s)\n",
+        "collect: {} poses in {} ({} new, {:.1} s); tracker samples refused: {}\n",
         args.poses,
         args.out.display(),
         args.poses - done_before,
-        t0.elapsed().as_secs_f64()
+        t0.elapsed().as_secs_f64(),
+        refusals(&refused)
     ))
 }

@@ -77,6 +77,17 @@ pub struct RunParams {
     /// Calibrated model only, no tracker feedback.
     #[arg(long)]
     pub no_feedback: bool,
+    /// Feedback if the tracker delivers: a lost tracker freezes the correction and the program
+    /// goes on (exit status 3 when targets went unrefined) instead of faulting.
+    #[arg(long, conflicts_with = "no_feedback")]
+    pub feedback_optional: bool,
+    /// With feedback, wait this long before the start for a valid tracker sample (ms); none is a
+    /// fault, and the robot is not moved.
+    #[arg(long, default_value_t = ms(defaults().tracker_wait_ns))]
+    pub tracker_wait_ms: f64,
+    /// A static target (or the path) that gets no accepted tracker sample for this long faults (ms).
+    #[arg(long, default_value_t = ms(defaults().measure_timeout_ns))]
+    pub measure_timeout_ms: f64,
     /// Correction rounds per target, at most.
     #[arg(long, default_value_t = defaults().max_rounds)]
     pub rounds: u32,
@@ -124,6 +135,9 @@ struct ParamsFile {
     max_joint_speed_deg_s: Option<f64>,
     rate_hz: Option<f64>,
     no_feedback: Option<bool>,
+    feedback_optional: Option<bool>,
+    tracker_wait_ms: Option<f64>,
+    measure_timeout_ms: Option<f64>,
     rounds: Option<u32>,
     samples: Option<u32>,
     clamp_mm: Option<f64>,
@@ -159,6 +173,9 @@ impl RunParams {
             max_joint_speed_deg_s,
             rate_hz,
             no_feedback,
+            feedback_optional,
+            tracker_wait_ms,
+            measure_timeout_ms,
             rounds,
             samples,
             clamp_mm,
@@ -191,6 +208,8 @@ impl RunParams {
             ("--robot-timeout-ms", self.robot_timeout_ms),
             ("--max-sample-age-ms", self.max_sample_age_ms),
             ("--max-joint-speed-deg-s", self.max_joint_speed_deg_s),
+            ("--tracker-wait-ms", self.tracker_wait_ms),
+            ("--measure-timeout-ms", self.measure_timeout_ms),
         ] {
             if !(v > 0.0 && v.is_finite()) {
                 bail!("{name} {v}: must be positive");
@@ -200,6 +219,9 @@ impl RunParams {
             if !(v >= 0.0 && v.is_finite()) {
                 bail!("{name} {v}: must be finite and not negative");
             }
+        }
+        if self.no_feedback && self.feedback_optional {
+            bail!("--no-feedback and --feedback-optional: choose one");
         }
         Ok(())
     }
@@ -216,6 +238,9 @@ impl RunParams {
             path_tau_ns: (self.path_tau_ms * 1e6) as u64,
             robot_timeout_ns: (self.robot_timeout_ms * 1e6) as u64,
             feedback: !self.no_feedback,
+            feedback_required: !self.feedback_optional,
+            tracker_wait_ns: (self.tracker_wait_ms * 1e6) as u64,
+            measure_timeout_ns: (self.measure_timeout_ms * 1e6) as u64,
             max_rounds: self.rounds.max(1),
             samples_per_round: self.samples.max(1),
             clamp_mm: self.clamp_mm,
@@ -267,8 +292,21 @@ pub struct RunArgs {
     /// Print the parameters in force (as a --config file) and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// Fault injection for tests of the command guard: corrupt the first command for target N
+    /// (`non-finite@N`, `out-of-limits@N`, `step@N`); the guard refuses it and the run faults.
+    #[arg(long, hide = true, value_parser = inject)]
+    pub inject_command: Option<truepose_controller::Inject>,
     #[command(flatten)]
     pub params: RunParams,
+}
+
+fn inject(s: &str) -> Result<truepose_controller::Inject, String> {
+    let err = || format!("`{s}`: KIND@TARGET with KIND non-finite, out-of-limits or step");
+    let (kind, target) = s.split_once('@').ok_or_else(err)?;
+    Ok(truepose_controller::Inject {
+        kind: truepose_controller::InjectKind::parse(kind).ok_or_else(err)?,
+        target: target.parse().map_err(|_| err())?,
+    })
 }
 
 /// Wait this long for the robot's first state (s).
@@ -285,16 +323,24 @@ fn open_link(robot: Option<&UrAddress>, bus: &Bus) -> Result<Box<dyn RobotLink>>
     })
 }
 
+/// One controller per cell: the domain's command service has one publisher, and whoever holds
+/// it is the cell's controller (`run` over either link, `collect`). A second one is refused here,
+/// before anything moves; the first is undisturbed.
+pub fn claim_domain(bus: &Bus) -> Result<truepose_bus::Publisher<truepose_bus::JointCommand>> {
+    Ok(bus.publisher::<truepose_bus::JointCommand>(Service::Command)?)
+}
+
 /// `truepose run`; `matches` are the `run` subcommand's (to tell flags from defaults). Returns the
-/// summary and whether the program was done.
-pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String, bool)> {
+/// summary and the exit status ([`truepose_controller::Outcome::exit_code`]; 1 as well when the
+/// run could not write what it was asked to).
+pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String, u8)> {
     let mut params = args.params.clone();
     if let Some(p) = &args.config {
         params.merge_file(p, matches)?;
     }
     params.validate()?;
     if args.print_config {
-        return Ok((toml::to_string(&params)?, true));
+        return Ok((toml::to_string(&params)?, 0));
     }
     let calibration = args.calibration.as_ref().ok_or_else(|| anyhow!("--calibration is required"))?;
     let stop = crate::process::stop_flag()?;
@@ -316,6 +362,9 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
     };
     let domain = &args.bus.domain;
     let bus = Bus::new(domain, "controller")?;
+    // Over the bus the link itself holds the command service; over RTDE the domain is claimed
+    // the same way (and the UR refuses a second client of its input registers).
+    let _claim = if args.robot.is_some() { Some(claim_domain(&bus)?) } else { None };
     let mut link = open_link(args.robot.as_ref(), &bus)?;
     let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
     let status_out = bus.publisher::<ControllerStatus>(Service::Status)?;
@@ -365,6 +414,8 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         hdr_log: args.hdr_log.as_deref(),
         progress: !args.quiet,
         rt_cpu: params.rt_priority.and(params.rt_cpu),
+        guard: None,
+        inject: args.inject_command,
     };
     let ports = truepose_controller::Ports {
         link: link.as_mut(),
@@ -379,7 +430,11 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         truepose_io::write_atomic(p, (serde_json::to_string_pretty(&report)? + "\n").as_bytes())
             .with_context(|| format!("{}: cannot write", p.display()))?;
     }
-    Ok((summary(&report, ctl.program_len(), hardening), report.outcome == "done"))
+    let code = match report.outcome.exit_code {
+        0 if !report.problems.is_empty() => 1,
+        c => c,
+    };
+    Ok((summary(&report, ctl.program_len(), hardening), code))
 }
 
 fn summary(report: &truepose_controller::RunReport, program_len: usize, hardening: String) -> String {
@@ -387,7 +442,7 @@ fn summary(report: &truepose_controller::RunReport, program_len: usize, hardenin
     let mut s = hardening;
     s.push_str(&format!(
         "truepose run: {} — {} of {} targets done ({} converged), {} cycles, {} overruns, telemetry dropped {}\n",
-        report.outcome,
+        report.outcome.message,
         report.targets.len(),
         program_len,
         converged,
@@ -395,6 +450,26 @@ fn summary(report: &truepose_controller::RunReport, program_len: usize, hardenin
         report.overruns,
         report.telemetry_dropped
     ));
+    if let Some(last) = report.targets.last() {
+        s.push_str(&format!("  targets done: 0 … {} (exit status {})\n", last.index, report.outcome.exit_code));
+    }
+    if let Some(b) = &report.branch {
+        s.push_str(&format!("  IK branch: {b}\n"));
+    }
+    let refused = report.rejections.total();
+    if refused > 0 {
+        let list = |m: &std::collections::BTreeMap<String, u64>| {
+            m.iter().filter(|(_, n)| **n > 0).map(|(k, n)| format!("{k} {n}")).collect::<Vec<_>>().join(", ")
+        };
+        s.push_str(&format!(
+            "  inputs refused: tracker samples [{}], joint states [{}]\n",
+            list(&report.rejections.tracker_sample),
+            list(&report.rejections.joint_state)
+        ));
+    }
+    for p in &report.problems {
+        s.push_str(&format!("  problem: {p}\n"));
+    }
     s.push_str(&format!(
         "  robot link: {} states received, {} lost on the wire; state → command p50 {:.1} µs p99.9 {:.1} µs\n",
         report.link.states_received,

@@ -12,6 +12,7 @@ use anyhow::{Context, Result, anyhow};
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
+use truepose_bus::validate::{self, SampleReject};
 use truepose_bus::{Bus, Service, TrackerSample, now_ns};
 
 /// Read the marker from an OptiTrack NatNet stream and publish it on the bus as tracker samples.
@@ -55,6 +56,15 @@ pub fn run(args: &TrackerBridgeArgs) -> Result<String> {
     let out = bus.publisher::<TrackerSample>(Service::Tracker)?;
     let t0 = now_ns();
     let (mut published, mut missing) = (0u64, 0u64);
+    let (mut last_exposure, mut refused) = (0u64, [0u64; 7]);
+    eprintln!(
+        "tracker-bridge: NatNet {} ({}), rigid body {} -> domain `{}`; frames only from {}",
+        args.natnet,
+        if args.multicast.is_some() { "multicast" } else { "unicast" },
+        m.rigid_body_id,
+        args.bus.domain,
+        args.natnet.ip()
+    );
     while !stop.load(Ordering::Relaxed) && within(args.duration_s, t0) {
         let f = match client.recv_frame(std::time::Duration::from_millis(200)) {
             Ok(f) => f,
@@ -72,22 +82,55 @@ pub fn run(args: &TrackerBridgeArgs) -> Result<String> {
             0
         };
         let [qx, qy, qz, qw] = rb.quaternion_xyzw.map(f64::from);
-        let p = rb.position_m.map(|v| f64::from(v) * 1000.0);
-        let pose = tracker_from_natnet * pose_from_wxyz(p, [qw, qx, qy, qz]);
-        let finite = p.iter().chain(&[qw, qx, qy, qz]).all(|v| v.is_finite());
-        out.send(TrackerSample {
+        // The frame as it came, in the NatNet frame (mm): validated before anything is made of it
+        // (a zero or non-unit quaternion is never normalised into a pose).
+        let raw = TrackerSample {
             seq: f.frame_number as u64,
             exposure_ns: arrived.saturating_sub(latency_ns),
-            publish_ns: now_ns(),
-            position_mm: pose.translation.vector.into(),
-            quaternion: wxyz_of(&pose),
-            valid: u32::from(rb.tracking_valid() && finite),
+            publish_ns: arrived,
+            position_mm: rb.position_m.map(|v| f64::from(v) * 1000.0),
+            quaternion: [qw, qx, qy, qz],
+            valid: u32::from(rb.tracking_valid()),
             reserved: 0,
-        })?;
+        };
+        let sample = match validate::tracker_sample(&raw, arrived, last_exposure, u64::MAX) {
+            Ok(()) => {
+                last_exposure = raw.exposure_ns;
+                let pose = tracker_from_natnet * pose_from_wxyz(raw.position_mm, raw.quaternion);
+                TrackerSample {
+                    position_mm: pose.translation.vector.into(),
+                    quaternion: wxyz_of(&pose),
+                    publish_ns: now_ns(),
+                    ..raw
+                }
+            }
+            // Occluded: published as such (the controller counts it), with no pose in it.
+            Err(SampleReject::Occluded) => TrackerSample {
+                position_mm: [0.0; 3],
+                quaternion: [1.0, 0.0, 0.0, 0.0],
+                valid: 0,
+                publish_ns: now_ns(),
+                ..raw
+            },
+            Err(why) => {
+                refused[why.index()] += 1;
+                continue;
+            }
+        };
+        out.send(sample)?;
         published += 1;
     }
+    let refused: Vec<String> = SampleReject::ALL
+        .iter()
+        .filter(|w| refused[w.index()] > 0)
+        .map(|w| format!("{} {}", w.name(), refused[w.index()]))
+        .collect();
     Ok(format!(
-        "tracker-bridge: {published} samples published, {missing} frames without rigid body {}, {} malformed packets skipped\n",
-        m.rigid_body_id, client.malformed
+        "tracker-bridge: {published} samples published, {missing} frames without rigid body {}, {} malformed packets skipped, {} packets from other addresses than the server {} dropped, frames refused: {}\n",
+        m.rigid_body_id,
+        client.malformed,
+        client.foreign,
+        args.natnet.ip(),
+        if refused.is_empty() { "none".to_owned() } else { refused.join(", ") }
     ))
 }

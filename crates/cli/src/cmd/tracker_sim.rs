@@ -46,6 +46,23 @@ pub struct TrackerSimArgs {
     /// Fault injection: at this time add --outlier-mm to --outlier-count samples.
     #[arg(long)]
     pub outlier_at_s: Option<f64>,
+    /// Fault injection: add --outlier-mm to --outlier-count samples once the controller's status
+    /// reports this target index (the trigger is the controller's state, not the clock).
+    #[arg(long)]
+    pub outlier_at_target: Option<u32>,
+    /// Fault injection: keep publishing one old sample once the controller reports this target.
+    #[arg(long)]
+    pub freeze_at_target: Option<u32>,
+    /// Fault injection: publish --inject-count corrupt samples (nan, inf, zero-quat, future),
+    /// marked valid, once the controller reports target --inject-at-target.
+    #[arg(long, value_parser = ["nan", "inf", "zero-quat", "future"])]
+    pub inject: Option<String>,
+    /// The target index at which --inject starts.
+    #[arg(long, default_value_t = 1)]
+    pub inject_at_target: u32,
+    /// Corrupt samples to publish with --inject.
+    #[arg(long, default_value_t = 50)]
+    pub inject_count: u32,
     /// Size of the outlier burst (mm).
     #[arg(long, default_value_t = 5.0)]
     pub outlier_mm: f64,
@@ -149,6 +166,10 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
     });
     let bus = Bus::new(&args.bus.domain, "tracker-sim")?;
     let truth = bus.subscriber::<GroundTruth>(Service::Truth)?;
+    // The controller's status: the trigger of the target-indexed fault injections.
+    let status = bus.subscriber::<truepose_bus::ControllerStatus>(Service::Status)?;
+    let mut at_target: Option<u32> = None;
+    let mut injected = 0u32;
     let mut out = match &natnet {
         None => TrackerOut::Bus(bus.publisher::<TrackerSample>(Service::Tracker)?),
         Some(n) => {
@@ -162,6 +183,12 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
             }
         }
     };
+    eprintln!(
+        "tracker-sim: {} on domain `{}` at {rate_hz} Hz, latency {latency_ms} ms, dropout {dropout}{}",
+        spec.origin,
+        args.bus.domain,
+        natnet.as_ref().map_or(String::new(), |n| format!(", NatNet on {}", n.addr))
+    );
     let mut rng = truepose_sim::rng(args.seed);
     let period = (1e9 / rate_hz) as u64;
     let latency = (latency_ms * 1e6) as u64;
@@ -178,6 +205,10 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
             }
             ring.push_back(g);
         }
+        while let Some(st) = status.try_recv()? {
+            at_target = Some(st.target_index);
+        }
+        let reached = |t: Option<u32>| t.is_some_and(|t| at_target.is_some_and(|a| a >= t));
         let elapsed = elapsed_s(t0);
         if let Some(f) = frozen {
             out.send(&TrackerSample { publish_ns: now_ns(), ..f })?;
@@ -189,13 +220,15 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
         seq += 1;
         let valid = !rng.random_bool(dropout.clamp(0.0, 1.0));
         let mut pos = noise.position(&Vector3::from(g.marker_mm), &mut rng);
-        if args.outlier_at_s.is_some_and(|t| elapsed >= t) && burst < args.outlier_count {
+        if (args.outlier_at_s.is_some_and(|t| elapsed >= t) || reached(args.outlier_at_target))
+            && burst < args.outlier_count
+        {
             pos.x += args.outlier_mm;
             burst += 1;
         }
         let [w, x, y, z] = g.marker_quaternion;
         let noisy = noise.orientation(&UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)), &mut rng);
-        let sample = TrackerSample {
+        let mut sample = TrackerSample {
             seq,
             exposure_ns: g.stamp_ns,
             publish_ns: now_ns(),
@@ -204,10 +237,23 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
             valid: u32::from(valid),
             reserved: 0,
         };
+        if let Some(kind) = &args.inject
+            && reached(Some(args.inject_at_target))
+            && injected < args.inject_count
+        {
+            injected += 1;
+            sample.valid = 1;
+            match kind.as_str() {
+                "nan" => sample.position_mm[1] = f64::NAN,
+                "inf" => sample.position_mm[2] = f64::INFINITY,
+                "zero-quat" => sample.quaternion = [0.0; 4],
+                _ => sample.exposure_ns = now_ns() + 1_000_000_000, // "future": a second ahead
+            }
+        }
         out.send(&sample)?;
-        if args.freeze_after_s.is_some_and(|t| elapsed >= t) {
+        if args.freeze_after_s.is_some_and(|t| elapsed >= t) || reached(args.freeze_at_target) {
             frozen = Some(sample);
         }
     }
-    Ok(format!("tracker-sim: stopped after {seq} samples\n"))
+    Ok(format!("tracker-sim: stopped after {seq} samples ({injected} corrupt samples injected)\n"))
 }

@@ -61,6 +61,16 @@ pub struct VirtualRobotArgs {
     /// Controller version: 3.x is a CB3 (125 Hz), 5.x an e-Series (500 Hz).
     #[arg(long, default_value = "5.11.1.108318", requires = "ur", value_parser = crate::args::ur_version)]
     pub ur_version: [u32; 4],
+    /// Fault injection (tests): publish --inject-count corrupt joint states (nan: joint 2 NaN;
+    /// out-of-limits: joint 1 at 400°) once the controller's status reports --inject-at-target.
+    #[arg(long, value_parser = ["nan", "out-of-limits"])]
+    pub inject_state: Option<String>,
+    /// The target index at which --inject-state starts.
+    #[arg(long, default_value_t = 1)]
+    pub inject_at_target: u32,
+    /// Corrupt joint states to publish with --inject-state.
+    #[arg(long, default_value_t = 50)]
+    pub inject_count: u32,
     /// Fault injection (tests): close every RTDE connection this many seconds after start.
     #[arg(long, requires = "ur")]
     pub drop_clients_after_s: Option<f64>,
@@ -76,15 +86,15 @@ fn rate_hz(s: &str) -> Result<f64, String> {
 pub fn run(args: &VirtualRobotArgs) -> Result<String> {
     pin(args.cpu)?;
     let stop = stop_flag()?;
-    let truth = args.truth.load()?;
+    let spec = args.truth.load()?;
     let effects = NonGeometric {
-        compliance_j2_rad: truth.effects.compliance_j2_rad * args.compliance,
-        compliance_j3_rad: truth.effects.compliance_j3_rad * args.compliance,
-        thermal_rise_k: args.thermal_k.unwrap_or(truth.effects.thermal_rise_k),
-        ..truth.effects
+        compliance_j2_rad: spec.effects.compliance_j2_rad * args.compliance,
+        compliance_j3_rad: spec.effects.compliance_j3_rad * args.compliance,
+        thermal_rise_k: args.thermal_k.unwrap_or(spec.effects.thermal_rise_k),
+        ..spec.effects
     };
     let start = SVector::<f64, 6>::from_fn(|i, _| args.start_deg[i].to_radians());
-    let mut robot = VirtualRobot::new(&truth.robot, &truth.frames(), &truth.errors, effects, start, args.seed)?;
+    let mut robot = VirtualRobot::new(&spec.robot, &spec.frames(), &spec.errors, effects, start, args.seed)?;
     let bus = Bus::new(&args.bus.domain, "virtual-robot")?;
     let ur_serve = args.ur.then(|| UrServe {
         host: args.host.clone(),
@@ -92,9 +102,11 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
         version: args.ur_version,
         drop_clients_after_s: args.drop_clients_after_s,
     });
-    let mut ur = ur_serve.as_ref().map(|u| UrSide::start(u, &truth.robot)).transpose()?;
+    let mut ur = ur_serve.as_ref().map(|u| UrSide::start(u, &spec.robot)).transpose()?;
     let rate_hz = ur.as_ref().map_or(args.rate_hz, |u| u.rtde.rate_hz());
     let commands = bus.subscriber::<JointCommand>(Service::Command)?;
+    let status = bus.subscriber::<truepose_bus::ControllerStatus>(Service::Status)?;
+    let (mut at_target, mut injected) = (None::<u32>, 0u32);
     let states = bus.publisher::<JointState>(Service::State)?;
     let truth = bus.publisher::<GroundTruth>(Service::Truth)?;
     let mut log = match &args.truth_log {
@@ -106,6 +118,21 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
         }
         None => None,
     };
+    eprintln!(
+        "virtual-robot: {} on domain `{}` at {rate_hz} Hz{}",
+        spec.origin,
+        args.bus.domain,
+        ur_serve.as_ref().map_or(String::new(), |u| format!(
+            ", UR {}.{}.{} on {}:{} (dashboard {}, script {})",
+            u.version[0],
+            u.version[1],
+            u.version[2],
+            u.host,
+            u.rtde_port,
+            u.rtde_port - 5,
+            u.rtde_port - 2
+        ))
+    );
     let period = (1e9 / rate_hz) as u64;
     let dt = 1.0 / rate_hz;
     let t0 = now_ns();
@@ -132,13 +159,27 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
         }
         let stamp = now_ns();
         seq += 1;
-        states.send(JointState {
+        let mut state = JointState {
             seq,
             stamp_ns: stamp,
             q_rad: robot.joints().into(),
             qd_rad_s: robot.velocities().into(),
             command_seq: cmd_seq,
-        })?;
+        };
+        while let Some(st) = status.try_recv()? {
+            at_target = Some(st.target_index);
+        }
+        if let Some(kind) = &args.inject_state
+            && at_target.is_some_and(|t| t >= args.inject_at_target)
+            && injected < args.inject_count
+        {
+            injected += 1;
+            match kind.as_str() {
+                "nan" => state.q_rad[1] = f64::NAN,
+                _ => state.q_rad[0] = 400f64.to_radians(),
+            }
+        }
+        states.send(state)?;
         let (m, t) = (robot.tracker_from_marker(), robot.tracker_from_tool());
         truth.send(GroundTruth {
             seq,
@@ -160,5 +201,6 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
     let programs = ur.as_ref().map_or(String::new(), |u| {
         format!(", {} servo programs run, {} RTDE packages sent", u.programs_run, u.rtde.sent.load(Ordering::Relaxed))
     });
-    Ok(format!("virtual-robot: stopped after {seq} cycles{programs}\n"))
+    let inj = if injected > 0 { format!(", {injected} corrupt joint states injected") } else { String::new() };
+    Ok(format!("virtual-robot: stopped after {seq} cycles{programs}{inj}\n"))
 }

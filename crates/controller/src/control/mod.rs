@@ -1,6 +1,7 @@
 //! The controller's logic, free of I/O (see the crate docs).
 
 use nalgebra::{Quaternion, Rotation3, SVector, Vector3, Vector6};
+use truepose_bus::validate;
 use truepose_bus::{TrackerSample, status};
 use truepose_ik::{Branch, IkError, Solver};
 use truepose_model::pose::pose_error;
@@ -72,7 +73,26 @@ pub struct Controller<'a> {
     solve_failed: Option<IkError>,
     /// A goal has been solved (the first one starts from the branch's closed-form seed).
     solved: bool,
+    /// Tracker samples refused, by `SampleReject::index`; the last slot counts outliers.
+    rejected_samples: [u64; REJECT_SLOTS],
+    /// Joint states refused, by `StateReject::index`.
+    rejected_states: [u64; 3],
+    /// Exposure of the newest sample that passed the validator.
+    seen_exposure_ns: u64,
+    /// A valid sample has arrived.
+    has_sample: bool,
+    /// First tick (0 before it).
+    start_ns: u64,
+    /// When a sample was last used (a round's average, a path update; ns).
+    last_used_ns: u64,
+    /// Joint limits (rad), for the joint-state validator.
+    limits: [(f64, f64); 6],
 }
+
+/// Counter slots of refused tracker samples: the validator's reasons, then outliers.
+pub const REJECT_SLOTS: usize = 8;
+/// The slot of samples refused as outliers (a jump the joint states cannot explain).
+pub const OUTLIER_SLOT: usize = 7;
 
 fn clamp_vec(v: Vector3<f64>, max: f64) -> (Vector3<f64>, bool) {
     let n = v.norm();
@@ -106,7 +126,10 @@ impl<'a> Controller<'a> {
         capacity: usize,
         marker_from_tool: Pose,
     ) -> Self {
+        let l = solver.model().limits();
+        let limits = std::array::from_fn(|i| l[i]);
         Self {
+            limits,
             cfg,
             solver,
             branch,
@@ -139,6 +162,12 @@ impl<'a> Controller<'a> {
             pending: None,
             solve_failed: None,
             solved: false,
+            rejected_samples: [0; REJECT_SLOTS],
+            rejected_states: [0; 3],
+            seen_exposure_ns: 0,
+            has_sample: false,
+            start_ns: 0,
+            last_used_ns: 0,
         }
     }
 
@@ -192,10 +221,17 @@ impl<'a> Controller<'a> {
     ///
     /// # Real-time
     /// Allocation-free, O(1).
-    pub fn on_joint_state(&mut self, stamp_ns: u64, q: SVector<f64, 6>, qd: SVector<f64, 6>) {
+    /// Returns whether the state passed the joint-state validator (a refused one is counted and
+    /// never used).
+    pub fn on_joint_state(&mut self, stamp_ns: u64, q: SVector<f64, 6>, qd: SVector<f64, 6>) -> bool {
+        if let Err(r) = validate::joint_state(&q.into(), &qd.into(), &self.limits) {
+            self.rejected_states[r.index()] += 1;
+            return false;
+        }
         self.history.push(stamp_ns, q);
         self.q_state = Some(q);
         self.qd_state = qd;
+        true
     }
 
     /// Marks the tracker publisher dead (or alive again).
@@ -208,17 +244,17 @@ impl<'a> Controller<'a> {
     /// # Real-time
     /// Allocation-free; O(history) for the exposure match.
     pub fn on_tracker(&mut self, s: &TrackerSample, now_ns: u64) {
-        if s.valid == 0 {
+        if let Err(r) = validate::tracker_sample(s, now_ns, self.seen_exposure_ns, self.cfg.max_sample_age_ns) {
+            // Occluded, non-finite, not a unit quaternion, from the future, a repeat or stale:
+            // counted, never used, and it keeps nothing fresh.
+            self.rejected_samples[r.index()] += 1;
             return;
         }
-        if now_ns.saturating_sub(s.exposure_ns) > self.cfg.max_sample_age_ns
-            || s.exposure_ns <= self.last_used_exposure_ns
-        {
-            return; // stale or repeated: never used
-        }
+        self.seen_exposure_ns = s.exposure_ns;
+        self.has_sample = true;
         self.last_fresh_ns = now_ns;
         if self.phase == Phase::Tracking {
-            self.path_feedback(s);
+            self.path_feedback(s, now_ns);
             return;
         }
         if self.phase != Phase::Measuring || s.exposure_ns < self.measuring_since_ns {
@@ -233,18 +269,59 @@ impl<'a> Controller<'a> {
         // Far from where the calibrated model puts the marker (beyond what the correction may
         // ever hold): a wrong sample, not a robot error.
         let predicted = self.solver.model().tracker_from_marker(&self.q_goal).translation.vector;
-        if (p - predicted).norm() > self.cfg.clamp_mm + self.cfg.outlier_mm {
-            self.cycle_flags |= status::OUTLIER_REJECTED;
-            return;
-        }
-        if self.mean.position().is_some_and(|m| (p - m).norm() > self.cfg.outlier_mm) {
-            self.cycle_flags |= status::OUTLIER_REJECTED;
+        if !((p - predicted).norm() <= self.cfg.clamp_mm + self.cfg.outlier_mm)
+            || self.mean.position().is_some_and(|m| !((p - m).norm() <= self.cfg.outlier_mm))
+        {
+            self.reject_outlier();
             return;
         }
         let [w, x, y, z] = s.quaternion;
         self.mean.add(p, Quaternion::new(w, x, y, z));
+        self.last_used_ns = now_ns;
         self.last_used_exposure_ns = s.exposure_ns;
         self.used_this_cycle_ns = s.exposure_ns;
+    }
+
+    fn reject_outlier(&mut self) {
+        self.cycle_flags |= status::OUTLIER_REJECTED;
+        self.rejected_samples[OUTLIER_SLOT] += 1;
+    }
+
+    /// Tracker samples refused so far, by reason (`SampleReject::ALL` order, then outliers
+    /// in [`OUTLIER_SLOT`]), and joint states refused, by `StateReject::index`.
+    pub fn rejections(&self) -> ([u64; REJECT_SLOTS], [u64; 3]) {
+        (self.rejected_samples, self.rejected_states)
+    }
+
+    /// When the last valid tracker sample arrived (ns; 0: none yet).
+    pub fn last_sample_ns(&self) -> u64 {
+        self.last_fresh_ns
+    }
+
+    /// The joint limits of the model (rad).
+    pub fn limits(&self) -> [(f64, f64); 6] {
+        self.limits
+    }
+
+    /// The IK branch in use: the given one, or the one chosen for the first target (nearest to
+    /// the robot's joints); `None` before the first solve without one.
+    pub fn branch(&self) -> Option<Branch> {
+        self.branch
+    }
+
+    /// The phase as [`status`]'s `PHASE_*` code.
+    pub fn phase_code(&self) -> u32 {
+        match self.phase {
+            _ if self.q_sent.is_none() && self.phase != Phase::Faulted && self.phase != Phase::Done => {
+                status::PHASE_STARTING
+            }
+            Phase::Moving => status::PHASE_MOVING,
+            Phase::Measuring => status::PHASE_MEASURING,
+            Phase::Tracking => status::PHASE_TRACKING,
+            Phase::Waiting => status::PHASE_WAITING,
+            Phase::Done => status::PHASE_DONE,
+            Phase::Faulted => status::PHASE_FAULTED,
+        }
     }
 
     /// Sets the correction within its clamp (raising [`status::CLAMPED`] when it bites).
@@ -274,8 +351,26 @@ impl<'a> Controller<'a> {
                 .solve_near(&target, &self.q_goal)
                 .or_else(|e| b.map_or(Err(e), |b| self.solver.solve_branch(&target, b))),
             (false, Some(b)) => self.solver.solve_branch(&target, b),
-            // No branch given: stay on the robot's current one.
-            (false, None) => self.solver.solve_near(&target, &self.q_goal),
+            // No branch given: the branch on which the first target lies nearest to the robot's
+            // joints (largest joint move smallest), kept for the program.
+            (false, None) => {
+                let mut best: Option<(f64, Branch, truepose_ik::Solution)> = None;
+                for b in Branch::ALL {
+                    if let Ok(sol) = self.solver.solve_branch(&target, b) {
+                        let d = (sol.q - self.q_goal).amax();
+                        if best.as_ref().is_none_or(|(bd, _, _)| d < *bd) {
+                            best = Some((d, b, sol));
+                        }
+                    }
+                }
+                match best {
+                    Some((_, b, sol)) => {
+                        self.branch = Some(b);
+                        Ok(sol)
+                    }
+                    None => self.solver.solve_near(&target, &self.q_goal),
+                }
+            }
         }?;
         self.q_goal = sol.q;
         self.solved = true;
@@ -347,6 +442,13 @@ impl<'a> Controller<'a> {
         if self.phase == Phase::Done { Some(Event::Done) } else { Some(Event::TargetDone(report)) }
     }
 
+    /// Faults the program: the last command is held, the fault is this tick's event.
+    fn fault(&mut self, f: Fault) -> Tick {
+        self.phase = Phase::Faulted;
+        self.flags |= status::FAULTED;
+        self.out(self.q_sent, Some(Event::Faulted(f)), 0)
+    }
+
     fn out(&mut self, command: Option<SVector<f64, 6>>, event: Option<Event>, used_exposure_ns: u64) -> Tick {
         Tick { command, flags: self.flags, event, used_exposure_ns, finished: self.finished.take() }
     }
@@ -359,9 +461,8 @@ impl<'a> Controller<'a> {
     pub fn tick(&mut self, now_ns: u64) -> Tick {
         let mut event = None;
         if let Some(error) = self.solve_failed.take() {
-            self.phase = Phase::Faulted;
             self.flags |= status::IK_FAULT;
-            return self.out(self.q_sent, Some(Event::Faulted(Fault::Ik { target: self.index, error })), 0);
+            return self.fault(Fault::Ik { target: self.index, error });
         }
         let used = std::mem::take(&mut self.used_this_cycle_ns);
         self.flags &= !(status::TRACKER_STALE | status::TRACKER_DEAD | status::OUTLIER_REJECTED);
@@ -374,6 +475,31 @@ impl<'a> Controller<'a> {
         }
         let feedback_ok = self.cfg.feedback && !self.tracker_dead && !stale;
         let previous_tick_ns = std::mem::replace(&mut self.last_tick_ns, now_ns);
+        if self.start_ns == 0 {
+            self.start_ns = now_ns;
+        }
+        if self.q_sent.is_none() && self.cfg.feedback && !self.has_sample {
+            // Feedback is a promise: no motion before the tracker has delivered a valid sample.
+            let waited = now_ns.saturating_sub(self.start_ns);
+            if waited > self.cfg.tracker_wait_ns {
+                return self.fault(Fault::TrackerAbsent { waited_ms: waited / 1_000_000 });
+            }
+            return self.out(None, None, 0);
+        }
+        if self.q_sent.is_some()
+            && self.cfg.feedback
+            && self.cfg.feedback_required
+            && !feedback_ok
+            && !matches!(self.phase, Phase::Done | Phase::Faulted)
+        {
+            return self.fault(Fault::TrackerLost { target: self.index, dead: self.tracker_dead });
+        }
+        if feedback_ok
+            && matches!(self.phase, Phase::Measuring | Phase::Tracking)
+            && now_ns.saturating_sub(self.last_used_ns.max(self.measuring_since_ns)) > self.cfg.measure_timeout_ns
+        {
+            return self.fault(Fault::MeasureTimeout { target: self.index });
+        }
         if self.q_sent.is_none() {
             if self.program.is_empty() && !self.complete {
                 // Streaming: hold until the first target arrives (nothing to command yet).
@@ -415,14 +541,14 @@ impl<'a> Controller<'a> {
                     if feedback_ok {
                         self.phase = Phase::Measuring;
                         self.measuring_since_ns = now_ns;
+                        self.last_used_ns = now_ns;
                         self.mean = PoseMean::default();
                     } else {
                         self.frozen |= self.cfg.feedback;
                         event = self.finish_target(now_ns, false);
                     }
                 } else if now_ns.saturating_sub(self.goal_since_ns) > self.cfg.settle_timeout_ns {
-                    self.phase = Phase::Faulted;
-                    event = Some(Event::Faulted(Fault::NotSettling { target: self.index }));
+                    return self.fault(Fault::NotSettling { target: self.index });
                 }
             }
             Phase::Measuring => {
@@ -468,6 +594,14 @@ impl<'a> Controller<'a> {
             let d = self.q_goal - *q;
             let m = d.amax();
             *q += if m > self.cfg.max_step_rad { d * (self.cfg.max_step_rad / m) } else { d };
+            // Never run away from a robot slower than the speed limit: the command leads the
+            // measured joints by at most half of what the command guard allows.
+            if let Some(qs) = self.q_state {
+                let lead = 0.5 * self.cfg.max_lead_rad;
+                for j in 0..6 {
+                    q[j] = q[j].clamp(qs[j] - lead, qs[j] + lead);
+                }
+            }
         }
         self.out(self.q_sent, event, used)
     }

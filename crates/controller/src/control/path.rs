@@ -2,14 +2,14 @@
 //! updates the correction through a first-order filter (see [`super::Mode::Path`]).
 
 use super::{Controller, Event, Phase, TargetReport};
-use truepose_bus::{TrackerSample, status};
+use truepose_bus::TrackerSample;
 use truepose_model::Pose;
 use truepose_model::pose::{pose_error, pose_from_wxyz};
 
 impl Controller<'_> {
     /// Path mode: one sample updates the correction towards the model error it shows
     /// (first-order filter with time constant `path_tau_ns`, bounded, outliers rejected).
-    pub(super) fn path_feedback(&mut self, s: &TrackerSample) {
+    pub(super) fn path_feedback(&mut self, s: &TrackerSample, now_ns: u64) {
         if !self.cfg.feedback {
             return;
         }
@@ -21,8 +21,8 @@ impl Controller<'_> {
         let e = pose_error(&model_tool, &measured);
         let innovation = e - self.correction;
         let (ip, ir) = (innovation.fixed_rows::<3>(0).norm(), innovation.fixed_rows::<3>(3).norm().to_degrees());
-        if ip > self.cfg.outlier_mm {
-            self.cycle_flags |= status::OUTLIER_REJECTED;
+        if !(ip <= self.cfg.outlier_mm) {
+            self.reject_outlier();
             return;
         }
         let dt = if self.last_used_exposure_ns == 0 {
@@ -33,6 +33,7 @@ impl Controller<'_> {
         let alpha = 1.0 - (-(dt as f64) / self.cfg.path_tau_ns.max(1) as f64).exp();
         self.set_correction(self.correction + innovation * alpha);
         self.last_error = Some((ip, ir));
+        self.last_used_ns = now_ns;
         self.last_used_exposure_ns = s.exposure_ns;
         self.used_this_cycle_ns = s.exposure_ns;
     }

@@ -1,7 +1,7 @@
 //! The robot over iceoryx2 (`truepose virtual-robot`, or any process serving the command and
 //! state services of a domain).
 
-use super::{LinkError, LinkStats, RobotLink};
+use super::{ConnectError, LinkError, LinkStats, RobotLink};
 use nalgebra::SVector;
 use truepose_bus::{Bus, JointCommand, JointState, Publisher, Service, Subscriber, now_ns};
 
@@ -18,7 +18,7 @@ pub struct IceoryxLink {
 
 impl IceoryxLink {
     /// Opens the command and state services on `bus`.
-    pub fn new(bus: &Bus) -> Result<Self, LinkError> {
+    pub fn new(bus: &Bus) -> Result<Self, ConnectError> {
         Ok(Self {
             command: bus.publisher(Service::Command)?,
             state: bus.subscriber(Service::State)?,

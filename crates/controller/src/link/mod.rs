@@ -7,29 +7,60 @@
 //! [`RobotLink::poll`], [`RobotLink::send`] and [`RobotLink::warm`] are called from the loop: they
 //! must not block or allocate.
 
+pub mod guard;
 pub mod iceoryx;
 pub mod rtde;
 
+pub use guard::{CommandGuard, GuardError, Guarded};
 pub use iceoryx::IceoryxLink;
 pub use rtde::{RtdeLink, UrAddress};
 
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
-use truepose_bus::BusError;
+use truepose_bus::{BusError, IoError};
 
-/// Why the robot link failed.
-#[derive(Debug, Clone, thiserror::Error)]
+/// Why the robot link failed in the loop (`Copy`, no strings: the real-time path).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum LinkError {
-    /// The transport failed.
+    /// The bus failed to send or receive.
     #[error("robot link: {0}")]
-    Transport(String),
+    Bus(#[from] IoError),
+    /// The connection to the robot is gone (a read or write failed, or the peer closed it).
+    #[error("robot link: RTDE connection lost")]
+    ConnectionLost,
+    /// A data package did not match the output recipe.
+    #[error("robot link: RTDE data package malformed")]
+    Malformed,
+    /// A field of the robot's state did not decode as its type (never read as zeros).
+    #[error("robot link: RTDE field `{0}` did not decode")]
+    Field(&'static str),
+    /// The servo program stopped on the controller.
+    #[error("robot link: the servo program stopped on the controller (watchdog, safety or dashboard stop)")]
+    ProgramStopped,
+    /// The command guard refused the command: it was not sent.
+    #[error(transparent)]
+    Refused(GuardError),
 }
 
-impl From<BusError> for LinkError {
-    fn from(e: BusError) -> Self {
-        LinkError::Transport(e.to_string())
-    }
+/// Why a robot link could not be opened (before the loop: messages may be strings).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConnectError {
+    /// The bus refused (a second controller on the domain, or iceoryx2).
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// A step of connecting to a robot controller failed.
+    #[error("{step}: {message}")]
+    Step {
+        /// The step (`dashboard 10.0.0.2:29999`, `RTDE inputs`, …).
+        step: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// The robot is not in a state to be commanded.
+    #[error("{0}")]
+    Refused(&'static str),
 }
 
 /// A robot the controller can command.

@@ -8,7 +8,7 @@
 //! connection, or the servo program stopping on the controller, is a [`LinkError`] at the next
 //! poll: the runner stops and sends nothing more.
 
-use super::{LinkError, LinkStats, RobotLink};
+use super::{ConnectError, LinkError, LinkStats, RobotLink};
 use nalgebra::SVector;
 use std::time::Duration;
 use truepose_bus::now_ns;
@@ -91,7 +91,7 @@ pub struct RtdeLink {
     out: Recipe,
     fields: Vec<Value>,
     pending: std::collections::VecDeque<State>,
-    lost: Option<String>,
+    lost: Option<LinkError>,
     received: u64,
     gaps: u64,
     last_t: Option<f64>,
@@ -104,8 +104,13 @@ pub struct RtdeLink {
 }
 
 /// `map_err` for a step of the connection: "{what}: {error}".
-fn err<E: std::fmt::Display>(what: impl std::fmt::Display) -> impl FnOnce(E) -> LinkError {
-    move |e| LinkError::Transport(format!("{what}: {e}"))
+fn err<E: std::fmt::Display>(what: impl std::fmt::Display) -> impl FnOnce(E) -> ConnectError {
+    move |e| ConnectError::Step { step: what.to_string(), message: e.to_string() }
+}
+
+/// A joint vector of the state package; a field that does not decode is an error, never zeros.
+fn joints(v: &[Value], i: usize) -> Result<[f64; 6], LinkError> {
+    v.get(i).and_then(Value::as_vector6).ok_or(LinkError::Field(OUTPUTS[i]))
 }
 
 /// The input recipe's values: joint targets, watchdog counter, command.
@@ -122,19 +127,19 @@ fn input_values(q: &[f64; 6], counter: i32, cmd: i32) -> [Value; 8] {
 impl RtdeLink {
     /// Powers the robot up (dashboard), sets up RTDE at the controller's full rate, uploads the
     /// servo program and waits until it runs, holding the current joints.
-    pub fn connect(addr: &UrAddress, timeout: Duration) -> Result<Self, LinkError> {
+    pub fn connect(addr: &UrAddress, timeout: Duration) -> Result<Self, ConnectError> {
         let mut dash = dashboard::Client::connect(addr.dashboard(), timeout)
             .map_err(err(format!("dashboard {}", addr.dashboard())))?;
         dash.power_up(timeout).map_err(err("dashboard"))?;
         if !dash.safety_normal().map_err(err("dashboard"))? {
-            return Err(LinkError::Transport("the robot's safety status is not NORMAL".into()));
+            return Err(ConnectError::Refused("the robot's safety status is not NORMAL"));
         }
         let mut c = Client::connect(addr.rtde(), timeout).map_err(err(addr.rtde()))?;
         let version = c.controller_version();
         // An e-Series takes programs from the network only in remote control.
         if version[0] >= 5 && dash.command("is in remote control").map_err(err("dashboard"))? == "false" {
-            return Err(LinkError::Transport(
-                "the robot is in local control: switch the teach pendant to remote control".into(),
+            return Err(ConnectError::Refused(
+                "the robot is in local control: switch the teach pendant to remote control",
             ));
         }
         let hz = c.max_frequency();
@@ -143,7 +148,7 @@ impl RtdeLink {
         c.start().map_err(err("RTDE start"))?;
         let mut v = Vec::with_capacity(OUTPUTS.len());
         c.recv_data(&mut v).map_err(err("RTDE first state"))?;
-        let q = v[1].as_vector6().unwrap_or([0.0; 6]);
+        let q = joints(&v, 1).map_err(err("RTDE first state"))?;
         // Targets = the current joints before the program starts (it servos to them at once).
         c.send_inputs(&inputs, &input_values(&q, 1, 1)).map_err(err("RTDE inputs"))?;
         let step = 1.0 / hz;
@@ -155,15 +160,13 @@ impl RtdeLink {
         loop {
             c.recv_data(&mut v).map_err(err("RTDE"))?;
             counter += 1;
-            let q = v[1].as_vector6().unwrap_or(q);
+            let q = joints(&v, 1).map_err(err("RTDE state"))?;
             c.send_inputs(&inputs, &input_values(&q, counter, 1)).map_err(err("RTDE inputs"))?;
             if v[4].as_i64() == Some(1) {
                 break;
             }
             if std::time::Instant::now() > until {
-                return Err(LinkError::Transport(
-                    "the servo program did not start (output_int_register_24 ≠ 1)".into(),
-                ));
+                return Err(ConnectError::Refused("the servo program did not start (output_int_register_24 ≠ 1)"));
             }
         }
         let (reader, writer) = c.into_split();
@@ -197,7 +200,7 @@ impl RtdeLink {
     }
 
     fn failure(&self) -> LinkError {
-        LinkError::Transport(format!("RTDE: {}", self.lost.as_deref().unwrap_or("connection lost")))
+        self.lost.unwrap_or(LinkError::ConnectionLost)
     }
 
     /// Takes every buffered data package into `pending`.
@@ -206,14 +209,17 @@ impl RtdeLink {
             match self.reader.next_buffered(&self.out, &mut self.fields) {
                 Ok(true) => {}
                 Ok(false) => return,
-                Err(e) => {
-                    self.lost = Some(e.to_string());
+                Err(_) => {
+                    self.lost = Some(LinkError::Malformed);
                     return;
                 }
             }
             let v = &self.fields;
             self.received += 1;
-            let t = v[0].as_f64().unwrap_or(0.0);
+            let Some(t) = v[0].as_f64() else {
+                self.lost = Some(LinkError::Field(OUTPUTS[0]));
+                return;
+            };
             if let Some(l) = self.last_t {
                 let missed = ((t - l) / (self.period_ns as f64 * 1e-9)).round() as i64 - 1;
                 if missed > 0 {
@@ -222,14 +228,19 @@ impl RtdeLink {
             }
             self.last_t = Some(t);
             if v[3].as_i64() != Some(2) || v[4].as_i64() != Some(1) {
-                self.lost =
-                    Some("the servo program stopped on the controller (watchdog, safety or dashboard stop)".into());
+                self.lost = Some(LinkError::ProgramStopped);
                 return;
             }
             if self.pending.len() == PENDING {
                 self.pending.pop_front();
             }
-            self.pending.push_back((stamp, v[1].as_vector6().unwrap_or([0.0; 6]), v[2].as_vector6().unwrap_or([0.0; 6])));
+            match (joints(v, 1), joints(v, 2)) {
+                (Ok(q), Ok(qd)) => self.pending.push_back((stamp, q, qd)),
+                (Err(e), _) | (_, Err(e)) => {
+                    self.lost = Some(e);
+                    return;
+                }
+            }
         }
     }
 }
@@ -277,7 +288,7 @@ impl RobotLink for RtdeLink {
         match self.reader.read_some(Duration::from_nanos(timeout_ns)) {
             Ok(true) => self.take_buffered(now_ns()),
             Ok(false) => {}
-            Err(e) => self.lost = Some(e.to_string()),
+            Err(_) => self.lost = Some(LinkError::ConnectionLost),
         }
     }
 
