@@ -250,6 +250,24 @@ fn a_cb3_controller_at_125_hz_runs_a_program() {
     for t in r["targets"].as_array().unwrap() {
         assert!(t["converged"].as_bool().unwrap(), "{t}");
     }
+    // The command guard over RTDE: a 5° step injected at target 2 is refused before it leaves,
+    // the run faults, and the robot (its servo program stopped by the stop word) holds.
+    let report = dir.join("guard.json");
+    let o = run_ur(&c, &demo.join("cal.json"), &short, &["--report-json", s(&report), "--inject-command", "step@2"]);
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["outcome"]["kind"], "command_refused", "{}", r["outcome"]);
+    let ended = r["ended_ns"].as_u64().unwrap();
+    // The truth log is written through a buffer: let the 300 ms after the refusal reach the file.
+    std::thread::sleep(Duration::from_millis(800));
+    let after: Vec<[f64; 7]> = read_truth(&c.truth)
+        .into_iter()
+        .filter(|(t, _)| (ended..ended + 300_000_000).contains(t))
+        .map(|(_, p)| p)
+        .collect();
+    let moved =
+        after.iter().map(|p| (0..3).map(|k| (p[k] - after[0][k]).powi(2)).sum::<f64>().sqrt()).fold(0.0, f64::max);
+    assert!(!after.is_empty() && moved < 0.01, "the robot moved {moved} mm after the refusal over RTDE");
 }
 
 /// The last true tool position in a truth log that is still being written.

@@ -402,6 +402,13 @@ mod tests {
         assert_eq!(sub.try_recv().unwrap().map(|c| c.seq), Some(7));
         drop(first);
         assert!(other.publisher::<JointCommand>(Service::Command).is_ok(), "a freed slot can be taken");
+        // One robot and one tracker per domain, too.
+        let _robot = bus.publisher::<JointState>(Service::State).unwrap();
+        let e = other.publisher::<JointState>(Service::State).unwrap_err();
+        assert!(e.to_string().contains("a robot"), "{e}");
+        let _tracker = bus.publisher::<TrackerSample>(Service::Tracker).unwrap();
+        let e = other.publisher::<TrackerSample>(Service::Tracker).unwrap_err();
+        assert!(e.to_string().contains("a tracker"), "{e}");
     }
 
     #[test]

@@ -126,6 +126,11 @@ impl Client {
         &self.info
     }
 
+    /// The local address unicast frames arrive at.
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.cmd.local_addr()
+    }
+
     /// The next frame within `timeout`; malformed packets are skipped and counted.
     pub fn recv_frame(&mut self, timeout: Duration) -> Result<Frame, ClientError> {
         let until = Instant::now() + timeout;

@@ -268,6 +268,37 @@ fn unicast_on_loopback() {
     }
 }
 
+/// Frames from another address than the server's are dropped and counted, never returned —
+/// even with fresh, plausible contents (a replay from another local address).
+#[test]
+fn frames_from_another_address_are_dropped_and_counted() {
+    let mut server = Server::bind("127.0.0.1:0".parse().unwrap(), [4, 1, 0, 0], 1_000_000_000, None).unwrap();
+    let addr = server.local_addr().unwrap();
+    let h = std::thread::spawn(move || {
+        let mut c = Client::connect(addr, Transport::Unicast, Duration::from_secs(2)).unwrap();
+        let me = c.local_addr().unwrap();
+        let forger = std::net::UdpSocket::bind("127.0.0.2:0").unwrap();
+        let mut forged = sample_frame();
+        forged.frame_number = 999_999;
+        let bytes = Message::Frame(encode_frame(&forged, 4, 1)).to_bytes();
+        for _ in 0..20 {
+            forger.send_to(&bytes, ("127.0.0.1", me.port())).unwrap();
+        }
+        let mut got = Vec::new();
+        // Read the server's frames until every forged packet has been seen (and dropped).
+        while c.foreign < 20 && got.len() < 400 {
+            got.push(c.recv_frame(Duration::from_secs(2)).unwrap().frame_number);
+        }
+        assert!(got.iter().all(|n| *n != 999_999), "a forged frame came through: {got:?}");
+        assert_eq!(c.foreign, 20, "every forged packet counted");
+    });
+    let t = std::time::Instant::now();
+    while !h.is_finished() && t.elapsed() < Duration::from_secs(4) {
+        serve(&mut server, 10);
+    }
+    h.join().unwrap();
+}
+
 #[test]
 fn multicast_on_loopback() {
     let lo = std::net::Ipv4Addr::LOCALHOST;
