@@ -17,6 +17,9 @@ use truepose_bus::{TrackerSample, validate};
 use truepose_controller::CommandGuard;
 
 const BATCH: usize = 64;
+
+/// One cycle's inputs: the joint state (and command) and two tracker samples.
+type Cycle = (SVector<f64, 6>, TrackerSample, TrackerSample);
 const SAMPLES: usize = 20_000;
 
 fn main() {
@@ -29,7 +32,7 @@ fn main() {
         max_lead_rad: 0.5,
     };
     let q0 = SVector::<f64, 6>::from([0.2, -1.3, 1.5, -1.8, -1.57, 0.0]);
-    let cycles: Vec<(SVector<f64, 6>, TrackerSample, TrackerSample)> = (0..BATCH * 16)
+    let cycles: Vec<Cycle> = (0..BATCH * 16)
         .map(|i| {
             let q = q0 + SVector::repeat(1e-4 * (i % 32) as f64);
             let s = |k: u64| TrackerSample {
@@ -48,7 +51,7 @@ fn main() {
         "truepose bench guard — {} — per 500 Hz cycle: 2 tracker samples + 1 joint state validated, 1 command guarded; batches of {BATCH}",
         machine()
     );
-    let run = |name: &str, f: &mut dyn FnMut(usize, &(SVector<f64, 6>, TrackerSample, TrackerSample)) -> u64| {
+    let run = |name: &str, f: &mut dyn FnMut(usize, &Cycle) -> u64| {
         let mut h = histogram();
         let mut acc = 0u64;
         for s in 0..SAMPLES + 1000 {
