@@ -2,6 +2,7 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
+use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -355,4 +356,253 @@ fn run_parameters_come_from_defaults_then_the_file_then_the_flags() {
     std::fs::write(&file, "clamp_mm = -1.0\n").unwrap();
     let e = fails(&["run", "--print-config", "--config", s(&file)]);
     assert!(e.contains("--clamp-mm -1"), "{e}");
+}
+
+/// An output that names an input, or that is not a regular file, is refused before any work, and
+/// the input stays byte-identical; a symbolic link is followed to its regular file.
+#[test]
+fn outputs_never_destroy_inputs_or_anything_but_regular_files() {
+    let dir = scratch("outputs");
+    let meas = measurements(&dir);
+    let before = std::fs::read(&meas).unwrap();
+    let cal = dir.join("cal.json");
+    let calibrate = |out: &Path| {
+        run(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&meas), "--out", s(out)])
+    };
+    // --out is the measurement file, by its name and through `..`.
+    for out in [meas.clone(), dir.join("sub/../meas.csv")] {
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        let o = calibrate(&out);
+        assert_eq!(o.status.code(), Some(1));
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains("is also the input"), "{e}");
+        assert_eq!(std::fs::read(&meas).unwrap(), before, "the input was touched");
+    }
+    // --out is the robot file.
+    let robot_copy = dir.join("ur10.toml");
+    std::fs::copy(robot(), &robot_copy).unwrap();
+    let e = fails(&[
+        "calibrate",
+        "--robot",
+        s(&robot_copy),
+        "--cell",
+        s(&cell()),
+        "--data",
+        s(&meas),
+        "--out",
+        s(&robot_copy),
+    ]);
+    assert!(e.contains("is also the input"), "{e}");
+    assert_eq!(std::fs::read(&robot_copy).unwrap(), std::fs::read(robot()).unwrap());
+    // A FIFO and a device are refused; nothing replaces them.
+    let fifo = dir.join("fifo");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let o = calibrate(&fifo);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("a FIFO"));
+    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+    let o = calibrate(Path::new("/dev/full"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("character device"));
+    assert!(std::fs::symlink_metadata("/dev/full").unwrap().file_type().is_char_device());
+    // A link to a regular file: the file is replaced, the link stays.
+    let target = dir.join("real.json");
+    std::fs::write(&target, "old").unwrap();
+    let link = dir.join("link.json");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    assert!(calibrate(&link).status.success());
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    assert!(std::fs::read_to_string(&target).unwrap().contains("truepose-calibration"));
+    // predict and compensate: --out equal to their inputs.
+    ok(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&meas), "--out", s(&cal)]);
+    let joints = dir.join("joints.csv");
+    std::fs::write(&joints, "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n10,-70,80,-100,-90,0\n20,-60,70,-90,-80,10\n")
+        .unwrap();
+    let e = fails(&["predict", "--calibration", s(&cal), "--joints", s(&joints), "--out", s(&joints)]);
+    assert!(e.contains("is also the input"), "{e}");
+    let cal_before = std::fs::read(&cal).unwrap();
+    let e = fails(&["predict", "--calibration", s(&cal), "--joints", s(&joints), "--out", s(&cal)]);
+    assert!(e.contains("is also the input"), "{e}");
+    assert_eq!(std::fs::read(&cal).unwrap(), cal_before);
+    let e = fails(&["compensate", "--calibration", s(&cal), "--targets", s(&meas), "--out", s(&meas)]);
+    assert!(e.contains("is also the input"), "{e}");
+    assert_eq!(std::fs::read(&meas).unwrap(), before);
+    // run: its report and HDR log are checked before anything moves.
+    let e = fails(&[
+        "run",
+        "--calibration",
+        s(&cal),
+        "--program",
+        s(&meas),
+        "--report-json",
+        s(&cal),
+        "--domain",
+        "nobody",
+    ]);
+    assert!(e.contains("is also the input"), "{e}");
+    let e = fails(&[
+        "run",
+        "--calibration",
+        s(&cal),
+        "--program",
+        s(&meas),
+        "--report-json",
+        s(&dir.join("r.json")),
+        "--hdr-log",
+        s(&dir.join("r.json")),
+        "--domain",
+        "nobody",
+    ]);
+    assert!(e.contains("is also the output"), "{e}");
+}
+
+/// Untrustworthy fits are refused with what to do; `--accept-poor-fit` writes them marked, and
+/// the commands that load such a file warn.
+#[test]
+fn untrustworthy_calibrations_are_refused_unless_accepted_and_then_marked() {
+    let dir = scratch("poor-fit");
+    let meas = measurements(&dir);
+    let text = std::fs::read_to_string(&meas).unwrap();
+    let header = text.lines().next().unwrap();
+    let row = text.lines().nth(1).unwrap();
+    // 30 identical poses: rank 6 of 30.
+    let same = dir.join("same.csv");
+    std::fs::write(&same, format!("{header}\n{}", format!("{row}\n").repeat(30))).unwrap();
+    let out = dir.join("same.json");
+    let (r, c) = (robot(), cell());
+    let args = ["calibrate", "--robot", s(&r), "--cell", s(&c), "--data", s(&same), "--out", s(&out)];
+    let e = fails(&args);
+    assert!(e.contains("refused to write an untrustworthy calibration") && e.contains("measure more poses"), "{e}");
+    assert!(!out.exists());
+    let mut accepted = args.to_vec();
+    accepted.push("--accept-poor-fit");
+    let o = run(&accepted);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("warning"));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert!(v["poor_fit"].as_array().unwrap()[0].as_str().unwrap().contains("independent parameters"));
+    let joints = dir.join("joints.csv");
+    std::fs::write(&joints, "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n10,-70,80,-100,-90,0\n20,-60,70,-90,-80,10\n")
+        .unwrap();
+    let o = run(&["predict", "--calibration", s(&out), "--joints", s(&joints)]);
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--accept-poor-fit"), "predict warns");
+    // One absurd value with the plain fit: a non-finite cost, refused.
+    let big = dir.join("big.csv");
+    std::fs::write(&big, replace_field(&text, 3, 7, "1e308")).unwrap();
+    let e = fails(&[
+        "calibrate",
+        "--robot",
+        s(&robot()),
+        "--cell",
+        s(&cell()),
+        "--data",
+        s(&big),
+        "--out",
+        s(&dir.join("b.json")),
+        "--no-robust",
+    ]);
+    assert!(e.contains("not finite"), "{e}");
+    // Sigmas of 1e-300 and a link length of 6000 km: refused at load, naming file, line, key, range.
+    let tiny = dir.join("tiny.toml");
+    std::fs::write(
+        &tiny,
+        std::fs::read_to_string(cell()).unwrap().replace("position_sigma_mm = 0.0577", "position_sigma_mm = 1e-300"),
+    )
+    .unwrap();
+    let e = fails(&[
+        "calibrate",
+        "--robot",
+        s(&robot()),
+        "--cell",
+        s(&tiny),
+        "--data",
+        s(&meas),
+        "--out",
+        s(&dir.join("t.json")),
+    ]);
+    assert!(
+        e.contains("tiny.toml: line 24")
+            && e.contains("position_sigma_mm")
+            && e.contains("1e-300")
+            && e.contains("0.0001"),
+        "{e}"
+    );
+    let far = dir.join("far.toml");
+    let robot_text = std::fs::read_to_string(robot()).unwrap();
+    std::fs::write(&far, robot_text.replacen("a_mm = -612.0", "a_mm = -6.12e9", 1)).unwrap();
+    let e = fails(&[
+        "calibrate",
+        "--robot",
+        s(&far),
+        "--cell",
+        s(&cell()),
+        "--data",
+        s(&meas),
+        "--out",
+        s(&dir.join("f.json")),
+    ]);
+    assert!(e.contains("line ") && e.contains("a_mm") && e.contains("±10000 mm"), "{e}");
+    // An unknown key suggests the nearest valid one; the TOML snippet is printed once.
+    let typo = dir.join("typo.toml");
+    std::fs::write(&typo, robot_text.replacen("a_mm = -612.0", "a_m = -612.0", 1)).unwrap();
+    let e = fails(&[
+        "calibrate",
+        "--robot",
+        s(&typo),
+        "--cell",
+        s(&cell()),
+        "--data",
+        s(&meas),
+        "--out",
+        s(&dir.join("x.json")),
+    ]);
+    assert!(e.contains("did you mean `a_mm`?"), "{e}");
+    assert_eq!(e.matches("a_m = -612.0").count(), 1, "the snippet twice: {e}");
+}
+
+/// CSV files: duplicated columns, empty files, other separators, radians under degree headers,
+/// joints outside the limits — each refused with what was found; a missing file said once.
+#[test]
+fn csv_files_are_read_as_what_they_are() {
+    let dir = scratch("csv");
+    let meas = measurements(&dir);
+    let text = std::fs::read_to_string(&meas).unwrap();
+    refused(&dir, "dup.csv", &text.replacen("x_mm", "q1_deg", 1), &["dup.csv: line 1", "`q1_deg` appears twice"]);
+    refused(&dir, "empty.csv", "", &["empty.csv: line 1", "found an empty file"]);
+    refused(&dir, "semi.csv", &text.replace(',', ";"), &["semi.csv: line 1", "separated by semicolons"]);
+    refused(&dir, "tabs.csv", &text.replace(',', "\t"), &["tabs.csv: line 1", "separated by tabs"]);
+    let cal = dir.join("cal.json");
+    ok(&["calibrate", "--robot", s(&robot()), "--cell", s(&cell()), "--data", s(&meas), "--out", s(&cal)]);
+    let rad = dir.join("rad.csv");
+    std::fs::write(
+        &rad,
+        "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n0.2,-1.3,1.5,-1.8,-1.57,0\n0.3,-1.2,1.4,-1.7,-1.5,0.1\n",
+    )
+    .unwrap();
+    let e = fails(&["predict", "--calibration", s(&cal), "--joints", s(&rad)]);
+    assert!(e.contains("these look like radians"), "{e}");
+    for v in ["5000", "1e308"] {
+        let far = dir.join("far.csv");
+        std::fs::write(
+            &far,
+            format!("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n10,-70,80,-100,-90,0\n{v},-60,70,-90,-80,10\n"),
+        )
+        .unwrap();
+        let e = fails(&["predict", "--calibration", s(&cal), "--joints", s(&far), "--out", s(&dir.join("p.csv"))]);
+        assert!(e.contains("data row 2: joint 1") && e.contains("outside its limits"), "{v}: {e}");
+        assert!(!dir.join("p.csv").exists());
+    }
+    let e = fails(&["predict", "--calibration", s(&cal), "--joints", s(&dir.join("nosuch.csv"))]);
+    assert_eq!(e.matches("No such file or directory").count(), 1, "said twice: {e}");
+}
+
+/// `--json` prints exactly one JSON document, saying which model it describes.
+#[test]
+fn json_output_is_one_document() {
+    let v: serde_json::Value = serde_json::from_str(&ok(&["simulate", "tilt", "--json", "--poses", "20"])).unwrap();
+    assert!(v["fits"]["complete"]["model"].as_str().unwrap().contains("ur10.toml"));
+    assert!(v["fits"]["paper"]["model"].as_str().unwrap().contains("ur10-paper.toml"));
+    let _: serde_json::Value = serde_json::from_str(&ok(&["simulate", "paper", "--json"])).unwrap();
+    let _: serde_json::Value =
+        serde_json::from_str(&ok(&["simulate", "multi-hole", "--json", "--seeds", "1"])).unwrap();
 }

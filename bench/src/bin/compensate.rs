@@ -27,7 +27,8 @@ fn main() {
     let meas = dir.join("meas.csv");
     std::fs::write(&meas, truepose_io::write_measurements(&data)).expect("write");
     let cal = dir.join("cal.json");
-    calibrate(&CalibrateArgs { robot, cell, data: meas, out: cal.clone(), no_robust: false }).expect("calibrate");
+    calibrate(&CalibrateArgs { robot, cell, data: meas, out: cal.clone(), no_robust: false, accept_poor_fit: false })
+        .expect("calibrate");
     let model: truepose_model::Kinematics<6> = CalibrationFile::load(&cal).expect("load").model().expect("model");
     // A program: a smooth tool path (about 0.5 mm between targets), as an offline program writes it.
     let q0 = SVector::<f64, 6>::from([0.4, -1.2, 1.3, -1.6, 1.2, 0.3]);

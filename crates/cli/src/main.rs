@@ -82,6 +82,22 @@ fn parse() -> Result<(Cli, clap::ArgMatches), ExitCode> {
     Ok((cli, matches))
 }
 
+/// The error and its causes, each said once: a cause whose text the message already holds (an
+/// I/O error quoted by its context, a TOML snippet quoted by the file's error) is not repeated.
+fn message(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !out.contains(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+    }
+    out
+}
+
 fn main() -> ExitCode {
     let (cli, matches) = match parse() {
         Ok(p) => p,
@@ -98,7 +114,7 @@ fn main() -> ExitCode {
             ExitCode::from(code)
         }
         Err(e) => {
-            eprintln!("truepose: error: {e:#}");
+            eprintln!("truepose: error: {}", message(&e));
             ExitCode::FAILURE
         }
     }

@@ -213,8 +213,8 @@ mod tests {
                 if n == 3 { Err("link down") } else { Ok(()) }
             });
             assert_eq!(r, Err("link down"), "{wait:?}");
+            // Ended at the error: not one more poll (the spin to the deadline polls continuously).
             assert_eq!(n, 3, "no poll after the error");
-            assert!(now_ns() - t0 < 50_000_000, "the wait ends at the error, not at the deadline");
         }
     }
 

@@ -87,7 +87,8 @@ impl<'a, const N: usize> Design<'a, N> {
                     s.spawn(move || part.normal_equations_seq(k, cols, mult, w))
                 })
                 .collect();
-            handles.into_iter().filter_map(|h| h.join().ok()).collect()
+            // A worker that panicked takes the whole computation with it: never a partial sum.
+            handles.into_iter().map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))).collect()
         });
         let mut it = parts.into_iter();
         let (mut g, mut rhs) =
@@ -116,9 +117,8 @@ impl<'a, const N: usize> Design<'a, N> {
             let handles: Vec<_> =
                 self.data.chunks(chunk).map(|d| s.spawn(move || d.iter().map(norm).collect::<Vec<_>>())).collect();
             for h in handles {
-                if let Ok(v) = h.join() {
-                    out.extend(v);
-                }
+                // Residual i must stay pose i: a panicked worker's panic goes on, no gap.
+                out.extend(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
             }
         });
     }

@@ -111,6 +111,7 @@ fn streaming_warm_start_follows_a_path_without_changing_branch() {
 #[test]
 fn singular_targets_give_a_clear_error_or_a_flagged_solution_never_nan() {
     let ur = UrGeometry::from_robot(&builtin::ur10()).unwrap();
+    let mut seen = Vec::new();
     for (name, k) in models() {
         let solver = Solver::new(&k, Point::Tool, Some(ur));
         let cases = [
@@ -125,7 +126,20 @@ fn singular_targets_give_a_clear_error_or_a_flagged_solution_never_nan() {
         for (what, q) in cases {
             let target = k.tracker_from_tool(&q);
             for b in Branch::ALL {
-                match solver.solve_branch(&target, b) {
+                let r = solver.solve_branch(&target, b);
+                seen.push(format!(
+                    "{name} | {what} | {b} | {}",
+                    match &r {
+                        Ok(s) => format!("ok damped={}", s.damped),
+                        Err(IkError::NotConverged { .. }) => "err not_converged".into(),
+                        Err(IkError::Singular { .. }) => "err singular".into(),
+                        Err(IkError::Unreachable) => "err unreachable".into(),
+                        Err(IkError::BranchChanged) => "err branch_changed".into(),
+                        Err(IkError::JointLimit { .. }) => "err joint_limit".into(),
+                        Err(e) => format!("err {e}"),
+                    }
+                ));
+                match r {
                     Ok(s) => {
                         assert!(s.q.iter().all(|v| v.is_finite()), "{name} {what} {b}: NaN");
                         let e = truepose_model::pose::pose_error(&target, &k.tracker_from_tool(&s.q));
@@ -143,6 +157,80 @@ fn singular_targets_give_a_clear_error_or_a_flagged_solution_never_nan() {
             }
         }
     }
+    // The outcome of every case on every branch, as measured: the expected error per case, and
+    // where a solution is found, whether damping was active (a wrist exactly at q5 = 0 on the
+    // nominal model's left branches). A change here is a change of behaviour.
+    let expected = [
+        "nominal | wrist q5 = 0 | left,up,noflip | ok damped=true",
+        "nominal | wrist q5 = 0 | left,up,flip | ok damped=true",
+        "nominal | wrist q5 = 0 | left,down,noflip | ok damped=true",
+        "nominal | wrist q5 = 0 | left,down,flip | ok damped=true",
+        "nominal | wrist q5 = 0 | right,up,noflip | ok damped=false",
+        "nominal | wrist q5 = 0 | right,up,flip | ok damped=false",
+        "nominal | wrist q5 = 0 | right,down,noflip | ok damped=false",
+        "nominal | wrist q5 = 0 | right,down,flip | ok damped=false",
+        "nominal | wrist q5 = 1e-7 | left,up,noflip | ok damped=true",
+        "nominal | wrist q5 = 1e-7 | left,up,flip | ok damped=false",
+        "nominal | wrist q5 = 1e-7 | left,down,noflip | ok damped=true",
+        "nominal | wrist q5 = 1e-7 | left,down,flip | ok damped=false",
+        "nominal | wrist q5 = 1e-7 | right,up,noflip | ok damped=false",
+        "nominal | wrist q5 = 1e-7 | right,up,flip | ok damped=false",
+        "nominal | wrist q5 = 1e-7 | right,down,noflip | ok damped=false",
+        "nominal | wrist q5 = 1e-7 | right,down,flip | ok damped=false",
+        "nominal | elbow straight | left,up,noflip | ok damped=false",
+        "nominal | elbow straight | left,up,flip | err unreachable",
+        "nominal | elbow straight | left,down,noflip | ok damped=false",
+        "nominal | elbow straight | left,down,flip | err unreachable",
+        "nominal | elbow straight | right,up,noflip | err unreachable",
+        "nominal | elbow straight | right,up,flip | err unreachable",
+        "nominal | elbow straight | right,down,noflip | err unreachable",
+        "nominal | elbow straight | right,down,flip | err unreachable",
+        "nominal | shoulder over the base | left,up,noflip | ok damped=false",
+        "nominal | shoulder over the base | left,up,flip | err unreachable",
+        "nominal | shoulder over the base | left,down,noflip | ok damped=false",
+        "nominal | shoulder over the base | left,down,flip | err unreachable",
+        "nominal | shoulder over the base | right,up,noflip | ok damped=false",
+        "nominal | shoulder over the base | right,up,flip | err unreachable",
+        "nominal | shoulder over the base | right,down,noflip | ok damped=false",
+        "nominal | shoulder over the base | right,down,flip | err unreachable",
+        "calibrated | wrist q5 = 0 | left,up,noflip | ok damped=false",
+        "calibrated | wrist q5 = 0 | left,up,flip | ok damped=false",
+        "calibrated | wrist q5 = 0 | left,down,noflip | err singular",
+        "calibrated | wrist q5 = 0 | left,down,flip | err singular",
+        "calibrated | wrist q5 = 0 | right,up,noflip | ok damped=false",
+        "calibrated | wrist q5 = 0 | right,up,flip | ok damped=false",
+        "calibrated | wrist q5 = 0 | right,down,noflip | ok damped=false",
+        "calibrated | wrist q5 = 0 | right,down,flip | ok damped=false",
+        "calibrated | wrist q5 = 1e-7 | left,up,noflip | ok damped=false",
+        "calibrated | wrist q5 = 1e-7 | left,up,flip | ok damped=false",
+        "calibrated | wrist q5 = 1e-7 | left,down,noflip | err singular",
+        "calibrated | wrist q5 = 1e-7 | left,down,flip | err singular",
+        "calibrated | wrist q5 = 1e-7 | right,up,noflip | ok damped=false",
+        "calibrated | wrist q5 = 1e-7 | right,up,flip | ok damped=false",
+        "calibrated | wrist q5 = 1e-7 | right,down,noflip | ok damped=false",
+        "calibrated | wrist q5 = 1e-7 | right,down,flip | ok damped=false",
+        "calibrated | elbow straight | left,up,noflip | ok damped=false",
+        "calibrated | elbow straight | left,up,flip | err unreachable",
+        "calibrated | elbow straight | left,down,noflip | ok damped=false",
+        "calibrated | elbow straight | left,down,flip | err unreachable",
+        "calibrated | elbow straight | right,up,noflip | err unreachable",
+        "calibrated | elbow straight | right,up,flip | err unreachable",
+        "calibrated | elbow straight | right,down,noflip | err unreachable",
+        "calibrated | elbow straight | right,down,flip | err unreachable",
+        "calibrated | shoulder over the base | left,up,noflip | ok damped=false",
+        "calibrated | shoulder over the base | left,up,flip | err unreachable",
+        "calibrated | shoulder over the base | left,down,noflip | ok damped=false",
+        "calibrated | shoulder over the base | left,down,flip | err unreachable",
+        "calibrated | shoulder over the base | right,up,noflip | ok damped=false",
+        "calibrated | shoulder over the base | right,up,flip | err unreachable",
+        "calibrated | shoulder over the base | right,down,noflip | ok damped=false",
+        "calibrated | shoulder over the base | right,down,flip | err unreachable",
+    ];
+    let mut seen_sorted = seen.clone();
+    seen_sorted.sort();
+    let mut exp: Vec<String> = expected.iter().map(|s| s.to_string()).collect();
+    exp.sort();
+    assert_eq!(seen_sorted, exp);
 }
 
 #[test]

@@ -98,6 +98,23 @@ pub struct CalibrationFile {
     pub identifiability: serde_json::Value,
     /// The fit summary (residuals, outliers, convergence, per-axis errors).
     pub fit: serde_json::Value,
+    /// Present only when the fit was refused as untrustworthy and written anyway with
+    /// `calibrate --accept-poor-fit`: the reasons. Everything that loads the file warns.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub poor_fit: Option<Vec<String>>,
+}
+
+impl CalibrationFile {
+    /// The warning to print when a file written with `--accept-poor-fit` is used.
+    pub fn poor_fit_warning(&self, path: &Path) -> Option<String> {
+        self.poor_fit.as_ref().map(|r| {
+            format!(
+                "truepose: warning: {}: an untrustworthy calibration, written with --accept-poor-fit ({}); its predictions are not to be relied on",
+                path.display(),
+                r.join("; ")
+            )
+        })
+    }
 }
 
 /// Why a calibration file could not be written or read.

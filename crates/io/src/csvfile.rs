@@ -108,6 +108,33 @@ fn find(headers: &csv::StringRecord, name: &str) -> Option<usize> {
 
 fn columns<const N: usize>(path: &Path, headers: &csv::StringRecord, need_pose: bool) -> Result<Columns<N>, CsvError> {
     let header_err = |message: String| CsvError::Header { path: path.to_owned(), message };
+    let expected = if need_pose {
+        format!("q1_deg..q{N}_deg (or _rad),x_mm,y_mm,z_mm[,qw,qx,qy,qz]")
+    } else {
+        format!("q1_deg..q{N}_deg (or _rad)")
+    };
+    if headers.iter().all(str::is_empty) {
+        return Err(header_err(format!("expected comma-separated columns {expected}, found an empty file")));
+    }
+    if headers.len() == 1 {
+        let h = &headers[0];
+        for (sep, name) in [(';', "semicolons"), ('\t', "tabs")] {
+            if h.contains(sep) {
+                return Err(header_err(format!(
+                    "expected comma-separated columns {expected}, found one column separated by {name}: `{h}`"
+                )));
+            }
+        }
+    }
+    for (i, h) in headers.iter().enumerate() {
+        if let Some(j) = headers.iter().skip(i + 1).position(|o| o == h) {
+            return Err(header_err(format!(
+                "column `{h}` appears twice (columns {} and {}); which one is meant is not for truepose to guess",
+                i + 1,
+                i + j + 2
+            )));
+        }
+    }
     let deg: Vec<Option<usize>> = (1..=N).map(|i| find(headers, &format!("q{i}_deg"))).collect();
     let rad: Vec<Option<usize>> = (1..=N).map(|i| find(headers, &format!("q{i}_rad"))).collect();
     let (unit, cols) = if deg.iter().any(Option::is_some) {
@@ -242,6 +269,7 @@ pub fn read_measurements<const N: usize>(path: &Path) -> Result<Dataset<N>, CsvE
     if measurements.is_empty() {
         return Err(CsvError::Empty { path: path.to_owned() });
     }
+    looks_like_radians(path, cols.unit, measurements.iter().map(|m| m.q.as_slice()))?;
     Ok(Dataset {
         path: path.to_owned(),
         sha256,
@@ -250,6 +278,27 @@ pub fn read_measurements<const N: usize>(path: &Path) -> Result<Dataset<N>, CsvE
         lines,
         joint_unit: cols.unit,
     })
+}
+
+/// Every `_deg` joint value of a file within ±2π° (±6.28°, the values read back in radians here):
+/// the file holds radians under degree headers. Needs two rows or more to say so.
+fn looks_like_radians<'a>(
+    path: &Path,
+    unit: JointUnit,
+    rows: impl Iterator<Item = &'a [f64]> + Clone,
+) -> Result<(), CsvError> {
+    let tau_deg = std::f64::consts::TAU.to_radians(); // 2π degrees, in rad
+    if unit == JointUnit::Deg
+        && rows.clone().count() >= 2
+        && rows.clone().all(|q| q.iter().all(|v| v.abs() <= tau_deg))
+        && rows.clone().any(|q| q.iter().any(|v| *v != 0.0))
+    {
+        return Err(CsvError::Header {
+            path: path.to_owned(),
+            message: "every q*_deg value lies within ±6.28: these look like radians; name the columns q1_rad..q6_rad (or convert to degrees)".into(),
+        });
+    }
+    Ok(())
 }
 
 /// Reads a joints file (`q1_deg..qN_deg` or `q1_rad..qN_rad`); joints in rad.
@@ -272,6 +321,7 @@ pub fn read_joints<const N: usize>(path: &Path) -> Result<Vec<SVector<f64, N>>, 
     if out.is_empty() {
         return Err(CsvError::Empty { path: path.to_owned() });
     }
+    looks_like_radians(path, cols.unit, out.iter().map(|q| q.as_slice()))?;
     Ok(out)
 }
 

@@ -184,21 +184,27 @@ pub enum CellError {
         source: std::io::Error,
     },
     /// Malformed TOML or a missing or mistyped key.
-    #[error("{path}: {source}")]
+    #[error("{path}: {source}{hint}")]
     Parse {
         /// The file.
         path: PathBuf,
         /// The parser's message, with line and column.
         #[source]
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
+        /// The nearest valid key for an unknown one (or empty).
+        hint: String,
     },
     /// A value is out of range or inconsistent.
-    #[error("{path}: `[{section}]`: {message}")]
+    #[error("{path}: {}`[{section}]`{}: {message}", line.map_or(String::new(), |l| format!("line {l}: ")), key.map_or(String::new(), |k| format!(" `{k}`")))]
     Invalid {
         /// The file.
         path: PathBuf,
+        /// The key's line, when the text and the key are known.
+        line: Option<usize>,
         /// The table.
         section: &'static str,
+        /// The key, when one is to blame.
+        key: Option<&'static str>,
         /// What is wrong.
         message: String,
     },
@@ -213,15 +219,28 @@ impl CellDescription {
 
     /// Parses and validates cell TOML; `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &Path) -> Result<Self, CellError> {
-        let cell: CellDescription =
-            toml::from_str(text).map_err(|source| CellError::Parse { path: origin.to_owned(), source })?;
-        cell.validate(origin)?;
+        let cell: CellDescription = toml::from_str(text).map_err(|source| CellError::Parse {
+            path: origin.to_owned(),
+            hint: crate::tomlfile::suggestion(source.message()).unwrap_or_default(),
+            source: Box::new(source),
+        })?;
+        cell.validate(origin).map_err(|e| match e {
+            CellError::Invalid { path, section, key, message, .. } => CellError::Invalid {
+                line: key.and_then(|k| crate::tomlfile::line_of_key(text, section, 1, k)),
+                path,
+                section,
+                key,
+                message,
+            },
+            e => e,
+        })?;
         Ok(cell)
     }
 
     /// Checks every pose and the noise figures.
     pub fn validate(&self, origin: &Path) -> Result<(), CellError> {
-        let invalid = |section, message| CellError::Invalid { path: origin.to_owned(), section, message };
+        let invalid =
+            |section, message| CellError::Invalid { path: origin.to_owned(), line: None, section, key: None, message };
         if let Some(p) = &self.tracker_from_base {
             p.to_pose().map_err(|m| invalid("tracker_from_base", m))?;
         }
@@ -233,9 +252,20 @@ impl CellDescription {
             m.tracker_from_natnet.to_pose().map_err(|e| invalid("natnet.tracker_from_natnet", e))?;
         }
         let n = &self.tracker;
-        for (k, v) in [("position_sigma_mm", n.position_sigma_mm), ("orientation_sigma_deg", n.orientation_sigma_deg)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(invalid("tracker", format!("`{k}` must be a positive number, found {v}")));
+        // Documented ranges (config/README.md): from a laser tracker's micrometres to a webcam's
+        // centimetres; outside them the weights of the fit are meaningless.
+        for (k, v, lo, hi, unit) in [
+            ("position_sigma_mm", n.position_sigma_mm, 1e-4, 100.0, "mm"),
+            ("orientation_sigma_deg", n.orientation_sigma_deg, 1e-5, 10.0, "°"),
+        ] {
+            if !(v >= lo && v <= hi) {
+                return Err(CellError::Invalid {
+                    path: origin.to_owned(),
+                    line: None,
+                    section: "tracker",
+                    key: Some(k),
+                    message: format!("{v:?} is outside the allowed range {lo} … {hi} {unit}"),
+                });
             }
         }
         Ok(())

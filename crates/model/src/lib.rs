@@ -23,6 +23,7 @@ pub mod measurement;
 pub mod params;
 pub mod pose;
 pub mod robot;
+pub mod tomlfile;
 pub mod units;
 
 pub use cell::{CellDescription, CellError, PoseSpec, ToolFrame, ToolParent, TrackerNoise};

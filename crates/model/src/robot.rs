@@ -54,6 +54,9 @@ pub struct RobotDescription {
     pub joints: Vec<JointRow>,
 }
 
+/// The longest link length or offset a robot file may give (mm): 10 m.
+pub const MAX_LENGTH_MM: f64 = 10_000.0;
+
 /// Why a robot description could not be read.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -67,20 +70,24 @@ pub enum RobotError {
         #[source]
         source: std::io::Error,
     },
-    /// The TOML is malformed or a key is missing or of the wrong type.
-    #[error("{path}: {source}")]
+    /// The TOML is malformed or a key is missing, unknown or of the wrong type.
+    #[error("{path}: {source}{hint}")]
     Parse {
         /// The file.
         path: PathBuf,
         /// The parser's message, with line and column.
         #[source]
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
+        /// The nearest valid key for an unknown one (or empty).
+        hint: String,
     },
     /// A value is out of range or inconsistent.
-    #[error("{path}: joint {joint} (`[[joint]]` #{joint}), `{field}`: {message}")]
+    #[error("{path}: {}joint {joint} (`[[joint]]` #{joint}), `{field}`: {message}", line.map_or(String::new(), |l| format!("line {l}: ")))]
     Invalid {
         /// The file.
         path: PathBuf,
+        /// The key's line, when the text is known.
+        line: Option<usize>,
         /// 1-based joint row.
         joint: usize,
         /// The key.
@@ -105,9 +112,21 @@ impl RobotDescription {
 
     /// Parses and validates robot TOML; `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &Path) -> Result<Self, RobotError> {
-        let robot: RobotDescription =
-            toml::from_str(text).map_err(|source| RobotError::Parse { path: origin.to_owned(), source })?;
-        robot.validate(origin)?;
+        let robot: RobotDescription = toml::from_str(text).map_err(|source| RobotError::Parse {
+            path: origin.to_owned(),
+            hint: crate::tomlfile::suggestion(source.message()).unwrap_or_default(),
+            source: Box::new(source),
+        })?;
+        robot.validate(origin).map_err(|e| match e {
+            RobotError::Invalid { path, joint, field, message, .. } => RobotError::Invalid {
+                line: crate::tomlfile::line_of_key(text, "joint", joint, field),
+                path,
+                joint,
+                field,
+                message,
+            },
+            e => e,
+        })?;
         Ok(robot)
     }
 
@@ -118,6 +137,7 @@ impl RobotDescription {
         }
         let invalid = |joint: usize, field: &'static str, message: String| RobotError::Invalid {
             path: origin.to_owned(),
+            line: None,
             joint,
             field,
             message,
@@ -135,6 +155,21 @@ impl RobotDescription {
             ] {
                 if !v.is_finite() {
                     return Err(invalid(n, field, format!("expected a finite number, found {v}")));
+                }
+            }
+            // Documented ranges (config/README.md): lengths within 10 m, angles within a turn,
+            // joint limits within two turns.
+            for (field, v, max, unit) in [
+                ("a_mm", j.a_mm, MAX_LENGTH_MM, "mm"),
+                ("d_mm", j.d_mm, MAX_LENGTH_MM, "mm"),
+                ("alpha_deg", j.alpha_deg, 360.0, "°"),
+                ("theta_deg", j.theta_deg, 360.0, "°"),
+                ("beta_deg", j.beta_deg, 360.0, "°"),
+                ("min_deg", j.min_deg, 720.0, "°"),
+                ("max_deg", j.max_deg, 720.0, "°"),
+            ] {
+                if !(v.abs() <= max) {
+                    return Err(invalid(n, field, format!("{v:?} is outside the allowed range ±{max} {unit}")));
                 }
             }
             if j.min_deg >= j.max_deg {

@@ -3,7 +3,7 @@
 
 use crate::inputs::{DOF, Input, load_cell, load_robot};
 use crate::report;
-use anyhow::{Result, anyhow};
+use anyhow::{Result, anyhow, bail};
 use std::path::PathBuf;
 use truepose_identify::{Identification, IdentifyError, Options, Problem, identify};
 use truepose_io::calfile::{CalibrationFile, FORMAT, FORMAT_VERSION, ParameterRecord, ParameterStatus, SourceFile};
@@ -28,6 +28,45 @@ pub struct CalibrateArgs {
     /// Plain least squares: no Huber loss, no outlier exclusion.
     #[arg(long)]
     pub no_robust: bool,
+    /// Write the calibration even when the fit is untrustworthy (non-finite, rank-deficient,
+    /// or a variance factor beyond the bound); the file records why, and every command that loads
+    /// it warns.
+    #[arg(long)]
+    pub accept_poor_fit: bool,
+}
+
+/// A variance factor beyond this (the residuals' RMS more than 5× the stated noise) means the
+/// model or the noise figures do not fit the data.
+pub const MAX_VARIANCE_FACTOR: f64 = 25.0;
+
+/// Why a fit cannot be trusted, with what to do about it; empty when it can.
+pub fn verdict(id: &Identification<DOF>) -> Vec<String> {
+    let mut why = Vec::new();
+    let (f, a) = (&id.fit, &id.analysis);
+    if !(f.initial_cost.is_finite() && f.final_cost.is_finite()) {
+        why.push(format!(
+            "the cost is not finite ({} -> {}): check the units and the noise figures (sigmas) of the cell file",
+            f.initial_cost, f.final_cost
+        ));
+    }
+    if id.estimates.iter().any(|e| !(e.value.is_finite() && e.sigma.is_finite()))
+        || id.errors.as_slice().iter().any(|v| !v.is_finite())
+    {
+        why.push("some identified parameters are not finite: check the data's units and the sigmas".into());
+    }
+    if a.rank < a.model_rank {
+        why.push(format!(
+            "the data identify {} of the model's {} independent parameters: measure more poses, spread over the joint ranges",
+            a.rank, a.model_rank
+        ));
+    }
+    if !(f.variance_factor <= MAX_VARIANCE_FACTOR) {
+        why.push(format!(
+            "the variance factor is {:.3} (bound {MAX_VARIANCE_FACTOR}): the residuals are far beyond the stated noise — the model does not fit (tilted axes? use config/robots/ur10.toml), or the sigmas are too small, or the data are in the wrong units",
+            f.variance_factor
+        ));
+    }
+    why
 }
 
 /// The calibration file for an identification.
@@ -77,12 +116,14 @@ pub fn calibration_file(
         parameters,
         identifiability: serde_json::to_value(&id.analysis)?,
         fit: serde_json::to_value(&id.fit)?,
+        poor_fit: None,
     })
 }
 
 /// `truepose calibrate`: identify from a measurement file and write the calibration atomically.
 /// Returns the report text.
 pub fn run(args: &CalibrateArgs) -> Result<String> {
+    let out = truepose_io::check_output(&args.out, &[&args.robot, &args.cell, &args.data])?;
     let robot = load_robot(&args.robot)?;
     let cell = load_cell(&args.cell)?;
     let data = read_measurements::<DOF>(&args.data)?;
@@ -99,14 +140,26 @@ pub fn run(args: &CalibrateArgs) -> Result<String> {
             }
             e => anyhow!("{}: {e}", args.data.display()),
         })?;
-    let file = calibration_file(
+    let poor = verdict(&id);
+    if !poor.is_empty() && !args.accept_poor_fit {
+        bail!(
+            "{}: refused to write an untrustworthy calibration (nothing written; --accept-poor-fit writes it anyway, marked):\n  - {}",
+            args.out.display(),
+            poor.join("\n  - ")
+        );
+    }
+    let mut file = calibration_file(
         &robot,
         &cell,
         SourceFile { path: args.data.display().to_string(), sha256: data.sha256.clone() },
         data.measurements.len(),
         &id,
     )?;
-    file.save(&args.out)?;
+    file.poor_fit = (!poor.is_empty()).then(|| poor.clone());
+    file.save(&out)?;
+    if let Some(w) = file.poor_fit_warning(&args.out) {
+        eprintln!("{w}");
+    }
     let mut s = String::new();
     s.push_str(&format!(
         "truepose calibrate: {} ({}), {} {} measurements from {}\n",

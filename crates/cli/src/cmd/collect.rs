@@ -181,6 +181,10 @@ fn resume_file(path: &std::path::Path) -> Result<usize> {
 
 /// Runs the collection; returns a summary.
 pub fn run(args: &CollectArgs) -> Result<String> {
+    // The measurement file is appended to (with --resume): it must be a regular file and no input.
+    let inputs: Vec<&std::path::Path> =
+        [args.description.as_ref(), args.cell.as_ref()].into_iter().flatten().map(|p| p.as_path()).collect();
+    truepose_io::check_output(&args.out, &inputs)?;
     let (robot_description, _) = crate::inputs::robot_or_default(args.description.as_deref())?;
     let (cell, _) = crate::inputs::cell_or_default(args.cell.as_deref())?;
     let domain = &args.bus.domain;

@@ -149,7 +149,11 @@ pub struct CompensateArgs {
 
 /// `truepose compensate`. Returns the summary text.
 pub fn run(args: &CompensateArgs) -> Result<String> {
+    let out_path = truepose_io::check_output(&args.out, &[&args.calibration, &args.targets])?;
     let cal = CalibrationFile::load(&args.calibration)?;
+    if let Some(w) = cal.poor_fit_warning(&args.calibration) {
+        eprintln!("{w}");
+    }
     let models = Models::from_file(&cal).map_err(|e| anyhow!("{}: {e}", args.calibration.display()))?;
     let rows = read_poses(&args.targets)?;
     let targets: Vec<Pose> = rows
@@ -201,7 +205,7 @@ pub fn run(args: &CompensateArgs) -> Result<String> {
             rows.len()
         );
     }
-    write_atomic(&args.out, out.as_bytes()).with_context(|| format!("{}: cannot write", args.out.display()))?;
+    write_atomic(&out_path, out.as_bytes()).with_context(|| format!("{}: cannot write", args.out.display()))?;
     let mut s = format!(
         "truepose compensate: {} targets from {} -> {} ({} solved, {} failed); the nominal model would have missed them by up to {:.3} mm\n",
         rows.len(),

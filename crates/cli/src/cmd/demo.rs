@@ -54,6 +54,7 @@ pub fn run(args: &DemoArgs) -> Result<String> {
         data: meas,
         out: cal.clone(),
         no_robust: false,
+        accept_poor_fit: false,
     })?);
     // Held-out configurations, predicted from the calibration file, compared with the truth.
     let mut r = truepose_sim::rng(seed ^ 0x5eed);

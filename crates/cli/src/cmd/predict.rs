@@ -1,7 +1,7 @@
 //! `truepose predict`: marker poses in the tracker frame for every row of a joints file.
 
 use crate::inputs::DOF;
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result, anyhow, bail};
 use std::path::PathBuf;
 use truepose_io::calfile::CalibrationFile;
 use truepose_io::{read_joints, write_atomic, write_poses};
@@ -23,10 +23,32 @@ pub struct PredictArgs {
 
 /// `truepose predict`: marker poses in the tracker frame for a joints file.
 pub fn run(args: &PredictArgs) -> Result<String> {
-    let (calibration, joints, out) = (&args.calibration, &args.joints, args.out.as_deref());
+    let (calibration, joints) = (&args.calibration, &args.joints);
+    let out = args.out.as_deref().map(|o| truepose_io::check_output(o, &[calibration, joints])).transpose()?;
+    let out = out.as_deref();
     let cal = CalibrationFile::load(calibration)?;
+    if let Some(w) = cal.poor_fit_warning(calibration) {
+        eprintln!("{w}");
+    }
     let model: Kinematics<DOF> = cal.model().map_err(|e| anyhow!("{}: {e}", calibration.display()))?;
     let qs = read_joints::<DOF>(joints)?;
+    // Joints outside the robot's limits are no configuration it can take: refused by row.
+    let limits = model.limits();
+    for (row, q) in qs.iter().enumerate() {
+        for (j, (v, (lo, hi))) in q.iter().zip(limits.iter()).enumerate() {
+            if !(*v >= *lo && *v <= *hi) {
+                bail!(
+                    "{}: data row {}: joint {} = {:.3}° is outside its limits [{:.1}°, {:.1}°]; nothing written",
+                    joints.display(),
+                    row + 1,
+                    j + 1,
+                    v.to_degrees(),
+                    lo.to_degrees(),
+                    hi.to_degrees()
+                );
+            }
+        }
+    }
     let poses: Vec<_> = qs.iter().map(|q| model.tracker_from_marker(q)).collect();
     let text = write_poses(&poses);
     match out {

@@ -343,8 +343,22 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         return Ok((toml::to_string(&params)?, 0));
     }
     let calibration = args.calibration.as_ref().ok_or_else(|| anyhow!("--calibration is required"))?;
+    // Outputs checked before anything moves: never an input, never anything but a regular file.
+    let inputs: Vec<&std::path::Path> = [Some(calibration), args.program.as_ref(), args.config.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
+    let outs: Vec<&std::path::Path> =
+        [args.report_json.as_ref(), args.hdr_log.as_ref()].into_iter().flatten().map(|p| p.as_path()).collect();
+    let mut resolved = truepose_io::check_outputs(&outs, &inputs)?.into_iter();
+    let report_json = args.report_json.as_ref().and_then(|_| resolved.next());
+    let hdr_log = args.hdr_log.as_ref().and_then(|_| resolved.next());
     let stop = crate::process::stop_flag()?;
     let cal = CalibrationFile::load(calibration)?;
+    if let Some(w) = cal.poor_fit_warning(calibration) {
+        eprintln!("{w}");
+    }
     let model: Kinematics<DOF> = cal.model().map_err(|e| anyhow!("{}: {e}", calibration.display()))?;
     let program: Option<Vec<Pose>> = match &args.program {
         Some(p) => Some(truepose_io::read_poses(p)?.into_iter().map(|(p, _)| p).collect()),
@@ -411,7 +425,7 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         rate_hz,
         spin_us: params.spin_us,
         busy: params.busy_poll,
-        hdr_log: args.hdr_log.as_deref(),
+        hdr_log: hdr_log.as_deref(),
         progress: !args.quiet,
         rt_cpu: params.rt_priority.and(params.rt_cpu),
         guard: None,
@@ -426,7 +440,7 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         stop: &stop,
     };
     let report = truepose_controller::run(&mut ctl, ports, &opts);
-    if let Some(p) = &args.report_json {
+    if let Some(p) = &report_json {
         truepose_io::write_atomic(p, (serde_json::to_string_pretty(&report)? + "\n").as_bytes())
             .with_context(|| format!("{}: cannot write", p.display()))?;
     }

@@ -147,6 +147,8 @@ fn scenario_text(title: &str, sc: &Scenario, args: &SimOptions) -> Result<String
     }
     let o = sc.run(args.seed)?;
     if let Some(p) = &args.save_data {
+        let inputs: Vec<&std::path::Path> = args.truth.truth.iter().map(|p| p.as_path()).collect();
+        let p = &truepose_io::check_output(p, &inputs)?;
         write_atomic(p, truepose_io::write_measurements(&o.data).as_bytes())
             .with_context(|| format!("{}: cannot write", p.display()))?;
     }
@@ -202,9 +204,10 @@ pub fn paper(args: &SimOptions) -> Result<String> {
 /// `truepose simulate tilt`: a truth with Hayati tilts fitted with both shipped models.
 pub fn tilt(args: &SimOptions, tilts_deg: [f64; 2]) -> Result<String> {
     let mut s = String::new();
-    for (robot, what) in [
-        (truepose_model::builtin::ur10(), "complete model config/robots/ur10.toml"),
-        (truepose_model::builtin::ur10_paper(), "paper's model config/robots/ur10-paper.toml"),
+    let mut fits = serde_json::Map::new();
+    for (robot, what, key) in [
+        (truepose_model::builtin::ur10(), "complete model config/robots/ur10.toml", "complete"),
+        (truepose_model::builtin::ur10_paper(), "paper's model config/robots/ur10-paper.toml", "paper"),
     ] {
         let sc = Scenario::tilted(tilts_deg, robot);
         let sc = Scenario { poses: args.poses, noise: args.noise.unwrap_or(sc.noise), ..sc };
@@ -212,8 +215,27 @@ pub fn tilt(args: &SimOptions, tilts_deg: [f64; 2]) -> Result<String> {
             "truepose simulate tilt: joints 3 and 4 tilted by {}° and {}° (Hayati β), fitted with the {what}",
             tilts_deg[0], tilts_deg[1]
         );
-        s.push_str(&scenario_text(&title, &sc, &SimOptions { save_data: None, ..args.clone() })?);
-        s.push('\n');
+        let text = scenario_text(&title, &sc, &SimOptions { save_data: None, ..args.clone() })?;
+        if args.json {
+            // One document for both fits, each saying which model it is.
+            let mut v: serde_json::Value = serde_json::from_str(&text)?;
+            if let Some(o) = v.as_object_mut() {
+                o.insert("model".into(), serde_json::Value::String(what.to_owned()));
+            }
+            fits.insert(key.to_owned(), v);
+        } else {
+            s.push_str(&text);
+            s.push('\n');
+        }
+    }
+    if args.json {
+        let doc = serde_json::json!({
+            "study": "tilt",
+            "beta3_deg": tilts_deg[0],
+            "beta4_deg": tilts_deg[1],
+            "fits": fits,
+        });
+        return Ok(serde_json::to_string_pretty(&doc)? + "\n");
     }
     Ok(s)
 }

@@ -111,6 +111,8 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
     let truth = bus.publisher::<GroundTruth>(Service::Truth)?;
     let mut log = match &args.truth_log {
         Some(p) => {
+            let inputs: Vec<&std::path::Path> = args.truth.truth.iter().map(|p| p.as_path()).collect();
+            let p = &truepose_io::check_output(p, &inputs)?;
             let f = std::fs::File::create(p).with_context(|| format!("{}: cannot create", p.display()))?;
             let mut w = std::io::BufWriter::new(f);
             writeln!(w, "stamp_ns,tool_x_mm,tool_y_mm,tool_z_mm,tool_qw,tool_qx,tool_qy,tool_qz")?;

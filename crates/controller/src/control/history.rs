@@ -64,3 +64,27 @@ impl StateRing {
         best
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An exposure between two joint states gets the joints interpolated between them; one
+    /// after the newest state gets the newest within `ahead_ns`, none beyond; one before the
+    /// history none.
+    #[test]
+    fn exposures_between_states_are_interpolated() {
+        let mut h = StateRing::new();
+        let (a, b) = (SVector::<f64, 6>::repeat(1.0), SVector::<f64, 6>::repeat(3.0));
+        h.push(1_000_000, a);
+        h.push(3_000_000, b);
+        let mid = h.interpolated(1_500_000, 0).unwrap();
+        assert!((mid - SVector::repeat(1.5)).amax() < 1e-12, "{mid}");
+        let exact = h.interpolated(3_000_000, 0).unwrap();
+        assert!((exact - b).amax() < 1e-12);
+        assert_eq!(h.interpolated(3_500_000, 1_000_000), Some(b));
+        assert_eq!(h.interpolated(5_000_000, 1_000_000), None);
+        assert_eq!(h.interpolated(500_000, 1_000_000), None);
+        assert_eq!(h.at(2_900_000).map(|(q, d)| (q, d)), Some((b, 100_000)));
+    }
+}
