@@ -85,6 +85,6 @@ mod tests {
         assert_eq!(h.interpolated(3_500_000, 1_000_000), Some(b));
         assert_eq!(h.interpolated(5_000_000, 1_000_000), None);
         assert_eq!(h.interpolated(500_000, 1_000_000), None);
-        assert_eq!(h.at(2_900_000).map(|(q, d)| (q, d)), Some((b, 100_000)));
+        assert_eq!(h.at(2_900_000), Some((b, 100_000)));
     }
 }

@@ -1,14 +1,15 @@
 //! The controller's logic, free of I/O (see the crate docs).
 
-use nalgebra::{Quaternion, Rotation3, SVector, Vector3, Vector6};
-use truepose_bus::validate;
-use truepose_bus::{TrackerSample, status};
+use nalgebra::{Rotation3, SVector, Vector3, Vector6};
+use truepose_bus::status;
 use truepose_ik::{Branch, IkError, Solver};
 use truepose_model::pose::pose_error;
 use truepose_model::{Pose, PoseMean};
 
+mod feeds;
 mod history;
 mod path;
+mod query;
 
 pub use crate::config::{Config, Mode};
 pub use crate::events::{Event, Fault, PushError, TargetReport, Tick};
@@ -168,159 +169,6 @@ impl<'a> Controller<'a> {
             has_sample: false,
             start_ns: 0,
             last_used_ns: 0,
-        }
-    }
-
-    /// The current correction: translation (mm) and rotation vector (rad), tracker frame.
-    pub fn correction(&self) -> Vector6<f64> {
-        self.correction
-    }
-
-    /// Index of the current target.
-    pub fn target_index(&self) -> usize {
-        self.index
-    }
-
-    /// The settings.
-    pub fn config(&self) -> &Config {
-        &self.cfg
-    }
-
-    /// Targets received so far.
-    pub fn program_len(&self) -> usize {
-        self.program.len()
-    }
-
-    /// Appends a target to a streamed program; `last` marks the program complete.
-    ///
-    /// # Real-time
-    /// Allocation-free: the capacity was fixed by [`Controller::streaming`].
-    pub fn push_target(&mut self, target: Pose, last: bool) -> Result<(), PushError> {
-        if self.complete {
-            return Err(PushError::Complete);
-        }
-        if self.program.len() == self.program.capacity() {
-            return Err(PushError::Full(self.program.capacity()));
-        }
-        self.program.push(target);
-        self.complete = last;
-        Ok(())
-    }
-
-    /// The current target's last measured tool error (mm, deg), if any yet.
-    pub fn last_error(&self) -> Option<(f64, f64)> {
-        self.last_error
-    }
-
-    /// Current correction round.
-    pub fn round(&self) -> u32 {
-        self.round
-    }
-
-    /// Feeds a joint state.
-    ///
-    /// # Real-time
-    /// Allocation-free, O(1).
-    /// Returns whether the state passed the joint-state validator (a refused one is counted and
-    /// never used).
-    pub fn on_joint_state(&mut self, stamp_ns: u64, q: SVector<f64, 6>, qd: SVector<f64, 6>) -> bool {
-        if let Err(r) = validate::joint_state(&q.into(), &qd.into(), &self.limits) {
-            self.rejected_states[r.index()] += 1;
-            return false;
-        }
-        self.history.push(stamp_ns, q);
-        self.q_state = Some(q);
-        self.qd_state = qd;
-        true
-    }
-
-    /// Marks the tracker publisher dead (or alive again).
-    pub fn set_tracker_dead(&mut self, dead: bool) {
-        self.tracker_dead = dead;
-    }
-
-    /// Feeds a tracker sample received at `now_ns`.
-    ///
-    /// # Real-time
-    /// Allocation-free; O(history) for the exposure match.
-    pub fn on_tracker(&mut self, s: &TrackerSample, now_ns: u64) {
-        if let Err(r) = validate::tracker_sample(s, now_ns, self.seen_exposure_ns, self.cfg.max_sample_age_ns) {
-            // Occluded, non-finite, not a unit quaternion, from the future, a repeat or stale:
-            // counted, never used, and it keeps nothing fresh.
-            self.rejected_samples[r.index()] += 1;
-            return;
-        }
-        self.seen_exposure_ns = s.exposure_ns;
-        self.has_sample = true;
-        self.last_fresh_ns = now_ns;
-        if self.phase == Phase::Tracking {
-            self.path_feedback(s, now_ns);
-            return;
-        }
-        if self.phase != Phase::Measuring || s.exposure_ns < self.measuring_since_ns {
-            return;
-        }
-        // The robot must have been at the settled goal when the picture was taken.
-        match self.history.at(s.exposure_ns) {
-            Some((q, dt)) if dt < 20_000_000 && (q - self.q_goal).amax() <= 10.0 * self.cfg.settle_rad => {}
-            _ => return,
-        }
-        let p = Vector3::from(s.position_mm);
-        // Far from where the calibrated model puts the marker (beyond what the correction may
-        // ever hold): a wrong sample, not a robot error.
-        let predicted = self.solver.model().tracker_from_marker(&self.q_goal).translation.vector;
-        if !((p - predicted).norm() <= self.cfg.clamp_mm + self.cfg.outlier_mm)
-            || self.mean.position().is_some_and(|m| !((p - m).norm() <= self.cfg.outlier_mm))
-        {
-            self.reject_outlier();
-            return;
-        }
-        let [w, x, y, z] = s.quaternion;
-        self.mean.add(p, Quaternion::new(w, x, y, z));
-        self.last_used_ns = now_ns;
-        self.last_used_exposure_ns = s.exposure_ns;
-        self.used_this_cycle_ns = s.exposure_ns;
-    }
-
-    fn reject_outlier(&mut self) {
-        self.cycle_flags |= status::OUTLIER_REJECTED;
-        self.rejected_samples[OUTLIER_SLOT] += 1;
-    }
-
-    /// Tracker samples refused so far, by reason (`SampleReject::ALL` order, then outliers
-    /// in [`OUTLIER_SLOT`]), and joint states refused, by `StateReject::index`.
-    pub fn rejections(&self) -> ([u64; REJECT_SLOTS], [u64; 3]) {
-        (self.rejected_samples, self.rejected_states)
-    }
-
-    /// When the last valid tracker sample arrived (ns; 0: none yet).
-    pub fn last_sample_ns(&self) -> u64 {
-        self.last_fresh_ns
-    }
-
-    /// The joint limits of the model (rad).
-    pub fn limits(&self) -> [(f64, f64); 6] {
-        self.limits
-    }
-
-    /// The IK branch in use: the given one, or the one chosen for the first target (nearest to
-    /// the robot's joints); `None` before the first solve without one.
-    pub fn branch(&self) -> Option<Branch> {
-        self.branch
-    }
-
-    /// The phase as [`status`]'s `PHASE_*` code.
-    pub fn phase_code(&self) -> u32 {
-        match self.phase {
-            _ if self.q_sent.is_none() && self.phase != Phase::Faulted && self.phase != Phase::Done => {
-                status::PHASE_STARTING
-            }
-            Phase::Moving => status::PHASE_MOVING,
-            Phase::Measuring => status::PHASE_MEASURING,
-            Phase::Tracking => status::PHASE_TRACKING,
-            Phase::Waiting => status::PHASE_WAITING,
-            Phase::Done => status::PHASE_DONE,
-            Phase::Faulted => status::PHASE_FAULTED,
         }
     }
 
