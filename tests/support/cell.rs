@@ -112,7 +112,36 @@ impl Default for Spec<'_> {
     }
 }
 
+/// Cells running at once in one test binary: each is three processes with a 500 Hz and a 1 kHz
+/// one; more than this on a 2-core machine starves them (a robot silent for its 100 ms timeout).
+const CELLS_AT_ONCE: usize = 2;
+
+static RUNNING: std::sync::Mutex<usize> = std::sync::Mutex::new(0);
+static FREED: std::sync::Condvar = std::sync::Condvar::new();
+
+/// A slot among [`CELLS_AT_ONCE`], held while a cell runs.
+struct Slot;
+
+impl Slot {
+    fn take() -> Slot {
+        let mut n = RUNNING.lock().unwrap_or_else(|p| p.into_inner());
+        while *n >= CELLS_AT_ONCE {
+            n = FREED.wait(n).unwrap_or_else(|p| p.into_inner());
+        }
+        *n += 1;
+        Slot
+    }
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        *RUNNING.lock().unwrap_or_else(|p| p.into_inner()) -= 1;
+        FREED.notify_one();
+    }
+}
+
 pub fn run_spec(dir: &Path, spec: &Spec<'_>) -> Outcome {
+    let _slot = Slot::take();
     let Spec { tag, program, run_extra, tracker_extra, .. } = *spec;
     let domain = format!("e{}{}", std::process::id(), tag);
     let truth = dir.join(format!("truth-{tag}.csv"));

@@ -196,6 +196,7 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
     let t0 = now_ns();
     let mut deadline = t0;
     let (mut seq, mut frozen, mut burst) = (0u64, None::<TrackerSample>, 0u32);
+    let mut last_exposure = 0u64;
     while !stop.load(Ordering::Relaxed) && within(args.duration_s, t0) {
         deadline += period;
         sleep_until(deadline);
@@ -216,7 +217,10 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
         }
         // The exposure happened `latency` ago: take the truth nearest to it.
         let exposure = now_ns().saturating_sub(latency);
-        let Some(g) = ring.iter().min_by_key(|g| g.stamp_ns.abs_diff(exposure)) else { continue };
+        // The marker at the exposure itself: the truth interpolated between the robot's states
+        // around it (a camera's exposure falls between two robot cycles), the nearest one where
+        // the exposure is outside the states received so far.
+        let Some(g) = truth_at(&ring, exposure) else { continue };
         seq += 1;
         let valid = !rng.random_bool(dropout.clamp(0.0, 1.0));
         let mut pos = noise.position(&Vector3::from(g.marker_mm), &mut rng);
@@ -230,13 +234,15 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
         let noisy = noise.orientation(&UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)), &mut rng);
         let mut sample = TrackerSample {
             seq,
-            exposure_ns: g.stamp_ns,
+            exposure_ns: g.stamp_ns.max(last_exposure + 1),
             publish_ns: now_ns(),
             position_mm: pos.into(),
             quaternion: [noisy.w, noisy.i, noisy.j, noisy.k],
             valid: u32::from(valid),
             reserved: 0,
         };
+        // Exposures increase (two samples may share a robot state); an injected one stays apart.
+        last_exposure = last_exposure.max(sample.exposure_ns);
         if let Some(kind) = &args.inject
             && reached(Some(args.inject_at_target))
             && injected < args.inject_count
@@ -256,4 +262,37 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
         }
     }
     Ok(format!("tracker-sim: stopped after {seq} samples ({injected} corrupt samples injected)\n"))
+}
+
+/// The true marker at `t`: interpolated (position linearly, orientation by slerp) between the two
+/// states around it, or the nearest state when `t` lies outside the ring; stamped `t` when
+/// interpolated, the state's own stamp otherwise.
+fn truth_at(ring: &VecDeque<GroundTruth>, t: u64) -> Option<GroundTruth> {
+    let after = ring.iter().position(|g| g.stamp_ns >= t);
+    match after {
+        Some(j) if j > 0 => {
+            let (a, b) = (&ring[j - 1], &ring[j]);
+            let w = (t - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns).max(1) as f64;
+            let qa = UnitQuaternion::new_normalize(Quaternion::from(nalgebra::Vector4::new(
+                a.marker_quaternion[1],
+                a.marker_quaternion[2],
+                a.marker_quaternion[3],
+                a.marker_quaternion[0],
+            )));
+            let qb = UnitQuaternion::new_normalize(Quaternion::from(nalgebra::Vector4::new(
+                b.marker_quaternion[1],
+                b.marker_quaternion[2],
+                b.marker_quaternion[3],
+                b.marker_quaternion[0],
+            )));
+            let q = qa.try_slerp(&qb, w, 1e-9).unwrap_or(qb);
+            Some(GroundTruth {
+                stamp_ns: t,
+                marker_mm: std::array::from_fn(|k| a.marker_mm[k] + (b.marker_mm[k] - a.marker_mm[k]) * w),
+                marker_quaternion: [q.w, q.i, q.j, q.k],
+                ..*b
+            })
+        }
+        _ => ring.iter().min_by_key(|g| g.stamp_ns.abs_diff(t)).copied(),
+    }
 }
