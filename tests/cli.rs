@@ -353,9 +353,9 @@ fn run_parameters_come_from_defaults_then_the_file_then_the_flags() {
     std::fs::write(&file, "clamp_nm = 1.5\n").unwrap();
     let e = fails(&["run", "--print-config", "--config", s(&file)]);
     assert!(e.contains("c.toml") && e.contains("clamp_nm"), "{e}");
-    std::fs::write(&file, "clamp_mm = -1.0\n").unwrap();
+    std::fs::write(&file, "rounds = 3\nclamp_mm = -1.0\n").unwrap();
     let e = fails(&["run", "--print-config", "--config", s(&file)]);
-    assert!(e.contains("--clamp-mm -1"), "{e}");
+    assert!(e.contains("c.toml: line 2: `clamp_mm`") && e.contains("--clamp-mm -1"), "{e}");
 }
 
 /// An output that names an input, or that is not a regular file, is refused before any work, and

@@ -32,12 +32,18 @@ struct Pool([Block; BLOCKS]);
 unsafe impl Sync for Pool {}
 
 static POOL: Pool = Pool([const { Block(UnsafeCell::new([0; BLOCK])) }; BLOCKS]);
-/// Free stack links: index + 1 of the next free block (0: none).
-static NEXT: [AtomicU32; BLOCKS] = [const { AtomicU32::new(0) }; BLOCKS];
-/// Free stack head: (tag << 32) | (index + 1); the tag defeats ABA.
-static HEAD: AtomicU64 = AtomicU64::new(0);
-/// Blocks never used yet are handed out from here before the free stack has any.
-static FRESH: AtomicU32 = AtomicU32::new(0);
+/// The free stack of block indices: lock-free, with a tag against ABA. The allocator uses one
+/// static instance ([`FREE`]); tests make their own.
+struct FreeStack {
+    /// Links: index + 1 of the next free block (0: none).
+    next: [AtomicU32; BLOCKS],
+    /// Head: (tag << 32) | (index + 1).
+    head: AtomicU64,
+    /// Blocks never used yet are handed out from here before the stack has any.
+    fresh: AtomicU32,
+}
+
+static FREE: FreeStack = FreeStack::new();
 
 thread_local! {
     static REAL_TIME: Cell<bool> = const { Cell::new(false) };
@@ -65,37 +71,43 @@ fn base() -> usize {
     POOL.0.as_ptr() as usize
 }
 
-fn pop() -> Option<usize> {
-    let mut h = HEAD.load(Ordering::Acquire);
-    loop {
-        let top = (h & 0xffff_ffff) as usize;
-        if top == 0 {
-            break;
-        }
-        let next = u64::from(NEXT[top - 1].load(Ordering::Relaxed));
-        let new = (((h >> 32).wrapping_add(1)) << 32) | next;
-        match HEAD.compare_exchange_weak(h, new, Ordering::AcqRel, Ordering::Acquire) {
-            Ok(_) => return Some(top - 1),
-            Err(now) => h = now,
-        }
+impl FreeStack {
+    const fn new() -> Self {
+        Self { next: [const { AtomicU32::new(0) }; BLOCKS], head: AtomicU64::new(0), fresh: AtomicU32::new(0) }
     }
-    let fresh = FRESH.fetch_add(1, Ordering::Relaxed) as usize;
-    if fresh < BLOCKS {
-        Some(fresh)
-    } else {
-        FRESH.store(BLOCKS as u32, Ordering::Relaxed); // no wrap-around, however many misses
-        None
-    }
-}
 
-fn push(i: usize) {
-    let mut h = HEAD.load(Ordering::Acquire);
-    loop {
-        NEXT[i].store((h & 0xffff_ffff) as u32, Ordering::Relaxed);
-        let new = (((h >> 32).wrapping_add(1)) << 32) | (i as u64 + 1);
-        match HEAD.compare_exchange_weak(h, new, Ordering::AcqRel, Ordering::Acquire) {
-            Ok(_) => return,
-            Err(now) => h = now,
+    fn pop(&self) -> Option<usize> {
+        let mut h = self.head.load(Ordering::Acquire);
+        loop {
+            let top = (h & 0xffff_ffff) as usize;
+            if top == 0 {
+                break;
+            }
+            let next = u64::from(self.next[top - 1].load(Ordering::Relaxed));
+            let new = (((h >> 32).wrapping_add(1)) << 32) | next;
+            match self.head.compare_exchange_weak(h, new, Ordering::AcqRel, Ordering::Acquire) {
+                Ok(_) => return Some(top - 1),
+                Err(now) => h = now,
+            }
+        }
+        let fresh = self.fresh.fetch_add(1, Ordering::Relaxed) as usize;
+        if fresh < BLOCKS {
+            Some(fresh)
+        } else {
+            self.fresh.store(BLOCKS as u32, Ordering::Relaxed); // no wrap-around, however many misses
+            None
+        }
+    }
+
+    fn push(&self, i: usize) {
+        let mut h = self.head.load(Ordering::Acquire);
+        loop {
+            self.next[i].store((h & 0xffff_ffff) as u32, Ordering::Relaxed);
+            let new = (((h >> 32).wrapping_add(1)) << 32) | (i as u64 + 1);
+            match self.head.compare_exchange_weak(h, new, Ordering::AcqRel, Ordering::Acquire) {
+                Ok(_) => return,
+                Err(now) => h = now,
+            }
         }
     }
 }
@@ -114,7 +126,7 @@ unsafe impl GlobalAlloc for RtPool {
         if REAL_TIME.try_with(|r| r.get()).unwrap_or(false) {
             if layout.size() <= BLOCK
                 && layout.align() <= BLOCK
-                && let Some(i) = pop()
+                && let Some(i) = FREE.pop()
             {
                 let _ = FROM_POOL.try_with(|n| n.set(n.get() + 1));
                 return POOL.0[i].0.get().cast();
@@ -128,7 +140,7 @@ unsafe impl GlobalAlloc for RtPool {
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         let p = ptr as usize;
         if p >= base() && p < base() + BLOCKS * BLOCK {
-            push((p - base()) / BLOCK);
+            FREE.push((p - base()) / BLOCK);
         } else {
             // SAFETY: not a pool block, so the system allocator's, with the caller's contract.
             unsafe { System.dealloc(ptr, layout) }
@@ -142,6 +154,9 @@ mod tests {
 
     #[test]
     fn blocks_are_distinct_aligned_and_come_back() {
+        // A stack of its own: the process's allocator (and the other tests) never touch it.
+        let stack = Box::new(FreeStack::new());
+        let (pop, push) = (|| stack.pop(), |i| stack.push(i));
         let mut seen = std::collections::HashSet::new();
         let taken: Vec<usize> = (0..100).map(|_| pop().unwrap()).collect();
         for &i in &taken {
@@ -168,24 +183,25 @@ mod tests {
     #[test]
     fn many_threads_take_and_give_back_without_sharing_a_block() {
         let owners: &'static [AtomicU32; BLOCKS] = Box::leak(Box::new([const { AtomicU32::new(0) }; BLOCKS]));
+        let stack: &'static FreeStack = Box::leak(Box::new(FreeStack::new()));
         let threads: Vec<_> = (1..=4u32)
             .map(|id| {
                 std::thread::spawn(move || {
                     let mut mine = Vec::with_capacity(64);
                     for round in 0..20_000 {
                         if mine.len() < 32 || round % 3 == 0 {
-                            if let Some(i) = pop() {
+                            if let Some(i) = stack.pop() {
                                 assert_eq!(owners[i].swap(id, Ordering::AcqRel), 0, "block {i} owned twice");
                                 mine.push(i);
                             }
                         } else if let Some(i) = mine.pop() {
                             assert_eq!(owners[i].swap(0, Ordering::AcqRel), id);
-                            push(i);
+                            stack.push(i);
                         }
                     }
                     for i in mine {
                         owners[i].store(0, Ordering::Release);
-                        push(i);
+                        stack.push(i);
                     }
                 })
             })

@@ -164,6 +164,22 @@ pub fn run(args: &CompensateArgs) -> Result<String> {
         })
         .collect();
     let results = correct(&models, args.point.point(), &targets, args.branch);
+    // The last check before joints leave for a program: within the robot's limits.
+    let results: Vec<Result<Corrected, IkError>> = results
+        .into_iter()
+        .map(|r| match r {
+            Ok(c) if !models.calibrated.within_limits(&c.q) => {
+                let joint = (0..6)
+                    .find(|&j| {
+                        let (lo, hi) = models.calibrated.limits()[j];
+                        !(c.q[j] >= lo && c.q[j] <= hi)
+                    })
+                    .unwrap_or(0);
+                Err(IkError::JointLimit { joint: joint as u8 + 1, value_deg: c.q[joint].to_degrees() })
+            }
+            r => r,
+        })
+        .collect();
     let mut out = String::with_capacity(160 * results.len() + 200);
     out.push_str("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,nominal_dx_mm,nominal_dy_mm,nominal_dz_mm,nominal_error_mm,nominal_error_deg,status\n");
     let mut failures = String::new();

@@ -338,7 +338,20 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
     if let Some(p) = &args.config {
         params.merge_file(p, matches)?;
     }
-    params.validate()?;
+    if let Err(e) = params.validate() {
+        // A value from the file: name the file, the line and the key.
+        let msg = e.to_string();
+        let key = msg.split_whitespace().next().unwrap_or("").trim_start_matches("--").replace('-', "_");
+        let on_command_line = matches.is_some_and(|m| m.value_source(&key) == Some(ValueSource::CommandLine));
+        if let Some(p) = &args.config
+            && !on_command_line
+            && let Ok(text) = std::fs::read_to_string(p)
+            && let Some(line) = truepose_model::tomlfile::line_of_key(&text, "", 1, &key)
+        {
+            bail!("{}: line {line}: `{key}`: {msg}", p.display());
+        }
+        return Err(e);
+    }
     if args.print_config {
         return Ok((toml::to_string(&params)?, 0));
     }
