@@ -67,9 +67,10 @@ impl std::fmt::Display for Fault {
             Fault::TrackerLost { target, dead: true } => {
                 write!(f, "the tracker's publisher is gone (killed?) at target {target}; the robot holds")
             }
-            Fault::TrackerLost { target, dead: false } => {
-                write!(f, "the tracker's samples went stale (stalled?) at target {target}; the robot holds")
-            }
+            Fault::TrackerLost { target, dead: false } => write!(
+                f,
+                "no valid tracker sample for three sample ages at target {target} (the tracker stalled, or every sample was refused: see the rejections); the robot holds"
+            ),
             Fault::MeasureTimeout { target } => write!(
                 f,
                 "no tracker sample was accepted at target {target} within the measure timeout (every sample refused); the robot holds"

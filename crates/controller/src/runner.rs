@@ -53,7 +53,7 @@ pub enum InjectKind {
     NonFinite,
     /// Joint 1 goes 10° beyond its upper limit.
     OutOfLimits,
-    /// Joint 1 steps by 5°.
+    /// Joint 1 steps by ten cycles' worth of motion at the speed limit.
     Step,
 }
 
@@ -126,6 +126,9 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     let mut guarded = Guarded::new(raw_link, guard);
     let link: &mut Guarded<'_> = &mut guarded;
     let mut injected = false;
+    // Targets finished without a measurement (counted here, not from the telemetry, which may
+    // drop records).
+    let mut unrefined = 0usize;
     let wall_start = std::time::SystemTime::now();
     let period_ns = (1e9 / opts.rate_hz) as u64;
     let (tx, rx) = bounded::<Record>(4096);
@@ -229,10 +232,20 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         let tick_done = now_ns();
         flags_seen |= tick.flags;
         // The target finished in this tick is on record whatever becomes of the command.
-        if let Some(r) = tick.finished
-            && let Err(TrySendError::Full(_)) = tx.try_send(Record::Target(r))
+        if let Some(r) = tick.finished {
+            unrefined += usize::from(r.frozen);
+            if let Err(TrySendError::Full(_)) = tx.try_send(Record::Target(r)) {
+                dropped += 1;
+            }
+        }
+        // A fault is the outcome: nothing more is sent in its tick (the robot holds below).
+        if let Some(Event::Faulted(f)) = tick.event {
+            break Outcome::Fault(f);
+        }
+        if tick.command.is_none()
+            && let Err(e) = link.keep_alive()
         {
-            dropped += 1;
+            break Outcome::RobotLink(e);
         }
         if let Some(mut q) = tick.command {
             if let Some(inj) = opts.inject
@@ -243,7 +256,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
                 q[0] = match inj.kind {
                     crate::runner::InjectKind::NonFinite => f64::NAN,
                     crate::runner::InjectKind::OutOfLimits => guard.limits_rad[0].1 + 10f64.to_radians(),
-                    crate::runner::InjectKind::Step => q[0] + 5f64.to_radians(),
+                    // Ten cycles' worth of motion in one: beyond the guard at any rate.
+                    crate::runner::InjectKind::Step => q[0] + 10.0 * guard.max_speed_rad_s / opts.rate_hz,
                 };
             }
             match link.send(&q) {
@@ -321,11 +335,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     }
     // Feedback optional: the targets finished without a measurement make the run "unrefined".
     let outcome = match outcome {
-        Outcome::Done if ctl.config().feedback && !ctl.config().feedback_required => {
-            match t.targets.iter().filter(|r| r.frozen).count() {
-                0 => Outcome::Done,
-                unrefined => Outcome::DoneUnrefined { unrefined },
-            }
+        Outcome::Done if ctl.config().feedback && !ctl.config().feedback_required && unrefined > 0 => {
+            Outcome::DoneUnrefined { unrefined }
         }
         o => o,
     };

@@ -213,18 +213,34 @@ pub fn run(args: &CollectArgs) -> Result<String> {
     let _claim = crate::cmd::run::claim_domain(&bus)?;
     let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
     let timeout = std::time::Duration::from_secs(10);
-    let mut link = truepose_controller::RtdeLink::connect(&args.robot, timeout)
+    let mut rtde = truepose_controller::RtdeLink::connect(&args.robot, timeout)
         .map_err(|e| anyhow!("{}: {e}", args.robot.rtde()))?;
+    let version = rtde.controller_version();
+    let rate_hz = if version[0] <= 3 { 125.0 } else { 500.0 };
+    // Every command passes the same guard as `run`'s (the robot description's joint limits, the
+    // controller's speed and lead limits); every joint state the same validator.
+    let limits: [(f64, f64); 6] = std::array::from_fn(|j| {
+        let r = &robot_description.joints[j];
+        (r.min_deg.to_radians(), r.max_deg.to_radians())
+    });
+    let guard = truepose_controller::CommandGuard {
+        max_speed_rad_s: speed_rad_s,
+        ..truepose_controller::Config::default().guard(limits, rate_hz)
+    };
+    let mut link = truepose_controller::Guarded::new(&mut rtde, guard);
     let mut q_now: Option<SVector<f64, 6>> = None;
     let mut qd_now = SVector::<f64, 6>::zeros();
-    let poll = |link: &mut truepose_controller::RtdeLink, q: &mut Option<SVector<f64, 6>>, qd: &mut SVector<f64, 6>| {
-        link.wait_state(10_000_000);
-        link.poll(&mut |_, a, b| {
-            *q = Some(a);
-            *qd = b;
-        })
-        .map_err(|e| anyhow!("{e}"))
-    };
+    let poll =
+        |link: &mut truepose_controller::Guarded<'_>, q: &mut Option<SVector<f64, 6>>, qd: &mut SVector<f64, 6>| {
+            link.wait_state(10_000_000);
+            link.poll(&mut |_, a, b| {
+                if validate::joint_state(&a.into(), &b.into(), &limits).is_ok() {
+                    *q = Some(a);
+                    *qd = b;
+                }
+            })
+            .map_err(|e| anyhow!("{e}"))
+        };
     while q_now.is_none() {
         poll(&mut link, &mut q_now, &mut qd_now)?;
     }
@@ -255,7 +271,7 @@ pub fn run(args: &CollectArgs) -> Result<String> {
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let period_s = 1.0 / if link.controller_version()[0] <= 3 { 125.0 } else { 500.0 };
+    let period_s = 1.0 / rate_hz;
     let mut cmd = start;
     let t0 = std::time::Instant::now();
     for (i, goal) in plan.iter().enumerate().skip(done_before) {

@@ -88,6 +88,8 @@ pub struct Controller<'a> {
     last_used_ns: u64,
     /// Joint limits (rad), for the joint-state validator.
     limits: [(f64, f64); 6],
+    /// Feedback was usable at the previous tick.
+    feedback_was_ok: bool,
 }
 
 /// Counter slots of refused tracker samples: the validator's reasons, then outliers.
@@ -95,9 +97,31 @@ pub const REJECT_SLOTS: usize = 8;
 /// The slot of samples refused as outliers (a jump the joint states cannot explain).
 pub const OUTLIER_SLOT: usize = 7;
 
+/// `v` within `max` (NaN-safe: a non-finite `v` becomes zero, and counts as clamped).
 fn clamp_vec(v: Vector3<f64>, max: f64) -> (Vector3<f64>, bool) {
     let n = v.norm();
-    if n > max { (v * (max / n), true) } else { (v, false) }
+    if !n.is_finite() {
+        (Vector3::zeros(), true)
+    } else if !(n <= max) {
+        (v * (max / n), true)
+    } else {
+        (v, false)
+    }
+}
+
+/// `q` with each joint moved by whole turns as near to `near` as the limits allow: the same
+/// pose, without a needless turn of a joint that can rotate more than once.
+fn nearest_turns(mut q: SVector<f64, 6>, near: &SVector<f64, 6>, limits: &[(f64, f64); 6]) -> SVector<f64, 6> {
+    let tau = std::f64::consts::TAU;
+    for j in 0..6 {
+        let k = ((near[j] - q[j]) / tau).round();
+        let moved = q[j] + k * tau;
+        let (lo, hi) = limits[j];
+        if moved >= lo && moved <= hi {
+            q[j] = moved;
+        }
+    }
+    q
 }
 
 impl<'a> Controller<'a> {
@@ -169,6 +193,7 @@ impl<'a> Controller<'a> {
             has_sample: false,
             start_ns: 0,
             last_used_ns: 0,
+            feedback_was_ok: false,
         }
     }
 
@@ -194,17 +219,28 @@ impl<'a> Controller<'a> {
         let target = self.corrected(target);
         let sol = match (self.solved, self.branch) {
             // Warm start from the current goal (the robot's own joints before the first solve).
-            (true, b) => self
-                .solver
-                .solve_near(&target, &self.q_goal)
-                .or_else(|e| b.map_or(Err(e), |b| self.solver.solve_branch(&target, b))),
-            (false, Some(b)) => self.solver.solve_branch(&target, b),
+            (true, b) => self.solver.solve_near(&target, &self.q_goal).or_else(|e| {
+                b.map_or(Err(e), |b| {
+                    // The closed-form seed puts joints nearest 0: keep them nearest the goal.
+                    self.solver.solve_branch(&target, b).map(|mut s| {
+                        s.q = nearest_turns(s.q, &self.q_goal, &self.limits);
+                        s
+                    })
+                })
+            }),
+            (false, Some(b)) => self.solver.solve_branch(&target, b).map(|mut s| {
+                s.q = nearest_turns(s.q, &self.q_goal, &self.limits);
+                s
+            }),
             // No branch given: the branch on which the first target lies nearest to the robot's
             // joints (largest joint move smallest), kept for the program.
             (false, None) => {
                 let mut best: Option<(f64, Branch, truepose_ik::Solution)> = None;
                 for b in Branch::ALL {
-                    if let Ok(sol) = self.solver.solve_branch(&target, b) {
+                    if let Ok(mut sol) = self.solver.solve_branch(&target, b) {
+                        // Compared (and commanded) with every joint at the turn nearest the
+                        // robot's: a branch is not "far" because a wrist sits at 300°.
+                        sol.q = nearest_turns(sol.q, &self.q_goal, &self.limits);
                         let d = (sol.q - self.q_goal).amax();
                         if best.as_ref().is_none_or(|(bd, _, _)| d < *bd) {
                             best = Some((d, b, sol));
@@ -322,6 +358,11 @@ impl<'a> Controller<'a> {
             self.flags |= status::TRACKER_STALE;
         }
         let feedback_ok = self.cfg.feedback && !self.tracker_dead && !stale;
+        if feedback_ok && !self.feedback_was_ok {
+            // Feedback is back (or starts): the measure timeout counts from now.
+            self.last_used_ns = self.last_used_ns.max(now_ns);
+        }
+        self.feedback_was_ok = feedback_ok;
         let previous_tick_ns = std::mem::replace(&mut self.last_tick_ns, now_ns);
         if self.start_ns == 0 {
             self.start_ns = now_ns;
@@ -445,9 +486,9 @@ impl<'a> Controller<'a> {
             // Never run away from a robot slower than the speed limit: the command leads the
             // measured joints by at most half of what the command guard allows.
             if let Some(qs) = self.q_state {
-                let lead = 0.5 * self.cfg.max_lead_rad;
+                let lead = (0.5 * self.cfg.max_lead_rad).abs();
                 for j in 0..6 {
-                    q[j] = q[j].clamp(qs[j] - lead, qs[j] + lead);
+                    q[j] = q[j].max(qs[j] - lead).min(qs[j] + lead);
                 }
             }
         }

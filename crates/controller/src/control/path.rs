@@ -21,7 +21,8 @@ impl Controller<'_> {
         let e = pose_error(&model_tool, &measured);
         let innovation = e - self.correction;
         let (ip, ir) = (innovation.fixed_rows::<3>(0).norm(), innovation.fixed_rows::<3>(3).norm().to_degrees());
-        if !(ip <= self.cfg.outlier_mm) {
+        // A jump the joints cannot explain, in position or in rotation, is an outlier.
+        if !(ip <= self.cfg.outlier_mm) || !(ir <= self.cfg.clamp_deg) {
             self.reject_outlier();
             return;
         }

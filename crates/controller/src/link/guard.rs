@@ -110,7 +110,10 @@ impl CommandGuard {
             // The first command starts from the robot's own joints.
             None => (0, q_state),
         };
-        let allowed = self.max_speed_rad_s * (since.max(self.period_ns) as f64 * 1e-9) * Self::SPEED_SLACK;
+        // At least one period's motion, at most two: a stall does not widen what the next step
+        // may do (the controller steps by one period's motion whatever the time).
+        let since = since.clamp(self.period_ns, 2 * self.period_ns);
+        let allowed = self.max_speed_rad_s * (since as f64 * 1e-9) * Self::SPEED_SLACK;
         for j in 0..6 {
             let joint = j as u8 + 1;
             let step = (q[j] - from[j]).abs();
@@ -155,9 +158,10 @@ impl<'a> Guarded<'a> {
         self.last.map(|(_, q)| q)
     }
 
-    /// Holds the robot at the last command that passed (nothing if none did).
+    /// Holds the robot at the last command that passed, or, when none did, at its last
+    /// validated state (nothing when there is none): never at an unchecked position.
     pub fn hold(&mut self) -> Result<(), LinkError> {
-        match self.last {
+        match self.last.or(self.state) {
             Some((_, q)) => self.link.stop(&q),
             None => Ok(()),
         }
@@ -171,7 +175,9 @@ impl RobotLink for Guarded<'_> {
             // Only a state that passes the joint-state validator is a basis for a command (the
             // controller runs the same validator and counts the others).
             if truepose_bus::validate::joint_state(&q.into(), &qd.into(), limits).is_ok() {
-                *state = Some((now_ns(), q));
+                // Fresh by the state's own stamp (arrival on RTDE, publish time on the bus; the
+                // same host clock), never later than now: a backlog is as old as it is.
+                *state = Some((t.min(now_ns()), q));
             }
             f(t, q, qd)
         })
@@ -186,10 +192,12 @@ impl RobotLink for Guarded<'_> {
         self.link.send(q)
     }
 
-    fn stop(&mut self, q: &SVector<f64, 6>) -> Result<(), LinkError> {
-        // Stop at the last command that passed, never at an unchecked one.
-        let q = self.last.map_or(*q, |(_, l)| l);
-        self.link.stop(&q)
+    fn stop(&mut self, _q: &SVector<f64, 6>) -> Result<(), LinkError> {
+        self.hold()
+    }
+
+    fn keep_alive(&mut self) -> Result<(), LinkError> {
+        self.link.keep_alive()
     }
 
     fn paces(&self) -> bool {

@@ -86,6 +86,14 @@ pub trait RobotLink {
     /// # Real-time
     /// Implementations must not block or allocate.
     fn warm(&mut self) {}
+    /// A cycle without a command: keep the robot's own watchdog fed without moving it (a UR's
+    /// servo program stops after 100 ms without inputs). Sends no new target.
+    ///
+    /// # Real-time
+    /// Implementations must not block or allocate.
+    fn keep_alive(&mut self) -> Result<(), LinkError> {
+        Ok(())
+    }
     /// Waits up to `timeout_ns` for the next state (only called when [`RobotLink::paces`]).
     fn wait_state(&mut self, _timeout_ns: u64) {}
     /// What the link counted.

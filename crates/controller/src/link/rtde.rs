@@ -272,6 +272,17 @@ impl RobotLink for RtdeLink {
         r
     }
 
+    fn keep_alive(&mut self) -> Result<(), LinkError> {
+        if self.lost.is_some() {
+            return Err(self.failure());
+        }
+        // The last inputs again, the watchdog counter bumped: the targets are what the program
+        // already servos to (the joints at connect, or the last command).
+        self.counter = self.counter.wrapping_add(1);
+        self.values[6] = Value::Int32(self.counter);
+        self.writer.send_inputs(&self.inputs, &self.values).map_err(|_| self.failure())
+    }
+
     fn paces(&self) -> bool {
         true
     }
