@@ -204,13 +204,15 @@ fn the_first_target_at_the_current_pose_is_refined_and_the_default_branch_works(
     assert!(!first["frozen"].as_bool().unwrap(), "{first}");
     assert!(first["error_mm"].as_f64().is_some(), "the first target was measured: {first}");
     assert!(first["rounds"].as_u64().unwrap() >= 1, "{first}");
-    // Without --branch on the demo's program (the README's example): the branch nearest to the
-    // robot's joints, printed.
+    // Without --branch on the demo's program (the README's example): the robot's own branch where
+    // the first target solves on it (else the nearest), printed.
     let holes = short_program(&dir, "holes8.csv", 8);
     let o = run_spec(&dir, &Spec { tag: "nobranch", program: &holes, branch: false, ..Spec::default() });
     assert!(o.ok, "{}\n{}", o.report["outcome"], o.log);
-    assert_eq!(o.report["branch"], "right,up,noflip");
-    assert!(o.log.contains("IK branch: right,up,noflip"), "{}", o.log);
+    // The robot's own branch at the virtual robot's start (the first target solves on it).
+    let branch = o.report["branch"].as_str().unwrap();
+    assert_eq!(branch, "left,up,flip");
+    assert!(o.log.contains(&format!("IK branch: {branch}")), "{}", o.log);
     assert!(worst_true_error(&o, &holes) <= 0.05);
 }
 

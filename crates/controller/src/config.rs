@@ -126,13 +126,15 @@ impl Config {
 
 impl Config {
     /// The command guard for a loop at `rate_hz` on a robot with `limits_rad`: the speed limit,
-    /// the robot timeout as the largest state age, the largest lead.
+    /// just over the robot timeout as the largest state age, the largest lead.
     pub fn guard(&self, limits_rad: [(f64, f64); 6], rate_hz: f64) -> crate::link::CommandGuard {
         crate::link::CommandGuard {
             limits_rad,
             max_speed_rad_s: self.max_joint_speed_rad_s,
             period_ns: (1e9 / rate_hz) as u64,
-            max_state_age_ns: self.robot_timeout_ns,
+            // A backstop behind the runner's robot timeout (which reports a lost robot as such):
+            // the timeout, two cycles and 10 ms of transport.
+            max_state_age_ns: self.robot_timeout_ns + 2 * (1e9 / rate_hz) as u64 + 10_000_000,
             max_lead_rad: self.max_lead_rad,
         }
     }

@@ -232,15 +232,20 @@ impl<'a> Controller<'a> {
                 s.q = nearest_turns(s.q, &self.q_goal, &self.limits);
                 s
             }),
-            // No branch given: the branch on which the first target lies nearest to the robot's
-            // joints (largest joint move smallest), kept for the program.
+            // No branch given: the robot's own branch when the first target solves on it (no
+            // reconfiguration); otherwise the branch on which it lies nearest to the robot's
+            // joints (largest joint move smallest, every joint at the turn nearest the robot's:
+            // a branch is not "far" because a wrist sits at 300°). Kept for the program.
             (false, None) => {
+                let own = self.solver.branch_of(&self.q_goal);
                 let mut best: Option<(f64, Branch, truepose_ik::Solution)> = None;
-                for b in Branch::ALL {
+                for b in own.into_iter().chain(Branch::ALL.into_iter().filter(|b| Some(*b) != own)) {
                     if let Ok(mut sol) = self.solver.solve_branch(&target, b) {
-                        // Compared (and commanded) with every joint at the turn nearest the
-                        // robot's: a branch is not "far" because a wrist sits at 300°.
                         sol.q = nearest_turns(sol.q, &self.q_goal, &self.limits);
+                        if Some(b) == own {
+                            best = Some((0.0, b, sol));
+                            break;
+                        }
                         let d = (sol.q - self.q_goal).amax();
                         if best.as_ref().is_none_or(|(bd, _, _)| d < *bd) {
                             best = Some((d, b, sol));
