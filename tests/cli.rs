@@ -455,6 +455,11 @@ fn outputs_never_destroy_inputs_or_anything_but_regular_files() {
     assert!(e.contains("is also the output"), "{e}");
 }
 
+/// `calibrate` with another robot file and the shipped cell; its error output.
+fn calibrate_with_robot(robot_file: &Path, meas: &Path, out: &Path) -> String {
+    fails(&["calibrate", "--robot", s(robot_file), "--cell", s(&cell()), "--data", s(meas), "--out", s(out)])
+}
+
 /// Untrustworthy fits are refused with what to do; `--accept-poor-fit` writes them marked, and
 /// the commands that load such a file warn.
 #[test]
@@ -530,32 +535,12 @@ fn untrustworthy_calibrations_are_refused_unless_accepted_and_then_marked() {
     let far = dir.join("far.toml");
     let robot_text = std::fs::read_to_string(robot()).unwrap();
     std::fs::write(&far, robot_text.replacen("a_mm = -612.0", "a_mm = -6.12e9", 1)).unwrap();
-    let e = fails(&[
-        "calibrate",
-        "--robot",
-        s(&far),
-        "--cell",
-        s(&cell()),
-        "--data",
-        s(&meas),
-        "--out",
-        s(&dir.join("f.json")),
-    ]);
+    let e = calibrate_with_robot(&far, &meas, &dir.join("f.json"));
     assert!(e.contains("line ") && e.contains("a_mm") && e.contains("±10000 mm"), "{e}");
     // An unknown key suggests the nearest valid one; the TOML snippet is printed once.
     let typo = dir.join("typo.toml");
     std::fs::write(&typo, robot_text.replacen("a_mm = -612.0", "a_m = -612.0", 1)).unwrap();
-    let e = fails(&[
-        "calibrate",
-        "--robot",
-        s(&typo),
-        "--cell",
-        s(&cell()),
-        "--data",
-        s(&meas),
-        "--out",
-        s(&dir.join("x.json")),
-    ]);
+    let e = calibrate_with_robot(&typo, &meas, &dir.join("x.json"));
     assert!(e.contains("did you mean `a_mm`?"), "{e}");
     assert_eq!(e.matches("a_m = -612.0").count(), 1, "the snippet twice: {e}");
 }

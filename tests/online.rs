@@ -17,6 +17,17 @@ fn scratch(name: &str) -> PathBuf {
     proc::scratch("online", name)
 }
 
+/// The worst true tool error at the hole entries and full depths (targets 4h + 1, 4h + 2; mm).
+fn worst_at_holes(o: &cell::Outcome, targets: &[[f64; 7]]) -> f64 {
+    o.report["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| matches!(t["index"].as_u64().unwrap() % 4, 1 | 2))
+        .map(|t| truth_error(o, &targets[t["index"].as_u64().unwrap() as usize], t["done_ns"].as_u64().unwrap()).0)
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn online_loop_brings_every_hole_within_five_hundredths() {
     let dir = scratch("holes");
@@ -27,13 +38,7 @@ fn online_loop_brings_every_hole_within_five_hundredths() {
     // Without feedback: the calibrated model alone leaves the non-geometric errors.
     let open = run_cell(&dir, "open", &program, &["--no-feedback"], &[]);
     assert!(open.ok, "{}", open.report);
-    let mut open_worst = 0.0f64;
-    for t in open.report["targets"].as_array().unwrap() {
-        let i = t["index"].as_u64().unwrap() as usize;
-        if i % 4 == 1 || i % 4 == 2 {
-            open_worst = open_worst.max(truth_error(&open, &targets[i], t["done_ns"].as_u64().unwrap()).0);
-        }
-    }
+    let open_worst = worst_at_holes(&open, &targets);
     eprintln!("calibrated model only: worst tool error at the holes {open_worst:.3} mm");
     assert!(open_worst >= 0.2, "the non-geometric errors should leave at least 0.2 mm: {open_worst}");
     // With feedback: every hole within 0.05 mm and 0.02°, in at most five rounds.
@@ -85,13 +90,7 @@ fn a_second_virtual_cell_reaches_the_same_online_accuracy() {
     // remain — not the millimetres of another cell's geometry.
     let open = on("alt-open", &["--no-feedback"]);
     assert!(open.ok, "{}", open.report);
-    let mut open_worst = 0.0f64;
-    for t in open.report["targets"].as_array().unwrap() {
-        let i = t["index"].as_u64().unwrap() as usize;
-        if i % 4 == 1 || i % 4 == 2 {
-            open_worst = open_worst.max(truth_error(&open, &targets[i], t["done_ns"].as_u64().unwrap()).0);
-        }
-    }
+    let open_worst = worst_at_holes(&open, &targets);
     eprintln!("second cell, calibrated model only: worst tool error at the holes {open_worst:.3} mm");
     assert!((0.2..1.5).contains(&open_worst), "{open_worst} mm");
     let closed = on("alt-closed", &[]);
