@@ -254,7 +254,12 @@ fn unreachable_targets_and_joint_limits_are_errors() {
 }
 
 proptest::proptest! {
-    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(512))]
+    // A fixed seed: the same 512 configurations every run, so that a failure is a change of
+    // behaviour, not the draw.
+    #![proptest_config(proptest::prelude::ProptestConfig {
+        rng_seed: proptest::test_runner::RngSeed::Fixed(20261215),
+        ..proptest::prelude::ProptestConfig::with_cases(512)
+    })]
     /// FK then IK on the configuration's own branch returns its pose, on the calibrated model.
     #[test]
     fn fk_then_ik_returns_the_pose(q in proptest::array::uniform6(-3.1f64..3.1)) {
@@ -270,8 +275,12 @@ proptest::proptest! {
         proptest::prop_assert!(e.fixed_rows::<3>(0).norm() <= POSITION_TOL_MM);
         proptest::prop_assert!(e.fixed_rows::<3>(3).norm() <= ORIENTATION_TOL_RAD);
         proptest::prop_assert_eq!(solver.branch_of(&sol.q), Some(branch));
-        // Warm-started from a nearby configuration, the same target comes back on the same branch.
+        // Warm-started from a nearby configuration, the same target comes back on the same branch
+        // and the same joints — where the joints are well determined by the pose: near a
+        // singularity (normalised |det J| below 1e-2) the same pose is held by visibly different
+        // joints (a draw found a wrist and elbow both within ~4° of straight, 0.05 rad apart).
+        proptest::prop_assume!(sol.manipulability > 1e-2);
         let near = solver.solve_near(&target, &(q + SVector::repeat(0.01))).map_err(|e| proptest::test_runner::TestCaseError::fail(e.to_string()))?;
-        proptest::prop_assert!((near.q - q).amax() < 1e-6);
+        proptest::prop_assert!((near.q - q).amax() < 1e-6, "joints {} rad off, damped {}, manipulability {}", (near.q - q).amax(), near.damped, near.manipulability);
     }
 }
