@@ -10,8 +10,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+#[path = "support/cell.rs"]
+mod cell;
 #[path = "support/proc.rs"]
 mod proc;
+use cell::read_targets;
 use proc::{BIN, Proc, s};
 
 fn scratch(name: &str) -> PathBuf {
@@ -66,18 +69,6 @@ fn run_ur(c: &Cell, cal: &Path, program: &Path, extra: &[&str]) -> std::process:
 
 fn truepose(args: &[&str]) -> std::process::Output {
     Command::new(BIN).args(args).stdin(Stdio::null()).output().unwrap()
-}
-
-fn read_targets(path: &Path) -> Vec<[f64; 7]> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
-            std::array::from_fn(|i| v[i])
-        })
-        .collect()
 }
 
 fn read_truth(path: &Path) -> Vec<(u64, [f64; 7])> {

@@ -119,31 +119,7 @@ pub(crate) fn write_interval_log(
             }
         }
     }
-    write_atomic(path, &buf)
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same directory, fsyncing the file
-/// and then the directory: a reader sees the old file or the whole new one, never a part.
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write as _;
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => std::path::Path::new("."),
-    };
-    let name = path.file_name().ok_or_else(|| std::io::Error::other("not a file name"))?;
-    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
-    let written = (|| {
-        // A new file, never an existing one (nor what a planted link points to).
-        let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)?;
-        std::fs::File::open(dir)?.sync_all()
-    })();
-    if written.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    written
+    truepose_io::write_atomic(path, &buf)
 }
 
 fn progress_line(r: &TargetReport, total: Option<usize>) -> String {

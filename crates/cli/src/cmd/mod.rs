@@ -7,6 +7,7 @@ pub mod compensate;
 pub mod demo;
 pub mod predict;
 pub mod run;
+pub mod run_params;
 pub mod send_program;
 pub mod simulate;
 pub mod tracker_bridge;

@@ -8,6 +8,7 @@ use truepose_model::{Pose, PoseMean};
 
 mod feeds;
 mod history;
+mod limits;
 mod path;
 mod query;
 
@@ -15,6 +16,7 @@ pub use crate::config::{Config, Mode};
 pub use crate::events::{Event, Fault, PushError, TargetReport, Tick};
 pub use history::HISTORY;
 use history::StateRing;
+use limits::{clamp_vec, nearest_turns};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Phase {
@@ -96,33 +98,6 @@ pub struct Controller<'a> {
 pub const REJECT_SLOTS: usize = 8;
 /// The slot of samples refused as outliers (a jump the joint states cannot explain).
 pub const OUTLIER_SLOT: usize = 7;
-
-/// `v` within `max` (NaN-safe: a non-finite `v` becomes zero, and counts as clamped).
-fn clamp_vec(v: Vector3<f64>, max: f64) -> (Vector3<f64>, bool) {
-    let n = v.norm();
-    if !n.is_finite() {
-        (Vector3::zeros(), true)
-    } else if !(n <= max) {
-        (v * (max / n), true)
-    } else {
-        (v, false)
-    }
-}
-
-/// `q` with each joint moved by whole turns as near to `near` as the limits allow: the same
-/// pose, without a needless turn of a joint that can rotate more than once.
-fn nearest_turns(mut q: SVector<f64, 6>, near: &SVector<f64, 6>, limits: &[(f64, f64); 6]) -> SVector<f64, 6> {
-    let tau = std::f64::consts::TAU;
-    for j in 0..6 {
-        let k = ((near[j] - q[j]) / tau).round();
-        let moved = q[j] + k * tau;
-        let (lo, hi) = limits[j];
-        if moved >= lo && moved <= hi {
-            q[j] = moved;
-        }
-    }
-    q
-}
 
 impl<'a> Controller<'a> {
     /// A controller for `program` (tool poses in the tracker frame) on `solver`'s model.
