@@ -106,13 +106,9 @@ fn find(headers: &csv::StringRecord, name: &str) -> Option<usize> {
     headers.iter().position(|h| h == name)
 }
 
-fn columns<const N: usize>(path: &Path, headers: &csv::StringRecord, need_pose: bool) -> Result<Columns<N>, CsvError> {
+/// What every CSV header must be: not empty, comma-separated, no column twice.
+fn check_header(path: &Path, headers: &csv::StringRecord, expected: &str) -> Result<(), CsvError> {
     let header_err = |message: String| CsvError::Header { path: path.to_owned(), message };
-    let expected = if need_pose {
-        format!("q1_deg..q{N}_deg (or _rad),x_mm,y_mm,z_mm[,qw,qx,qy,qz]")
-    } else {
-        format!("q1_deg..q{N}_deg (or _rad)")
-    };
     if headers.iter().all(str::is_empty) {
         return Err(header_err(format!("expected comma-separated columns {expected}, found an empty file")));
     }
@@ -135,6 +131,17 @@ fn columns<const N: usize>(path: &Path, headers: &csv::StringRecord, need_pose: 
             )));
         }
     }
+    Ok(())
+}
+
+fn columns<const N: usize>(path: &Path, headers: &csv::StringRecord, need_pose: bool) -> Result<Columns<N>, CsvError> {
+    let header_err = |message: String| CsvError::Header { path: path.to_owned(), message };
+    let expected = if need_pose {
+        format!("q1_deg..q{N}_deg (or _rad),x_mm,y_mm,z_mm[,qw,qx,qy,qz]")
+    } else {
+        format!("q1_deg..q{N}_deg (or _rad)")
+    };
+    check_header(path, headers, &expected)?;
     let deg: Vec<Option<usize>> = (1..=N).map(|i| find(headers, &format!("q{i}_deg"))).collect();
     let rad: Vec<Option<usize>> = (1..=N).map(|i| find(headers, &format!("q{i}_rad"))).collect();
     let (unit, cols) = if deg.iter().any(Option::is_some) {
@@ -369,6 +376,7 @@ pub fn read_poses(path: &Path) -> Result<Vec<(Pose, u64)>, CsvError> {
     let bytes = read_bytes(path)?;
     let mut rdr = reader(&bytes);
     let headers = rdr.headers().map_err(|e| malformed(path, &e))?.clone();
+    check_header(path, &headers, "x_mm,y_mm,z_mm,qw,qx,qy,qz")?;
     let mut cols = [0usize; 7];
     for (k, name) in ["x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz"].iter().enumerate() {
         cols[k] = find(&headers, name)
