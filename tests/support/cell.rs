@@ -162,6 +162,9 @@ pub fn run_spec(dir: &Path, spec: &Spec<'_>) -> Outcome {
     if spec.branch {
         rargs.extend_from_slice(&["--branch", "right,up,noflip"]);
     }
+    // Two cells share two cores with the test runner: a robot process may be descheduled for
+    // more than the default 100 ms (seen once in CI); 300 ms keeps a dead robot detected.
+    rargs.extend_from_slice(&["--robot-timeout-ms", "300"]);
     if spec.streamed {
         rargs.push("--program-service");
     } else {
