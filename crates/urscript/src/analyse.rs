@@ -1,0 +1,647 @@
+//! The motion targets of a program, resolved before it runs, with the TCP active at each.
+//!
+//! A target resolves when it is a literal (`p[…]` in metres and radians, `[q1..q6]` in radians,
+//! constant arithmetic, `d2r`, `pi`), a variable assigned exactly once anywhere in the program
+//! with such a value (Polyscope's `global Waypoint_1_p=p[…]`), `get_inverse_kin(pose, qnear=q)`
+//! of such values, or `pose_trans` / `pose_inv` / `pose_add` of them. A pose waypoint
+//! `Name_p` with a joint waypoint `Name_q` beside it (Polyscope's pair) carries those joints as
+//! its configuration hint. Anything else — a variable assigned twice or in a loop, a function
+//! parameter, a computed pose, `pose_trans` on such values — is an [`Issue`] at its line and column.
+//!
+//! The active TCP follows `set_tcp` in program order. Before the first `set_tcp` it is the
+//! installation's TCP, taken as the flange ([`Tcp::Installation`]). A `set_tcp` inside an `if`
+//! or a loop that changes it makes the TCP unknown after that point (and in the loop, everywhere
+//! in its body); inside a function other than a top-level program the TCP is the caller's and so
+//! unknown until the function sets it.
+
+use crate::ast::{Arg, Expr, ExprKind, Stmt, StmtKind};
+use crate::parse::Program;
+use crate::value::{UrPose, Value};
+use crate::{Span, line_col};
+use std::collections::HashMap;
+
+/// The commands whose targets are corrected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Command {
+    /// `movej(q | pose)`: linear in joint space.
+    Movej,
+    /// `movel(pose | q)`: linear in tool space.
+    Movel,
+    /// `movep(pose | q)`: linear in tool space at constant speed.
+    Movep,
+    /// `movec(pose_via, pose_to)`: a circular arc.
+    Movec,
+    /// `servoj(q)`: joint servoing.
+    Servoj,
+    /// `get_inverse_kin(pose, qnear)`: joints from the controller's model, wherever it is called.
+    GetInverseKin,
+}
+
+impl Command {
+    /// The URScript name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Command::Movej => "movej",
+            Command::Movel => "movel",
+            Command::Movep => "movep",
+            Command::Movec => "movec",
+            Command::Servoj => "servoj",
+            Command::GetInverseKin => "get_inverse_kin",
+        }
+    }
+
+    fn from_name(n: &str) -> Option<Self> {
+        Some(match n {
+            "movej" => Command::Movej,
+            "movel" => Command::Movel,
+            "movep" => Command::Movep,
+            "movec" => Command::Movec,
+            "servoj" => Command::Servoj,
+            _ => return None,
+        })
+    }
+
+    /// A straight line in tool space (`movel`, `movep`).
+    pub fn linear(self) -> bool {
+        matches!(self, Command::Movel | Command::Movep)
+    }
+
+    /// Position of the blend radius `r` among the positional arguments.
+    fn blend_index(self) -> Option<usize> {
+        match self {
+            Command::Movej | Command::Movel | Command::Movec => Some(4),
+            Command::Movep => Some(3),
+            Command::Servoj | Command::GetInverseKin => None,
+        }
+    }
+}
+
+/// How a target is written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TargetForm {
+    /// A pose (literal, variable or folded expression).
+    Pose,
+    /// A joint array.
+    Joints,
+    /// `get_inverse_kin(pose, qnear=…)`.
+    InverseKin,
+    /// A variable assigned once from a `get_inverse_kin` call, which is itself a motion (its
+    /// index in [`Analysis::motions`]): corrected there, not here.
+    Variable(usize),
+}
+
+/// The TCP active at a motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Tcp {
+    /// No `set_tcp` before it: the installation's TCP (taken as the flange).
+    Installation,
+    /// Set at `line`.
+    Set {
+        /// The TCP (flange → TCP).
+        pose: UrPose,
+        /// Line of the `set_tcp`.
+        line: usize,
+    },
+}
+
+impl Tcp {
+    /// The pose (the identity for the installation's).
+    pub fn pose(&self) -> UrPose {
+        match self {
+            Tcp::Installation => UrPose::IDENTITY,
+            Tcp::Set { pose, .. } => *pose,
+        }
+    }
+}
+
+/// One resolved target of a motion.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionTarget {
+    /// How it is written.
+    pub form: TargetForm,
+    /// The whole target expression.
+    pub span: Span,
+    /// The pose (forms `Pose` and `InverseKin`).
+    pub pose: Option<UrPose>,
+    /// The joints (form `Joints`), or the configuration hint of a pose (`qnear`, `Name_q`).
+    pub joints: Option<[f64; 6]>,
+    /// `InverseKin`: the pose argument.
+    pub pose_span: Option<Span>,
+    /// `InverseKin`: the `qnear` value, when given.
+    pub qnear_span: Option<Span>,
+}
+
+/// One motion statement (or `get_inverse_kin` call) with everything it needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Motion {
+    /// The command.
+    pub command: Command,
+    /// 1-based line and column of the call.
+    pub line: usize,
+    /// See `line`.
+    pub column: usize,
+    /// The call expression.
+    pub call: Span,
+    /// The statement (its first line).
+    pub statement: Span,
+    /// Byte offset where the statement's line starts, and its indentation.
+    pub line_start: usize,
+    /// The indentation of that line.
+    pub indent: String,
+    /// One target; two for `movec` (via, to).
+    pub targets: Vec<MotionTarget>,
+    /// The TCP in force (for `get_inverse_kin` with a `tcp=` argument, that one).
+    pub tcp: Tcp,
+    /// The blend radius (mm) and its argument value, when given.
+    pub blend: Option<(f64, Span)>,
+    /// The motion executed just before this one, when that is certain (same block, nothing in
+    /// between that could move the robot); the start of a linear move.
+    pub previous: Option<usize>,
+    /// The statement is a line of its own (the call is the whole statement).
+    pub standalone: bool,
+    /// Inside an `if` / `elif` / `else` branch: runs or not depending on the program's state.
+    pub conditional: bool,
+    /// Inside a `while` loop.
+    pub in_loop: bool,
+}
+
+/// A target that cannot be resolved before the program runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Issue {
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column.
+    pub column: usize,
+    /// Why.
+    pub message: String,
+}
+
+impl std::fmt::Display for Issue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "line {}, column {}: {}", self.line, self.column, self.message)
+    }
+}
+
+/// The motions of a program and what could not be resolved.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Analysis {
+    /// Motions in program order.
+    pub motions: Vec<Motion>,
+    /// Targets that cannot be corrected faithfully.
+    pub issues: Vec<Issue>,
+    /// Motions before the first `set_tcp` (their targets refer to the installation's TCP).
+    pub before_set_tcp: usize,
+}
+
+/// Deepest chain of variables followed.
+const MAX_INDIRECTION: usize = 16;
+
+#[derive(Debug, Clone, PartialEq)]
+enum TcpState {
+    Known(Tcp),
+    Unknown(String),
+}
+
+struct Walker<'a> {
+    src: &'a str,
+    assigned: HashMap<&'a str, Vec<&'a Expr>>,
+    assigned_lines: HashMap<&'a str, Vec<usize>>,
+    functions: HashMap<&'a str, bool>,
+    out: Analysis,
+    record: bool,
+    conditional: usize,
+    in_loop: usize,
+}
+
+/// Finds and resolves every motion target of `program`.
+pub fn analyse(program: &Program<'_>) -> Analysis {
+    let mut w = Walker {
+        src: program.src,
+        assigned: HashMap::new(),
+        assigned_lines: HashMap::new(),
+        functions: HashMap::new(),
+        out: Analysis { motions: Vec::new(), issues: Vec::new(), before_set_tcp: 0 },
+        record: true,
+        conditional: 0,
+        in_loop: 0,
+    };
+    w.collect(&program.body);
+    let mut tcp = TcpState::Known(Tcp::Installation);
+    let mut prev = None;
+    w.block(&program.body, &mut tcp, &mut prev, 0);
+    w.out
+}
+
+fn sets_tcp(body: &[Stmt]) -> bool {
+    body.iter().any(|s| match &s.kind {
+        StmtKind::Expr(e) => e.call_name().is_some_and(|(n, _)| n == "set_tcp"),
+        StmtKind::If(b) => b.iter().any(|(_, body)| sets_tcp(body)),
+        StmtKind::While(_, body) => sets_tcp(body),
+        _ => false,
+    })
+}
+
+impl<'a> Walker<'a> {
+    fn lc(&self, at: usize) -> (usize, usize) {
+        line_col(self.src, at)
+    }
+
+    fn issue(&mut self, at: usize, message: String) {
+        if self.record {
+            let (line, column) = self.lc(at);
+            self.out.issues.push(Issue { line, column, message });
+        }
+    }
+
+    fn collect(&mut self, body: &'a [Stmt]) {
+        for s in body {
+            match &s.kind {
+                StmtKind::Def { name, params, body, .. } => {
+                    self.functions.insert(name, sets_tcp(body));
+                    for p in params {
+                        // A parameter is a value that changes with every call.
+                        self.assigned.entry(p).or_default();
+                        self.assigned_lines.entry(p).or_default().push(0);
+                    }
+                    self.collect(body);
+                }
+                StmtKind::If(branches) => branches.iter().for_each(|(_, b)| self.collect(b)),
+                StmtKind::While(_, b) => self.collect(b),
+                StmtKind::Assign { target: Expr { kind: ExprKind::Ident(n), .. }, op, value, .. } => {
+                    let v = self.assigned.entry(n).or_default();
+                    if *op == "=" {
+                        v.push(value);
+                    } else {
+                        // `+=` / `-=`: assigned again.
+                        v.push(value);
+                        v.push(value);
+                    }
+                    let line = line_col(self.src, s.span.start).0;
+                    self.assigned_lines.entry(n).or_default().push(line);
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// The value of `e`, or why it has none before the program runs.
+    fn eval(&self, e: &Expr, depth: usize) -> Result<Value, String> {
+        let num = |v: Value| match v {
+            Value::Num(x) => Ok(x),
+            _ => Err("not a number".to_string()),
+        };
+        match &e.kind {
+            ExprKind::Num(v) => Ok(Value::Num(*v)),
+            ExprKind::Str(_) | ExprKind::Bool(_) => Ok(Value::Other),
+            ExprKind::Paren(x) => self.eval(x, depth),
+            ExprKind::Unary("-", x) => Ok(Value::Num(-num(self.eval(x, depth)?)?)),
+            ExprKind::Unary("+", x) => Ok(Value::Num(num(self.eval(x, depth)?)?)),
+            ExprKind::Binary(op @ ("+" | "-" | "*" | "/"), a, b) => {
+                let (a, b) = (num(self.eval(a, depth)?)?, num(self.eval(b, depth)?)?);
+                let v = match *op {
+                    "+" => a + b,
+                    "-" => a - b,
+                    "*" => a * b,
+                    _ => a / b,
+                };
+                if v.is_finite() { Ok(Value::Num(v)) } else { Err("arithmetic that is not finite".into()) }
+            }
+            ExprKind::Pose(items) | ExprKind::List(items) => {
+                let mut v = Vec::with_capacity(items.len());
+                for it in items {
+                    v.push(num(self.eval(it, depth)?).map_err(|_| "a list of values that are not numbers".to_string())?);
+                }
+                match (&e.kind, v.len()) {
+                    (ExprKind::Pose(_), 6) => Ok(Value::Pose(UrPose::from_metres([v[0], v[1], v[2], v[3], v[4], v[5]]))),
+                    (ExprKind::Pose(_), n) => Err(format!("a pose has 6 values, this one {n}")),
+                    (_, 6) => Ok(Value::Joints([v[0], v[1], v[2], v[3], v[4], v[5]])),
+                    _ => Ok(Value::List(v)),
+                }
+            }
+            ExprKind::Ident(n) => {
+                let assigned = self.assigned.get(n.as_str());
+                match assigned.map(Vec::as_slice) {
+                    None | Some([]) if n == "pi" => Ok(Value::Num(std::f64::consts::PI)),
+                    None => Err(format!("`{n}` is never assigned in the program")),
+                    Some([v]) if depth < MAX_INDIRECTION => {
+                        self.eval(v, depth + 1).map_err(|why| format!("`{n}` is {why}"))
+                    }
+                    Some([_]) => Err(format!("`{n}`: more than {MAX_INDIRECTION} variables deep")),
+                    Some(_) => {
+                        let lines = self.assigned_lines.get(n.as_str()).cloned().unwrap_or_default();
+                        if lines.contains(&0) {
+                            Err(format!("`{n}` is a function parameter, a value of each call"))
+                        } else {
+                            let l: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+                            Err(format!("`{n}` is assigned more than once (lines {})", l.join(", ")))
+                        }
+                    }
+                }
+            }
+            ExprKind::Call { .. } => {
+                let Some((name, args)) = e.call_name() else {
+                    return Err("computed when the program runs".into());
+                };
+                let pos = |k: usize| args.iter().filter(|a| a.name.is_none()).nth(k).map(|a| &a.value);
+                let pose = |k: usize| -> Result<UrPose, String> {
+                    match pos(k).map(|x| self.eval(x, depth)).transpose()? {
+                        Some(Value::Pose(p)) => Ok(p),
+                        _ => Err(format!("`{name}` of a value that is not a known pose")),
+                    }
+                };
+                match (name, args.len()) {
+                    ("d2r", 1) => Ok(Value::Num(num(self.eval(&args[0].value, depth)?)?.to_radians())),
+                    ("r2d", 1) => Ok(Value::Num(num(self.eval(&args[0].value, depth)?)?.to_degrees())),
+                    ("pose_trans", 2) => Ok(Value::Pose(pose(0)?.trans(&pose(1)?))),
+                    ("pose_add", 2) => Ok(Value::Pose(pose(0)?.add(&pose(1)?))),
+                    ("pose_inv", 1) => Ok(Value::Pose(pose(0)?.inv())),
+                    _ => Err(format!("`{name}(…)`, computed when the program runs")),
+                }
+            }
+            _ => Err("computed when the program runs".into()),
+        }
+    }
+
+    fn block(&mut self, body: &'a [Stmt], tcp: &mut TcpState, prev: &mut Option<usize>, depth: usize) {
+        for s in body {
+            match &s.kind {
+                StmtKind::Def { keyword, name, body, .. } => {
+                    let mut inner = if depth == 0 && keyword != "thread" {
+                        TcpState::Known(Tcp::Installation)
+                    } else {
+                        TcpState::Unknown(format!("inside `{name}` the TCP is the one active where it is called"))
+                    };
+                    let mut p = None;
+                    self.block(body, &mut inner, &mut p, depth + 1);
+                }
+                StmtKind::If(branches) => {
+                    let entry = tcp.clone();
+                    let mut same = true;
+                    let mut moved = false;
+                    for (cond, b) in branches {
+                        if let Some(c) = cond {
+                            self.scan(c, tcp);
+                        }
+                        let mut t = entry.clone();
+                        let n0 = self.out.motions.len();
+                        let mut p = None;
+                        self.conditional += 1;
+                        self.block(b, &mut t, &mut p, depth + 1);
+                        self.conditional -= 1;
+                        moved |= self.out.motions.len() > n0;
+                        same &= t == entry;
+                    }
+                    if !same {
+                        let line = self.lc(s.span.start).0;
+                        *tcp = TcpState::Unknown(format!("a `set_tcp` inside the `if` at line {line} decides it"));
+                    }
+                    if moved {
+                        *prev = None;
+                    }
+                }
+                StmtKind::While(cond, b) => {
+                    self.scan(cond, tcp);
+                    let entry = tcp.clone();
+                    // A dry pass finds the TCP at the end of the body: if it differs, the next
+                    // iteration starts with another TCP than the first.
+                    let mut t = entry.clone();
+                    let record = std::mem::replace(&mut self.record, false);
+                    let n0 = self.out.motions.len();
+                    let mut p = None;
+                    self.block(b, &mut t, &mut p, depth + 1);
+                    self.out.motions.truncate(n0);
+                    self.record = record;
+                    let mut start = entry.clone();
+                    if t != entry {
+                        let line = self.lc(s.span.start).0;
+                        start = TcpState::Unknown(format!(
+                            "a `set_tcp` inside the loop at line {line} changes it from one iteration to the next"
+                        ));
+                    }
+                    let mut p = None;
+                    let mut t2 = start.clone();
+                    self.in_loop += 1;
+                    self.block(b, &mut t2, &mut p, depth + 1);
+                    self.in_loop -= 1;
+                    if t2 != entry {
+                        let line = self.lc(s.span.start).0;
+                        *tcp = TcpState::Unknown(format!("a `set_tcp` inside the loop at line {line} decides it"));
+                    }
+                    if self.out.motions.len() > n0 {
+                        *prev = None;
+                    }
+                }
+                StmtKind::Assign { value, .. } => self.scan(value, tcp),
+                StmtKind::Expr(e) => self.statement_call(s, e, tcp, prev),
+                StmtKind::Keyword(_, Some(e)) => self.scan(e, tcp),
+                StmtKind::Keyword(..) | StmtKind::Declare(_) | StmtKind::Label => {}
+            }
+        }
+    }
+
+    fn statement_call(&mut self, s: &Stmt, e: &'a Expr, tcp: &mut TcpState, prev: &mut Option<usize>) {
+        let Some((name, args)) = e.call_name() else {
+            self.scan(e, tcp);
+            return;
+        };
+        if name == "set_tcp" {
+            let line = self.lc(s.span.start).0;
+            *tcp = match args.first().map(|a| self.eval(&a.value, 0)) {
+                Some(Ok(Value::Pose(pose))) if args.len() == 1 => TcpState::Known(Tcp::Set { pose, line }),
+                Some(Err(why)) => TcpState::Unknown(format!("the `set_tcp` at line {line} takes {why}")),
+                _ => TcpState::Unknown(format!("the `set_tcp` at line {line} does not take a known pose")),
+            };
+            return;
+        }
+        if let Some(&moves_tcp) = self.functions.get(name) {
+            // A function of the program may move the robot, and may set the TCP.
+            *prev = None;
+            if moves_tcp {
+                let line = self.lc(s.span.start).0;
+                *tcp = TcpState::Unknown(format!("`{name}` called at line {line} sets it"));
+            }
+        }
+        match Command::from_name(name) {
+            Some(cmd) => {
+                if let Some(k) = self.motion(cmd, s, e, args, tcp, *prev) {
+                    *prev = Some(k);
+                } else {
+                    *prev = None;
+                }
+            }
+            None => self.scan(e, tcp),
+        }
+    }
+
+    /// Records every `get_inverse_kin` call inside `e` (outside a motion's own target).
+    fn scan(&mut self, e: &'a Expr, tcp: &TcpState) {
+        if let Some(("get_inverse_kin", args)) = e.call_name() {
+            let stmt = Span::new(e.span.start, e.span.end);
+            self.motion(Command::GetInverseKin, &Stmt { kind: StmtKind::Label, span: stmt }, e, args, tcp, None);
+            return;
+        }
+        match &e.kind {
+            ExprKind::Call { callee, args } => {
+                self.scan(callee, tcp);
+                args.iter().for_each(|a| self.scan(&a.value, tcp));
+            }
+            ExprKind::Pose(v) | ExprKind::List(v) => v.iter().for_each(|x| self.scan(x, tcp)),
+            ExprKind::Index(a, b) | ExprKind::Binary(_, a, b) => {
+                self.scan(a, tcp);
+                self.scan(b, tcp);
+            }
+            ExprKind::Member(a, _) | ExprKind::Unary(_, a) | ExprKind::Paren(a) => self.scan(a, tcp),
+            _ => {}
+        }
+    }
+
+    fn target(&mut self, cmd: Command, e: &Expr) -> Result<(MotionTarget, Option<UrPose>), String> {
+        if let Some(("get_inverse_kin", args)) = e.call_name() {
+            let pose_arg = positional_or(args, 0, "x").ok_or("`get_inverse_kin` without a pose")?;
+            let pose = match self.eval(&pose_arg.value, 0) {
+                Ok(Value::Pose(p)) => p,
+                Ok(_) => return Err("`get_inverse_kin` of a value that is not a pose".into()),
+                Err(why) => return Err(format!("its pose {why}")),
+            };
+            let qnear = positional_or(args, 1, "qnear");
+            let joints = match qnear.map(|a| self.eval(&a.value, 0)) {
+                None => None,
+                Some(Ok(Value::Joints(q))) => Some(q),
+                Some(Ok(_)) => return Err("`qnear` is not six joint angles".into()),
+                Some(Err(why)) => return Err(format!("its `qnear` {why}")),
+            };
+            let tcp = match positional_or(args, 4, "tcp").map(|a| self.eval(&a.value, 0)) {
+                None => None,
+                Some(Ok(Value::Pose(p))) => Some(p),
+                Some(Ok(_)) | Some(Err(_)) => return Err("its `tcp` is not a known pose".into()),
+            };
+            let t = MotionTarget {
+                form: TargetForm::InverseKin,
+                span: e.span,
+                pose: Some(pose),
+                joints,
+                pose_span: Some(pose_arg.value.span),
+                qnear_span: qnear.map(|a| a.value.span),
+            };
+            return Ok((t, tcp));
+        }
+        if let ExprKind::Ident(n) = &e.kind
+            && let Some([v]) = self.assigned.get(n.as_str()).map(Vec::as_slice)
+            && v.call_name().is_some_and(|(name, _)| name == "get_inverse_kin")
+        {
+            return match self.out.motions.iter().position(|m| m.call == v.span) {
+                Some(k) => Ok((
+                    MotionTarget {
+                        form: TargetForm::Variable(k),
+                        span: e.span,
+                        pose: None,
+                        joints: None,
+                        pose_span: None,
+                        qnear_span: None,
+                    },
+                    None,
+                )),
+                None => Err(format!("`{n}` is a `get_inverse_kin` that cannot be resolved, or comes later")),
+            };
+        }
+        let base = MotionTarget { form: TargetForm::Pose, span: e.span, pose: None, joints: None, pose_span: None, qnear_span: None };
+        match self.eval(e, 0) {
+            Ok(Value::Pose(p)) => {
+                // Polyscope's waypoint pair: `Name_p` beside `Name_q`.
+                let hint = match &e.kind {
+                    ExprKind::Ident(n) if n.ends_with("_p") => {
+                        let q = format!("{}_q", &n[..n.len() - 2]);
+                        let expr = Expr { kind: ExprKind::Ident(q), span: e.span };
+                        match self.eval(&expr, 0) {
+                            Ok(Value::Joints(q)) => Some(q),
+                            _ => None,
+                        }
+                    }
+                    _ => None,
+                };
+                Ok((MotionTarget { pose: Some(p), joints: hint, ..base }, None))
+            }
+            Ok(Value::Joints(q)) => Ok((MotionTarget { form: TargetForm::Joints, joints: Some(q), ..base }, None)),
+            Ok(_) => Err(format!("the target of `{}` is neither a pose nor six joint angles", cmd.name())),
+            Err(why) => Err(why),
+        }
+    }
+
+    fn motion(
+        &mut self,
+        cmd: Command,
+        s: &Stmt,
+        e: &Expr,
+        args: &[Arg],
+        tcp: &TcpState,
+        prev: Option<usize>,
+    ) -> Option<usize> {
+        let names: &[&str] = match cmd {
+            Command::Movej | Command::Servoj => &["q"],
+            Command::Movec => &["pose_via", "pose_to"],
+            _ => &["pose"],
+        };
+        let mut targets = Vec::new();
+        let mut tcp_override = None;
+        for (k, name) in names.iter().enumerate() {
+            let expr = if cmd == Command::GetInverseKin { Some(e) } else { positional_or(args, k, name).map(|a| &a.value) };
+            let Some(expr) = expr else {
+                self.issue(e.span.start, format!("`{}` without its target", cmd.name()));
+                return None;
+            };
+            match self.target(cmd, expr) {
+                Ok((t, o)) => {
+                    tcp_override = tcp_override.or(o);
+                    targets.push(t);
+                }
+                Err(why) => {
+                    self.issue(expr.span.start, format!("the target of `{}` cannot be known before the program runs: {why}", cmd.name()));
+                    return None;
+                }
+            }
+        }
+        let tcp = match (tcp_override, tcp) {
+            (Some(pose), _) => Tcp::Set { pose, line: self.lc(e.span.start).0 },
+            (None, TcpState::Known(t)) => *t,
+            (None, TcpState::Unknown(why)) => {
+                self.issue(e.span.start, format!("the TCP active at this `{}` is not known: {why}", cmd.name()));
+                return None;
+            }
+        };
+        let blend = cmd.blend_index().and_then(|k| positional_or(args, k, "r")).and_then(|a| match self.eval(&a.value, 0) {
+            Ok(Value::Num(r)) => Some((r * 1e3, a.value.span)),
+            _ => None,
+        });
+        if !self.record {
+            return None;
+        }
+        if tcp == Tcp::Installation && cmd != Command::GetInverseKin {
+            self.out.before_set_tcp += 1;
+        }
+        let line_start = self.src[..s.span.start].rfind('\n').map_or(0, |i| i + 1);
+        let indent: String = self.src[line_start..].chars().take_while(|c| *c == ' ' || *c == '\t').collect();
+        let (line, column) = self.lc(e.span.start);
+        self.out.motions.push(Motion {
+            command: cmd,
+            line,
+            column,
+            call: e.span,
+            statement: s.span,
+            line_start,
+            indent,
+            targets,
+            tcp,
+            blend,
+            previous: prev,
+            standalone: s.span == e.span,
+            conditional: self.conditional > 0,
+            in_loop: self.in_loop > 0,
+        });
+        Some(self.out.motions.len() - 1)
+    }
+}
+
+/// The `k`-th positional argument, or the one named `name`.
+fn positional_or<'e>(args: &'e [Arg], k: usize, name: &str) -> Option<&'e Arg> {
+    args.iter().find(|a| a.name.as_deref() == Some(name)).or_else(|| args.iter().filter(|a| a.name.is_none()).nth(k))
+}

@@ -1,0 +1,83 @@
+//! URScript as offline tools and the UR pendant write it.
+//!
+//! - [`parse`]: the program's statements and expressions, every node with its byte [`Span`];
+//!   errors carry the line and column ([`Error`]).
+//! - [`analyse`]: the motion targets in program order (`movej`, `movel`, `movep`, `movec`,
+//!   `servoj`, `get_inverse_kin`) resolved to values — pose and joint literals, waypoint variables
+//!   assigned once (`Waypoint_1_p` / `Waypoint_1_q`), `pose_trans` / `pose_inv` / `pose_add` of such
+//!   values — with the TCP active at each (`set_tcp`, followed through the control flow), and every
+//!   target that cannot be resolved before the program runs, by line and column.
+//! - [`Edits`]: byte-exact rewriting; everything not edited is kept byte for byte.
+//!
+//! Units: URScript writes metres and radians; this crate's values are **millimetres and radians**
+//! (positions converted where they are read and written). Poses are `p[x, y, z, rx, ry, rz]`
+//! with a rotation vector.
+
+mod analyse;
+mod ast;
+mod edit;
+mod lex;
+mod parse;
+mod value;
+
+pub use analyse::{Analysis, Command, Issue, Motion, MotionTarget, TargetForm, Tcp, analyse};
+pub use ast::{Arg, Expr, ExprKind, Stmt, StmtKind};
+pub use edit::{Edits, format_joints, format_pose};
+pub use parse::{Program, parse};
+pub use value::{UrPose, Value};
+
+/// Bytes `start..end` of the source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Span {
+    /// First byte.
+    pub start: usize,
+    /// One past the last byte.
+    pub end: usize,
+}
+
+impl Span {
+    /// `start..end`.
+    pub fn new(start: usize, end: usize) -> Self {
+        Self { start, end }
+    }
+
+    /// From the start of `self` to the end of `other`.
+    pub fn to(self, other: Span) -> Span {
+        Span::new(self.start, other.end.max(self.start))
+    }
+}
+
+/// 1-based line and column (in characters) of byte `at` of `src`.
+pub fn line_col(src: &str, at: usize) -> (usize, usize) {
+    let at = floor_char_boundary(src, at.min(src.len()));
+    let before = &src[..at];
+    let line = before.bytes().filter(|&b| b == b'\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+fn floor_char_boundary(s: &str, mut i: usize) -> usize {
+    while i > 0 && !s.is_char_boundary(i) {
+        i -= 1;
+    }
+    i
+}
+
+/// A syntax error, with where it is.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("line {line}, column {column}: {message}")]
+pub struct Error {
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column (characters).
+    pub column: usize,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl Error {
+    pub(crate) fn at(src: &str, at: usize, message: String) -> Self {
+        let (line, column) = line_col(src, at);
+        Self { line, column, message }
+    }
+}
