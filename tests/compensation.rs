@@ -91,7 +91,7 @@ fn compensated_joints_reach_the_targets_on_the_calibrated_model() {
         let header = std::fs::read_to_string(&out).unwrap().lines().next().unwrap().to_owned();
         assert_eq!(
             header,
-            "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,nominal_dx_mm,nominal_dy_mm,nominal_dz_mm,nominal_error_mm,nominal_error_deg,status"
+            "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,nominal_dx_mm,nominal_dy_mm,nominal_dz_mm,nominal_error_mm,nominal_error_deg,status,branch"
         );
         let rows = joints_rows(&out);
         assert_eq!(rows.len(), qs.len());

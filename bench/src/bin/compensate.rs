@@ -9,7 +9,7 @@ use nalgebra::SVector;
 use std::time::Instant;
 use truepose_bench::{histogram, machine, percentiles};
 use truepose_cli::cmd::calibrate::{CalibrateArgs, run as calibrate};
-use truepose_cli::cmd::compensate::{CompensateArgs, TargetFrame, TargetPoint, run as compensate};
+use truepose_cli::cmd::compensate::{AsForm, CompensateArgs, TargetFrame, TargetPoint, run as compensate};
 use truepose_io::calfile::CalibrationFile;
 
 const TARGETS: usize = 100_000;
@@ -56,12 +56,15 @@ fn main() {
         let t = Instant::now();
         let summary = compensate(&CompensateArgs {
             calibration: cal.clone(),
-            targets: targets.clone(),
+            targets: Some(targets.clone()),
+            program: None,
             out: out.clone(),
-            frame: TargetFrame::Tracker,
-            point: TargetPoint::Tool,
+            frame: Some(TargetFrame::Tracker),
+            point: Some(TargetPoint::Tool),
             branch: None,
             keep_going: false,
+            as_form: AsForm::Joints,
+            path_tol_mm: 0.05,
         })
         .expect("compensate");
         h.saturating_record(t.elapsed().as_nanos() as u64);

@@ -128,3 +128,11 @@ mod tests {
         assert!(branch("right,up,noflip").is_ok() && branch("up").is_err());
     }
 }
+
+/// A positive, finite length (mm).
+pub fn positive_mm(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("`{s}`: a positive length in mm")),
+    }
+}

@@ -11,8 +11,10 @@
 pub mod args;
 pub mod cell_run;
 pub mod cmd;
+pub mod correct;
 pub mod inputs;
 pub mod multihole;
 pub mod process;
 pub mod report;
 pub mod scenario;
+pub mod script_fix;

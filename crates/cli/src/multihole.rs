@@ -8,7 +8,8 @@
 //! angle tolerance of the hole axis. The axial error is reported but does not decide: along the
 //! axis the insertion motion itself takes it up.
 
-use crate::cmd::compensate::{Models, correct};
+use crate::cmd::compensate::joints_of;
+use crate::correct::{BranchChoice, Models, Request, correct_targets};
 use crate::scenario::Scenario;
 use anyhow::Result;
 use nalgebra::{SVector, Vector3};
@@ -188,10 +189,8 @@ pub fn run(truth: &VirtualCellSpec, seed: u64, plate: &Plate, calibration_poses:
     let targets: Vec<Pose> = hs.iter().flat_map(|h| program(h, plate)).collect();
     let solve = |k: &Kinematics<6>| {
         let m = Models { calibrated: k.clone(), nominal: nominal.clone(), ur };
-        correct(&m, Point::Tool, &targets, Some(BRANCH))
-            .into_iter()
-            .map(|r| r.map(|c| c.q).map_err(|_| ()))
-            .collect::<Vec<_>>()
+        let reqs: Vec<Request> = targets.iter().map(|&pose| Request { pose, hint: None }).collect();
+        joints_of(correct_targets(&m, Point::Tool, &reqs, BranchChoice::Fixed(BRANCH)))
     };
     let q_nominal = solve(&nominal);
     let q_calibrated = solve(&calibrated);

@@ -370,9 +370,27 @@ pub fn write_measurements<const N: usize>(data: &[Measurement<N>]) -> String {
     s
 }
 
+/// One target of a targets file: the pose, the program's joints beside it (its configuration,
+/// when the file has `q1_deg..q6_deg` or `q1_rad..q6_rad`), and its 1-based file line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetRow {
+    /// The pose (mm).
+    pub pose: Pose,
+    /// The program's joints for it (rad), when given.
+    pub hint: Option<SVector<f64, 6>>,
+    /// 1-based line.
+    pub line: u64,
+}
+
 /// Reads a pose file (`x_mm,y_mm,z_mm,qw,qx,qy,qz`, all seven required), e.g. the targets of
 /// `truepose compensate`. Returns each pose with its 1-based file line.
 pub fn read_poses(path: &Path) -> Result<Vec<(Pose, u64)>, CsvError> {
+    Ok(read_targets(path)?.into_iter().map(|t| (t.pose, t.line)).collect())
+}
+
+/// Reads a targets file: `x_mm,y_mm,z_mm,qw,qx,qy,qz`, optionally with the program's joints
+/// `q1_deg..q6_deg` (or `q1_rad..q6_rad`) per target — all six or none.
+pub fn read_targets(path: &Path) -> Result<Vec<TargetRow>, CsvError> {
     let bytes = read_bytes(path)?;
     let mut rdr = reader(&bytes);
     let headers = rdr.headers().map_err(|e| malformed(path, &e))?.clone();
@@ -382,6 +400,11 @@ pub fn read_poses(path: &Path) -> Result<Vec<(Pose, u64)>, CsvError> {
         cols[k] = find(&headers, name)
             .ok_or_else(|| CsvError::Header { path: path.to_owned(), message: format!("missing column `{name}`") })?;
     }
+    let has_joints = headers.iter().any(|h| {
+        let h = h.trim();
+        h.len() > 2 && h.starts_with('q') && h[1..].starts_with(|c: char| c.is_ascii_digit()) && (h.ends_with("_deg") || h.ends_with("_rad"))
+    });
+    let joint_cols = if has_joints { Some(columns::<6>(path, &headers, false)?) } else { None };
     let mut out = Vec::new();
     for (i, rec) in rdr.records().enumerate() {
         let rec = rec.map_err(|e| malformed(path, &e))?;
@@ -392,10 +415,25 @@ pub fn read_poses(path: &Path) -> Result<Vec<(Pose, u64)>, CsvError> {
             v[k] = number(path, &rec, line, row, &headers, c)?;
         }
         let r = rotation(path, line, row, [v[3], v[4], v[5], v[6]])?;
-        out.push((Pose::from_parts(Vector3::new(v[0], v[1], v[2]).into(), r), line));
+        let hint = match &joint_cols {
+            Some(jc) => {
+                let mut q = SVector::<f64, 6>::zeros();
+                for (k, &c) in jc.q.iter().enumerate() {
+                    let x = number(path, &rec, line, row, &headers, c)?;
+                    q[k] = if jc.unit == JointUnit::Deg { x.to_radians() } else { x };
+                }
+                Some(q)
+            }
+            None => None,
+        };
+        out.push(TargetRow { pose: Pose::from_parts(Vector3::new(v[0], v[1], v[2]).into(), r), hint, line });
     }
     if out.is_empty() {
         return Err(CsvError::Empty { path: path.to_owned() });
+    }
+    if let Some(jc) = &joint_cols {
+        let hints: Vec<SVector<f64, 6>> = out.iter().filter_map(|t| t.hint).collect();
+        looks_like_radians(path, jc.unit, hints.iter().map(|q| q.as_slice()))?;
     }
     Ok(out)
 }

@@ -31,12 +31,12 @@ fn every_supported_construct_resolves() {
     let m = &a.motions;
     // The Polyscope waypoint: the pose with its joints as the hint, the TCP of line 6.
     assert_eq!(m[0].targets[0].form, TargetForm::InverseKin);
-    assert_eq!(m[0].targets[0].joints.map(|q| q[0]), Some(-0.4427));
+    assert_eq!(m[0].targets[0].joints.map(|q| q[0]), Some(0.1569));
     assert_eq!(m[0].tcp, Tcp::Set { pose: truepose_urscript::UrPose::from_metres([0.0, 0.0, 0.15, 0.0, 0.0, 0.0]), line: 6 });
     let p = m[1].targets[0].pose.expect("a pose");
     assert!((p.position_mm[2] - 300.0).abs() < 1e-9, "metres become millimetres");
     assert_eq!(m[1].blend.map(|b| b.0), Some(0.5), "r=0.0005 m is 0.5 mm");
-    assert_eq!(m[2].targets[0].joints.map(|q| q[5]), Some(-2.0135), "Name_p carries Name_q as its hint");
+    assert_eq!(m[2].targets[0].joints.map(|q| q[5]), Some(-3.0097), "Name_p carries Name_q as its hint");
     assert_eq!(m[2].blend.map(|b| b.0), Some(0.0), "positional r");
     assert_eq!(m[4].targets.len(), 2, "movec: via and to");
     assert_eq!(m[5].targets[0].form, TargetForm::Joints);

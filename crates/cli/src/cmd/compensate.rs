@@ -1,15 +1,14 @@
-//! Program correction: joints from the calibrated model for every target of an offline program,
-//! beside the deviation the robot's nominal model would have had there.
+//! Program correction: joints from the calibrated model for every target of an offline program
+//! (a targets CSV, or a URScript program), beside the deviation the robot's nominal model would
+//! have had there.
 
+use crate::correct::{BranchChoice, Corrected, Failure, Models, Request, correct_targets, default_point, describe_point};
 use anyhow::{Context, Result, anyhow, bail};
-use nalgebra::{SVector, Vector6};
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use truepose_ik::{Branch, IkError, Solver, UrGeometry};
 use truepose_io::calfile::CalibrationFile;
-use truepose_io::{read_poses, write_atomic};
-use truepose_model::pose::{Pose, pose_error};
-use truepose_model::{ErrorParams, Kinematics, NominalFrames, Point};
+use truepose_io::{read_targets, write_atomic};
+use truepose_model::Point;
 
 /// Frame the targets are given in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -39,86 +38,15 @@ impl TargetPoint {
     }
 }
 
-/// One solved target.
-#[derive(Debug, Clone, Copy)]
-pub struct Corrected {
-    /// Joints from the calibrated model (rad).
-    pub q: SVector<f64, 6>,
-    /// Error the nominal model's joints would leave at this target, on the calibrated robot:
-    /// `[Δp (mm); Δr (rad)]` in the tracker frame; `None` when the nominal model has no solution.
-    pub nominal_error: Option<Vector6<f64>>,
-}
-
-/// The calibrated and the nominal model of a calibration file.
-#[derive(Debug, Clone)]
-pub struct Models {
-    /// Calibrated.
-    pub calibrated: Kinematics<6>,
-    /// Nominal (robot file values and nominal frames): what the robot controller uses.
-    pub nominal: Kinematics<6>,
-    /// Closed-form seed geometry.
-    pub ur: Option<UrGeometry>,
-}
-
-impl Models {
-    /// From a calibration file.
-    pub fn from_file(cal: &CalibrationFile) -> Result<Self> {
-        let calibrated: Kinematics<6> = cal.model()?;
-        let frames: NominalFrames = *calibrated.nominal_frames();
-        let nominal = Kinematics::new(&cal.robot_description, &frames, &ErrorParams::zeros(6))?;
-        Ok(Self { calibrated, nominal, ur: UrGeometry::from_robot(&cal.robot_description) })
-    }
-}
-
-/// Solves every target in order: the first (and any after a failure) from the closed-form seed
-/// on `branch` (or, without one, on the first of the eight branches that solves it), the rest
-/// warm-started from the previous solution so that the program stays on one branch and moves
-/// smoothly. A target that cannot be solved is an `Err` with its reason; nothing is made up.
-pub fn correct(
-    models: &Models,
-    point: Point,
-    targets: &[Pose],
-    branch: Option<Branch>,
-) -> Vec<Result<Corrected, IkError>> {
-    let solver = Solver::new(&models.calibrated, point, models.ur);
-    let nominal = Solver::new(&models.nominal, point, models.ur);
-    let mut prev: Option<SVector<f64, 6>> = None;
-    let mut used = branch;
-    targets
-        .iter()
-        .map(|t| {
-            let seeded = |b: Branch| solver.solve_branch(t, b);
-            let sol = match (prev, used) {
-                (Some(p), b) => solver.solve_near(t, &p).or_else(|e| b.map_or(Err(e), seeded)),
-                (None, Some(b)) => seeded(b),
-                (None, None) => {
-                    let mut first = Err(IkError::Unreachable);
-                    for b in Branch::ALL {
-                        first = seeded(b);
-                        if first.is_ok() {
-                            used = Some(b);
-                            break;
-                        }
-                    }
-                    first
-                }
-            };
-            match sol {
-                Ok(s) => {
-                    prev = Some(s.q);
-                    let b = used.or_else(|| solver.branch_of(&s.q));
-                    let nominal_error = b
-                        .and_then(|b| nominal.solve_branch(t, b).ok())
-                        .map(|n| pose_error(t, &models.calibrated.tracker_from(point, &n.q)));
-                    Ok(Corrected { q: s.q, nominal_error })
-                }
-                Err(e) => {
-                    prev = None;
-                    Err(e)
-                }
-            }
-        })
-        .collect()
+/// How a corrected URScript program gives its targets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AsForm {
+    /// Every target as the calibrated joints (`movel(q)` too): endpoints independent of the
+    /// robot's own model.
+    Joints,
+    /// Pose targets stay poses, corrected in the robot's own (nominal) model so that its inverse
+    /// kinematics lands on the calibrated joints; joint targets stay joints.
+    Poses,
 }
 
 /// Joints from the calibrated model for every target of an offline program.
@@ -127,110 +55,165 @@ pub struct CompensateArgs {
     /// Calibration file.
     #[arg(long)]
     pub calibration: PathBuf,
-    /// Targets (CSV: x_mm,y_mm,z_mm,qw,qx,qy,qz).
+    /// Targets (CSV: x_mm,y_mm,z_mm,qw,qx,qy,qz, optionally the program's joints q1_deg..q6_deg
+    /// per target: each is then solved on the branch of its joints).
+    #[arg(long, required_unless_present = "program", conflicts_with = "program")]
+    pub targets: Option<PathBuf>,
+    /// A URScript program (poses in the robot's base frame, m and rad); written back with every
+    /// motion target corrected.
     #[arg(long)]
-    pub targets: PathBuf,
-    /// Output joints CSV (q1_deg..q6_deg, nominal deviation, status), written atomically.
+    pub program: Option<PathBuf>,
+    /// Output: joints CSV (q1_deg..q6_deg, nominal deviation, status, branch) for --targets,
+    /// the corrected program for --program; written atomically.
     #[arg(long)]
     pub out: PathBuf,
-    /// Frame the targets are given in.
-    #[arg(long, value_enum, default_value = "tracker")]
-    pub frame: TargetFrame,
-    /// Point the targets refer to.
-    #[arg(long, value_enum, default_value = "marker")]
-    pub point: TargetPoint,
-    /// IK branch as shoulder,elbow,wrist: left|right,up|down,noflip|flip; automatic when absent.
-    #[arg(long, value_parser = crate::args::branch)]
-    pub branch: Option<Branch>,
-    /// Write the output even if some targets fail (their rows carry the reason, no joints).
+    /// Frame the targets are given in [default: tracker] (a URScript program's is the robot's
+    /// base frame).
+    #[arg(long, value_enum)]
+    pub frame: Option<TargetFrame>,
+    /// Point the targets refer to [default: tool when the cell defines one, else marker] (a
+    /// URScript program's is its TCP, `set_tcp`).
+    #[arg(long, value_enum)]
+    pub point: Option<TargetPoint>,
+    /// IK branch: `each` (every target on its own), or shoulder,elbow,wrist as
+    /// left|right,up|down,noflip|flip; without it the first target's, kept for the program
+    /// (targets with the program's joints use their branch).
+    #[arg(long, value_parser = BranchChoice::parse)]
+    pub branch: Option<BranchChoice>,
+    /// Write the output even if some targets fail (their rows carry the reason, no joints; in a
+    /// program, those lines are kept as they were and listed).
     #[arg(long)]
     pub keep_going: bool,
+    /// URScript: give the corrected targets as joints or as poses.
+    #[arg(long = "as", value_enum, default_value = "joints")]
+    pub as_form: AsForm,
+    /// URScript: a linear move whose predicted path would leave the programmed straight line by
+    /// more than this (mm) is split into shorter moves.
+    #[arg(long, default_value_t = 0.05, value_parser = crate::args::positive_mm)]
+    pub path_tol_mm: f64,
 }
 
 /// `truepose compensate`. Returns the summary text.
 pub fn run(args: &CompensateArgs) -> Result<String> {
-    let out_path = truepose_io::check_output(&args.out, &[&args.calibration, &args.targets])?;
+    match (&args.targets, &args.program) {
+        (Some(t), None) => run_targets(args, t),
+        (None, Some(p)) => {
+            if args.frame.is_some() || args.point.is_some() {
+                bail!(
+                    "--program: a URScript program's poses are in the robot's base frame and refer to its TCP (set_tcp); --frame and --point apply to --targets"
+                );
+            }
+            crate::script_fix::run(args, p)
+        }
+        _ => bail!("one of --targets or --program"),
+    }
+}
+
+fn run_targets(args: &CompensateArgs, targets_path: &std::path::Path) -> Result<String> {
+    let out_path = truepose_io::check_output(&args.out, &[&args.calibration, targets_path])?;
     let cal = CalibrationFile::load(&args.calibration)?;
     if let Some(w) = cal.poor_fit_warning(&args.calibration) {
         eprintln!("{w}");
     }
     let models = Models::from_file(&cal).map_err(|e| anyhow!("{}: {e}", args.calibration.display()))?;
-    let rows = read_poses(&args.targets)?;
-    let targets: Vec<Pose> = rows
+    let rows = read_targets(targets_path)?;
+    let frame = args.frame.unwrap_or(TargetFrame::Tracker);
+    let point = args.point.map_or_else(|| default_point(&cal), TargetPoint::point);
+    let requests: Vec<Request> = rows
         .iter()
-        .map(|(p, _)| match args.frame {
-            TargetFrame::Tracker => *p,
-            TargetFrame::Base => models.calibrated.tracker_from_base() * p,
+        .map(|r| Request {
+            pose: match frame {
+                TargetFrame::Tracker => r.pose,
+                TargetFrame::Base => models.calibrated.tracker_from_base() * r.pose,
+            },
+            hint: r.hint,
         })
         .collect();
-    let results = correct(&models, args.point.point(), &targets, args.branch);
-    // The last check before joints leave for a program: within the robot's limits.
-    let results: Vec<Result<Corrected, IkError>> = results
-        .into_iter()
-        .map(|r| match r {
-            Ok(c) if !models.calibrated.within_limits(&c.q) => {
-                let joint = (0..6)
-                    .find(|&j| {
-                        let (lo, hi) = models.calibrated.limits()[j];
-                        !(c.q[j] >= lo && c.q[j] <= hi)
-                    })
-                    .unwrap_or(0);
-                Err(IkError::JointLimit { joint: joint as u8 + 1, value_deg: c.q[joint].to_degrees() })
-            }
-            r => r,
-        })
-        .collect();
-    let mut out = String::with_capacity(160 * results.len() + 200);
-    out.push_str("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,nominal_dx_mm,nominal_dy_mm,nominal_dz_mm,nominal_error_mm,nominal_error_deg,status\n");
+    let choice = args.branch.unwrap_or_default();
+    let results = correct_targets(&models, point, &requests, choice);
+    let mut out = String::with_capacity(180 * results.len() + 200);
+    out.push_str("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,nominal_dx_mm,nominal_dy_mm,nominal_dz_mm,nominal_error_mm,nominal_error_deg,status,branch\n");
     let mut failures = String::new();
     let (mut nfail, mut worst) = (0usize, 0.0f64);
-    for (r, (_, line)) in results.iter().zip(&rows) {
+    let mut branches = std::collections::BTreeMap::<String, usize>::new();
+    for (r, row) in results.iter().zip(&rows) {
         match r {
             Ok(c) => {
-                for v in c.q.iter() {
-                    let _ = write!(out, "{:.9},", v.to_degrees());
-                }
-                match c.nominal_error {
-                    Some(e) => {
-                        let d = e.fixed_rows::<3>(0).norm();
-                        worst = worst.max(d);
-                        let _ = write!(
-                            out,
-                            "{:.6},{:.6},{:.6},{:.6},{:.6},ok",
-                            e[0],
-                            e[1],
-                            e[2],
-                            d,
-                            e.fixed_rows::<3>(3).norm().to_degrees()
-                        );
-                    }
-                    None => out.push_str(",,,,,ok (nominal model has no solution)"),
-                }
-                out.push('\n');
+                write_row(&mut out, c, &mut worst);
+                *branches.entry(c.branch.map_or("boundary".into(), |b| b.to_string())).or_default() += 1;
             }
             Err(e) => {
                 nfail += 1;
-                let _ = writeln!(failures, "{}: line {line}: {e}", args.targets.display());
-                let _ = writeln!(out, ",,,,,,,,,,,{}", e.to_string().replace(',', ";"));
+                let _ = writeln!(failures, "{}: line {}: {e}", targets_path.display(), row.line);
+                let _ = writeln!(
+                    out,
+                    ",,,,,,,,,,,{},\"{}\"",
+                    e.to_string().replace(',', ";"),
+                    e.branch.map(|b| b.to_string()).unwrap_or_default()
+                );
             }
         }
     }
     if nfail > 0 && !args.keep_going {
         bail!(
-            "{nfail} of {} targets cannot be solved (nothing written; --keep-going writes the others):\n{failures}",
-            rows.len()
+            "{nfail} of {} targets cannot be solved (nothing written; --keep-going writes the others):\n{}",
+            rows.len(),
+            failures.trim_end()
         );
     }
     write_atomic(&out_path, out.as_bytes()).with_context(|| format!("{}: cannot write", args.out.display()))?;
+    let hints = rows.iter().filter(|r| r.hint.is_some()).count();
     let mut s = format!(
         "truepose compensate: {} targets from {} -> {} ({} solved, {} failed); the nominal model would have missed them by up to {:.3} mm\n",
         rows.len(),
-        args.targets.display(),
+        targets_path.display(),
         args.out.display(),
         rows.len() - nfail,
         nfail,
         worst
     );
+    let _ = writeln!(
+        s,
+        "  frame: {}; point: {}; branch: {} ({} with the program's joints)",
+        match frame {
+            TargetFrame::Tracker => "tracker",
+            TargetFrame::Base => "base (calibrated)",
+        },
+        describe_point(point, &cal),
+        describe_choice(choice, &branches),
+        hints
+    );
     s.push_str(&failures);
     Ok(s)
+}
+
+/// The branch choice and the branches used, in words.
+pub fn describe_choice(choice: BranchChoice, used: &std::collections::BTreeMap<String, usize>) -> String {
+    let list: Vec<String> = used.iter().map(|(b, n)| format!("{b} ×{n}")).collect();
+    let how = match choice {
+        BranchChoice::Program => "the program's (its joints where given, else the target before; the first on the first that solves)".to_string(),
+        BranchChoice::Fixed(b) => format!("{b} (requested)"),
+        BranchChoice::Each => "each target its own".to_string(),
+    };
+    format!("{how}: {}", list.join(", "))
+}
+
+fn write_row(out: &mut String, c: &Corrected, worst: &mut f64) {
+    for v in c.q.iter() {
+        let _ = write!(out, "{:.9},", v.to_degrees());
+    }
+    match c.nominal_error {
+        Some(e) => {
+            let d = e.fixed_rows::<3>(0).norm();
+            *worst = worst.max(d);
+            let _ = write!(out, "{:.6},{:.6},{:.6},{:.6},{:.6},ok", e[0], e[1], e[2], d, e.fixed_rows::<3>(3).norm().to_degrees());
+        }
+        None => out.push_str(",,,,,ok (nominal model has no solution)"),
+    }
+    let _ = writeln!(out, ",\"{}\"", c.branch.map(|b| b.to_string()).unwrap_or_default());
+}
+
+/// The joints of solved targets, `Err(())` where a target failed (for the scenarios).
+pub fn joints_of(results: Vec<Result<Corrected, Failure>>) -> Vec<Result<nalgebra::SVector<f64, 6>, ()>> {
+    results.into_iter().map(|r| r.map(|c| c.q).map_err(|_| ())).collect()
 }

@@ -108,24 +108,30 @@ pub fn run(args: &DemoArgs) -> Result<String> {
     let hole_joints = dir.join("hole-joints.csv");
     let summary = super::compensate::run(&super::compensate::CompensateArgs {
         calibration: cal.clone(),
-        targets: targets.clone(),
+        targets: Some(targets.clone()),
+        program: None,
         out: hole_joints.clone(),
-        frame: super::compensate::TargetFrame::Tracker,
-        point: super::compensate::TargetPoint::Tool,
-        branch: Some(crate::multihole::BRANCH),
+        frame: Some(super::compensate::TargetFrame::Tracker),
+        point: Some(super::compensate::TargetPoint::Tool),
+        branch: Some(crate::correct::BranchChoice::Fixed(crate::multihole::BRANCH)),
         keep_going: false,
+        as_form: super::compensate::AsForm::Joints,
+        path_tol_mm: 0.05,
     })?;
     let calibrated_q = read_joints::<DOF>(&hole_joints)?;
-    let models = super::compensate::Models {
+    let models = crate::correct::Models {
         calibrated: nominal.clone(),
         nominal: nominal.clone(),
         ur: truepose_ik::UrGeometry::from_robot(&calfile.robot_description),
     };
-    let nominal_q: Vec<_> =
-        super::compensate::correct(&models, truepose_model::Point::Tool, &program, Some(crate::multihole::BRANCH))
-            .into_iter()
-            .map(|r| r.map(|c| c.q).map_err(|_| ()))
-            .collect();
+    let requests: Vec<crate::correct::Request> =
+        program.iter().map(|&pose| crate::correct::Request { pose, hint: None }).collect();
+    let nominal_q = super::compensate::joints_of(crate::correct::correct_targets(
+        &models,
+        truepose_model::Point::Tool,
+        &requests,
+        crate::correct::BranchChoice::Fixed(crate::multihole::BRANCH),
+    ));
     let mut rng = truepose_sim::rng(seed ^ 0x401e);
     let calibrated_ex = crate::multihole::execute(
         &cell.truth,

@@ -45,9 +45,10 @@ pub struct RunArgs {
     /// the bus (`virtual-robot` on --domain) when absent.
     #[arg(long, value_parser = crate::args::ur_address)]
     pub robot: Option<UrAddress>,
-    /// Point the targets refer to.
-    #[arg(long, value_enum, default_value = "tool")]
-    pub point: RunPoint,
+    /// Point the targets refer to [default: tool when the cell defines one, else marker; as
+    /// `compensate`].
+    #[arg(long, value_enum)]
+    pub point: Option<RunPoint>,
     /// IK branch (left|right,up|down,noflip|flip); the robot's current one when absent.
     #[arg(long, value_parser = crate::args::branch)]
     pub branch: Option<Branch>,
@@ -136,9 +137,11 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         None => None,
     };
     let point = match args.point {
-        RunPoint::Tool => Point::Tool,
-        RunPoint::Marker => Point::Marker,
+        Some(RunPoint::Tool) => Point::Tool,
+        Some(RunPoint::Marker) => Point::Marker,
+        None => crate::correct::default_point(&cal),
     };
+    let used = format!("  frame: tracker; point: {}\n", crate::correct::describe_point(point, &cal));
     let solver = Solver::new(&model, point, UrGeometry::from_robot(&cal.robot_description));
     let marker_from_point = match point {
         Point::Tool => model.flange_from_marker().inverse() * model.flange_from_tool(),
@@ -219,7 +222,7 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         0 if !report.problems.is_empty() => 1,
         c => c,
     };
-    Ok((summary(&report, ctl.program_len(), hardening), code))
+    Ok((summary(&report, ctl.program_len(), hardening + &used), code))
 }
 
 fn summary(report: &truepose_controller::RunReport, program_len: usize, hardening: String) -> String {
