@@ -136,3 +136,9 @@ pub fn positive_mm(s: &str) -> Result<f64, String> {
         _ => Err(format!("`{s}`: a positive length in mm")),
     }
 }
+
+/// The virtual robot's start joints (deg): `virtual-robot --start-deg` and `execute-script
+/// --start-deg` default to these.
+pub const START_DEG: [f64; 6] = [11.46, -74.48, 85.94, -103.13, -89.95, 0.0];
+/// [`START_DEG`] as the flags' default text.
+pub const START_DEG_TEXT: &str = "11.46,-74.48,85.94,-103.13,-89.95,0";

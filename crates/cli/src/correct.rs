@@ -139,7 +139,8 @@ pub fn correct_targets(
         .map(|req| {
             let t = &req.pose;
             let hint_branch = req.hint.and_then(|h| solver.branch_of(&h));
-            let (sol, branch, why): (Result<Solution, IkError>, Option<Branch>, &'static str) = match (choice, req.hint) {
+            let (sol, branch, why): (Result<Solution, IkError>, Option<Branch>, &'static str) = match (choice, req.hint)
+            {
                 (BranchChoice::Fixed(b), _) => {
                     let s = match prev {
                         Some(p) => solver.solve_near(t, &p).or_else(|_| solver.solve_branch(t, b)),
@@ -187,12 +188,14 @@ pub fn correct_targets(
                 },
             };
             // The last check before joints leave for a program: within the robot's limits.
-            let sol = sol.and_then(|s| match (0..6).find(|&j| {
-                let (lo, hi) = models.calibrated.limits()[j];
-                !(s.q[j] >= lo && s.q[j] <= hi)
-            }) {
-                Some(j) => Err(IkError::JointLimit { joint: j as u8 + 1, value_deg: s.q[j].to_degrees() }),
-                None => Ok(s),
+            let sol = sol.and_then(|s| {
+                match (0..6).find(|&j| {
+                    let (lo, hi) = models.calibrated.limits()[j];
+                    !(s.q[j] >= lo && s.q[j] <= hi)
+                }) {
+                    Some(j) => Err(IkError::JointLimit { joint: j as u8 + 1, value_deg: s.q[j].to_degrees() }),
+                    None => Ok(s),
+                }
             });
             match sol {
                 Ok(s) => {

@@ -20,6 +20,8 @@ enum Command {
     Predict(cmd::predict::PredictArgs),
     /// Joints from the calibrated model for every target of an offline program.
     Compensate(cmd::compensate::CompensateArgs),
+    /// Run a URScript program on the virtual UR controller and log the true tool path.
+    ExecuteScript(cmd::execute_script::ExecuteScriptArgs),
     /// The simulated robot as its own process: serves joint commands, publishes joint states and ground truth.
     VirtualRobot(cmd::virtual_robot::VirtualRobotArgs),
     /// The simulated tracker as its own process: publishes marker samples of the virtual cell.
@@ -49,6 +51,7 @@ fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<(String, u8)> {
         Command::Calibrate(a) => ok(cmd::calibrate::run(&a)),
         Command::Predict(a) => ok(cmd::predict::run(&a)),
         Command::Compensate(a) => ok(cmd::compensate::run(&a)),
+        Command::ExecuteScript(a) => ok(cmd::execute_script::run(&a)),
         Command::VirtualRobot(a) => ok(cmd::virtual_robot::run(&a)),
         Command::TrackerSim(a) => ok(cmd::tracker_sim::run(&a)),
         Command::TrackerBridge(a) => ok(cmd::tracker_bridge::run(&a)),

@@ -93,6 +93,9 @@ pub struct MultiHole {
     pub nominal: Execution,
     /// Joints from the calibrated model.
     pub calibrated: Execution,
+    /// The program as URScript on the virtual UR controller (`--script`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub script: Option<Vec<crate::multihole_script::Variant>>,
 }
 
 /// Hole frames in the tracker frame: origin at the hole entry, z along the hole axis (into the plate).
@@ -136,23 +139,37 @@ pub fn execute(
     plate: &Plate,
     rng: &mut impl rand::Rng,
 ) -> Execution {
+    let attained: Vec<Option<[Pose; 2]>> = (0..holes.len())
+        .map(|h| {
+            let step = |k: usize| joints[4 * h + k];
+            let (Ok(q_entry), Ok(q_depth)) = (step(1), step(2)) else { return None };
+            Some([q_entry, q_depth].map(|q| {
+                let mut pose = truth.tracker_from_tool(&q);
+                let r = plate.repeatability_mm;
+                pose.translation.vector +=
+                    Vector3::new(rng.random_range(-r..=r), rng.random_range(-r..=r), rng.random_range(-r..=r));
+                pose
+            }))
+        })
+        .collect();
+    score(&attained, holes, plate)
+}
+
+/// Scores every hole from the true tool poses attained at its entry and full depth (`None`: the
+/// hole's program could not be solved).
+pub fn score(attained: &[Option<[Pose; 2]>], holes: &[Pose], plate: &Plate) -> Execution {
     let mut ex = Execution { holes: holes.len(), ..Execution::default() };
     let mut lat_sum = (0.0, 0.0, 0.0);
     let mut n = 0usize;
-    for (h, hole) in holes.iter().enumerate() {
+    for (hole, got) in holes.iter().zip(attained) {
         let prog = program(hole, plate);
-        let step = |k: usize| joints[4 * h + k];
-        let (Ok(q_entry), Ok(q_depth)) = (step(1), step(2)) else {
+        let Some([entry, depth]) = got else {
             ex.unsolved += 1;
             continue;
         };
         let mut ok = true;
-        for (q, target, at_entry) in [(q_entry, prog[1], true), (q_depth, prog[2], false)] {
-            let mut pose = truth.tracker_from_tool(&q);
-            let r = plate.repeatability_mm;
-            pose.translation.vector +=
-                Vector3::new(rng.random_range(-r..=r), rng.random_range(-r..=r), rng.random_range(-r..=r));
-            let (lateral, axial, angle) = errors_of(&pose, &target);
+        for (pose, target, at_entry) in [(entry, prog[1], true), (depth, prog[2], false)] {
+            let (lateral, axial, angle) = errors_of(pose, &target);
             ok &= lateral < plate.clearance_mm && angle < plate.angle_tol_deg;
             ex.lateral_max_mm = ex.lateral_max_mm.max(lateral);
             ex.axial_max_mm = ex.axial_max_mm.max(axial.abs());
@@ -176,31 +193,57 @@ pub fn execute(
 /// The branch the plate is reached on (elbow up, wrist not flipped, shoulder in front).
 pub const BRANCH: Branch = Branch { shoulder: Shoulder::Right, elbow: Elbow::Up, wrist: Wrist::NoFlip };
 
-/// Runs the scenario for one seed: calibrate from simulated tracker data, then execute the
-/// program with nominal and with calibrated joints.
-pub fn run(truth: &VirtualCellSpec, seed: u64, plate: &Plate, calibration_poses: usize) -> Result<MultiHole> {
+/// One seed's calibrated cell: the true robot, the calibrated and nominal models, the holes.
+#[derive(Debug, Clone)]
+pub struct Calibrated {
+    /// The virtual cell's true robot.
+    pub truth: Kinematics<6>,
+    /// Identified from simulated tracker data.
+    pub calibrated: Kinematics<6>,
+    /// The nominal model with the identification's frames.
+    pub nominal: Kinematics<6>,
+    /// Closed-form seed geometry.
+    pub ur: Option<truepose_ik::UrGeometry>,
+    /// The hole frames (tracker frame).
+    pub holes: Vec<Pose>,
+}
+
+/// Calibrates the virtual cell for `seed` from simulated tracker data.
+pub fn calibrate(truth: &VirtualCellSpec, seed: u64, plate: &Plate, calibration_poses: usize) -> Result<Calibrated> {
     let sc = Scenario { poses: calibration_poses, ..Scenario::from_truth(truth, truth.robot.clone()) };
     let (cell, data) = sc.measure(seed)?;
     let id = identify(&Problem { robot: &sc.fit_robot, cell: &sc.cell, data: &data }, &Options::default())?;
     let calibrated = id.model(&sc.fit_robot)?;
     let nominal = Kinematics::<6>::new(&sc.fit_robot, &id.frames, &ErrorParams::zeros(6))?;
     let ur = truepose_ik::UrGeometry::from_robot(&sc.fit_robot);
-    let hs = holes(nominal.tracker_from_base(), plate);
-    let targets: Vec<Pose> = hs.iter().flat_map(|h| program(h, plate)).collect();
+    let holes = holes(nominal.tracker_from_base(), plate);
+    Ok(Calibrated { truth: cell.truth, calibrated, nominal, ur, holes })
+}
+
+/// Runs the scenario for one seed: calibrate from simulated tracker data, then execute the
+/// program with nominal and with calibrated joints.
+pub fn run(truth: &VirtualCellSpec, seed: u64, plate: &Plate, calibration_poses: usize) -> Result<MultiHole> {
+    Ok(run_calibrated(&calibrate(truth, seed, plate, calibration_poses)?, seed, plate))
+}
+
+/// [`run`] on a calibrated seed.
+pub fn run_calibrated(c: &Calibrated, seed: u64, plate: &Plate) -> MultiHole {
+    let targets: Vec<Pose> = c.holes.iter().flat_map(|h| program(h, plate)).collect();
     let solve = |k: &Kinematics<6>| {
-        let m = Models { calibrated: k.clone(), nominal: nominal.clone(), ur };
+        let m = Models { calibrated: k.clone(), nominal: c.nominal.clone(), ur: c.ur };
         let reqs: Vec<Request> = targets.iter().map(|&pose| Request { pose, hint: None }).collect();
         joints_of(correct_targets(&m, Point::Tool, &reqs, BranchChoice::Fixed(BRANCH)))
     };
-    let q_nominal = solve(&nominal);
-    let q_calibrated = solve(&calibrated);
+    let q_nominal = solve(&c.nominal);
+    let q_calibrated = solve(&c.calibrated);
     let mut rng = truepose_sim::rng(seed ^ 0x401e);
-    Ok(MultiHole {
+    MultiHole {
         seed,
         plate: *plate,
-        nominal: execute(&cell.truth, &q_nominal, &hs, plate, &mut rng),
-        calibrated: execute(&cell.truth, &q_calibrated, &hs, plate, &mut rng),
-    })
+        nominal: execute(&c.truth, &q_nominal, &c.holes, plate, &mut rng),
+        calibrated: execute(&c.truth, &q_calibrated, &c.holes, plate, &mut rng),
+        script: None,
+    }
 }
 
 /// Text table of several seeds.

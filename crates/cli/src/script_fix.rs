@@ -44,9 +44,28 @@ pub fn ur_pose_of(p: &Pose) -> UrPose {
 /// `a` to `b` at `s`: positions on the line, orientations on the great circle.
 pub fn interpolate(a: &Pose, b: &Pose, s: f64) -> Pose {
     let t = a.translation.vector.lerp(&b.translation.vector, s);
-    let (qa, qb) = (UnitQuaternion::from_rotation_matrix(&a.rotation), UnitQuaternion::from_rotation_matrix(&b.rotation));
+    let (qa, qb) =
+        (UnitQuaternion::from_rotation_matrix(&a.rotation), UnitQuaternion::from_rotation_matrix(&b.rotation));
     let q = qa.try_slerp(&qb, s, 1e-12).unwrap_or(qa);
     Pose::from_parts(Translation3::from(t), q.to_rotation_matrix())
+}
+
+/// The pose a target stands for, as the program's author meant it: in the robot's base frame, of
+/// the program's TCP (`tcp`). A joint target means the pose the robot's own model gives it; a
+/// variable set by a `get_inverse_kin` means that call's pose.
+pub fn intended_base(
+    nominal: &truepose_model::Kinematics<6>,
+    t: &truepose_urscript::MotionTarget,
+    tcp: &Pose,
+    motions: &[Motion],
+) -> Option<Pose> {
+    match t.form {
+        TargetForm::Joints => t.joints.map(|q| nominal.base_from_flange(&SVector::from(q)) * tcp),
+        TargetForm::Pose | TargetForm::InverseKin => t.pose.as_ref().map(pose_of),
+        TargetForm::Variable(k) => {
+            motions.get(k).and_then(|m| m.targets.first()).and_then(|t| t.pose.as_ref()).map(pose_of)
+        }
+    }
 }
 
 /// Options of one correction.
@@ -125,7 +144,9 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
         let flange_from_point = if is_tool { *cal.flange_from_tool() } else { tcp };
         let tcp_line = match m.tcp {
             truepose_urscript::Tcp::Set { line, .. } => format!("set_tcp at line {line}"),
-            truepose_urscript::Tcp::Installation => "no set_tcp before it: the installation's TCP, taken as the flange".into(),
+            truepose_urscript::Tcp::Installation => {
+                "no set_tcp before it: the installation's TCP, taken as the flange".into()
+            }
         };
         if seen_tcp.insert(tcp_line.clone()) {
             fixed.tcp_notes.push(if is_tool {
@@ -135,14 +156,10 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
             });
         }
         for (ti, t) in m.targets.iter().enumerate() {
-            let intended_base = match t.form {
-                TargetForm::Variable(_) => continue,
-                TargetForm::Joints => {
-                    let q = SVector::from(t.joints.unwrap_or_default());
-                    models.nominal.base_from_flange(&q) * tcp
-                }
-                TargetForm::Pose | TargetForm::InverseKin => pose_of(&t.pose.unwrap_or(UrPose::IDENTITY)),
-            };
+            if let TargetForm::Variable(_) = t.form {
+                continue;
+            }
+            let Some(intended_base) = intended_base(&models.nominal, t, &tcp, &analysis.motions) else { continue };
             requests.push(Request {
                 pose: base * intended_base * flange_from_point.inverse(),
                 hint: t.joints.map(SVector::from),
@@ -152,7 +169,8 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
     }
     let results = correct_targets(models, Point::Flange, &requests, opts.branch);
     // Per motion: the corrected joints of each target (None where it failed).
-    let mut solved: Vec<Vec<Option<SVector<f64, 6>>>> = analysis.motions.iter().map(|m| vec![None; m.targets.len()]).collect();
+    let mut solved: Vec<Vec<Option<SVector<f64, 6>>>> =
+        analysis.motions.iter().map(|m| vec![None; m.targets.len()]).collect();
     let mut failed = Vec::new();
     for (job, r) in jobs.iter().zip(&results) {
         let m = &analysis.motions[job.motion];
@@ -164,7 +182,12 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
                     fixed.nominal_worst_mm = fixed.nominal_worst_mm.max(e.fixed_rows::<3>(0).norm());
                 }
             }
-            Err(e) => failed.push(format!("{origin}: line {}, column {}: `{}` target: {e}", m.line, m.column, m.command.name())),
+            Err(e) => failed.push(format!(
+                "{origin}: line {}, column {}: `{}` target: {e}",
+                m.line,
+                m.column,
+                m.command.name()
+            )),
         }
     }
     for (mi, m) in analysis.motions.iter().enumerate() {
@@ -276,7 +299,8 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
         let call = &program.src[m.call.start..m.call.end];
         for (k, q) in qs.iter().enumerate().take(n).skip(1) {
             let mut sub = Edits::new();
-            let shift = |s: truepose_urscript::Span| truepose_urscript::Span::new(s.start - m.call.start, s.end - m.call.start);
+            let shift =
+                |s: truepose_urscript::Span| truepose_urscript::Span::new(s.start - m.call.start, s.end - m.call.start);
             sub.replace(shift(m.targets[0].span), target_text(m, q, &job_tcp, m.targets[0].form));
             if let Some((r, span)) = m.blend {
                 sub.replace(shift(span), format!("{:.6}", r.min(BLEND_SHARE * len) * 1e-3));
@@ -293,7 +317,8 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
     }
     fixed.text = edits.apply(src).map_err(|e| anyhow!("{origin}: {e}"))?;
     // The output must read back as a program with nothing newly unresolved.
-    let again = parse(&fixed.text).map_err(|e| anyhow!("internal error: the corrected {origin} does not parse: {e}"))?;
+    let again =
+        parse(&fixed.text).map_err(|e| anyhow!("internal error: the corrected {origin} does not parse: {e}"))?;
     let a2 = analyse(&again);
     if a2.issues.len() > analysis.issues.len() {
         bail!("internal error: the corrected {origin} has unresolved targets: {:?}", a2.issues);
@@ -313,8 +338,12 @@ pub fn deviation(
     flange_from_point: &Pose,
 ) -> f64 {
     let cal = &models.calibrated;
-    let (a, b) = (cal.tracker_from(Point::Flange, qa) * flange_from_point, cal.tracker_from(Point::Flange, qb) * flange_from_point);
-    let (sa, sb) = (models.nominal.tracker_from(Point::Flange, qa) * tcp, models.nominal.tracker_from(Point::Flange, qb) * tcp);
+    let (a, b) = (
+        cal.tracker_from(Point::Flange, qa) * flange_from_point,
+        cal.tracker_from(Point::Flange, qb) * flange_from_point,
+    );
+    let (sa, sb) =
+        (models.nominal.tracker_from(Point::Flange, qa) * tcp, models.nominal.tracker_from(Point::Flange, qb) * tcp);
     let ab = b.translation.vector - a.translation.vector;
     let len2 = ab.norm_squared();
     let mut q = *qa;
@@ -342,7 +371,8 @@ pub fn run(args: &CompensateArgs, program: &Path) -> Result<String> {
     }
     let models = Models::from_file(&cal).map_err(|e| anyhow!("{}: {e}", args.calibration.display()))?;
     let bytes = std::fs::read(program).with_context(|| format!("{}: cannot read", program.display()))?;
-    let src = String::from_utf8(bytes).map_err(|e| anyhow!("{}: not UTF-8 text (byte {})", program.display(), e.utf8_error().valid_up_to()))?;
+    let src = String::from_utf8(bytes)
+        .map_err(|e| anyhow!("{}: not UTF-8 text (byte {})", program.display(), e.utf8_error().valid_up_to()))?;
     let opts = ScriptOptions {
         as_form: args.as_form,
         path_tol_mm: args.path_tol_mm,
@@ -351,7 +381,8 @@ pub fn run(args: &CompensateArgs, program: &Path) -> Result<String> {
         keep_going: args.keep_going,
     };
     let fixed = correct_script(&models, &src, &program.display().to_string(), &opts)?;
-    truepose_io::write_atomic(&out_path, fixed.text.as_bytes()).with_context(|| format!("{}: cannot write", args.out.display()))?;
+    truepose_io::write_atomic(&out_path, fixed.text.as_bytes())
+        .with_context(|| format!("{}: cannot write", args.out.display()))?;
     Ok(summary(&fixed, program, &args.out, &opts))
 }
 

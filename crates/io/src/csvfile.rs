@@ -402,7 +402,10 @@ pub fn read_targets(path: &Path) -> Result<Vec<TargetRow>, CsvError> {
     }
     let has_joints = headers.iter().any(|h| {
         let h = h.trim();
-        h.len() > 2 && h.starts_with('q') && h[1..].starts_with(|c: char| c.is_ascii_digit()) && (h.ends_with("_deg") || h.ends_with("_rad"))
+        h.len() > 2
+            && h.starts_with('q')
+            && h[1..].starts_with(|c: char| c.is_ascii_digit())
+            && (h.ends_with("_deg") || h.ends_with("_rad"))
     });
     let joint_cols = if has_joints { Some(columns::<6>(path, &headers, false)?) } else { None };
     let mut out = Vec::new();

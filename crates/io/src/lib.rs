@@ -18,7 +18,7 @@ pub mod output;
 pub use atomic::write_atomic;
 pub use calfile::{CalFileError, CalibrationFile, ParameterRecord, ParameterStatus, SourceFile};
 pub use csvfile::{
-    CsvError, Dataset, JointUnit, TargetRow, read_joints, read_measurements, read_poses, read_targets, write_measurements,
-    write_poses,
+    CsvError, Dataset, JointUnit, TargetRow, read_joints, read_measurements, read_poses, read_targets,
+    write_measurements, write_poses,
 };
 pub use output::{OutputError, check_output, check_outputs};

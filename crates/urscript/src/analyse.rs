@@ -309,10 +309,14 @@ impl<'a> Walker<'a> {
             ExprKind::Pose(items) | ExprKind::List(items) => {
                 let mut v = Vec::with_capacity(items.len());
                 for it in items {
-                    v.push(num(self.eval(it, depth)?).map_err(|_| "a list of values that are not numbers".to_string())?);
+                    v.push(
+                        num(self.eval(it, depth)?).map_err(|_| "a list of values that are not numbers".to_string())?,
+                    );
                 }
                 match (&e.kind, v.len()) {
-                    (ExprKind::Pose(_), 6) => Ok(Value::Pose(UrPose::from_metres([v[0], v[1], v[2], v[3], v[4], v[5]]))),
+                    (ExprKind::Pose(_), 6) => {
+                        Ok(Value::Pose(UrPose::from_metres([v[0], v[1], v[2], v[3], v[4], v[5]])))
+                    }
                     (ExprKind::Pose(_), n) => Err(format!("a pose has 6 values, this one {n}")),
                     (_, 6) => Ok(Value::Joints([v[0], v[1], v[2], v[3], v[4], v[5]])),
                     _ => Ok(Value::List(v)),
@@ -544,7 +548,14 @@ impl<'a> Walker<'a> {
                 None => Err(format!("`{n}` is a `get_inverse_kin` that cannot be resolved, or comes later")),
             };
         }
-        let base = MotionTarget { form: TargetForm::Pose, span: e.span, pose: None, joints: None, pose_span: None, qnear_span: None };
+        let base = MotionTarget {
+            form: TargetForm::Pose,
+            span: e.span,
+            pose: None,
+            joints: None,
+            pose_span: None,
+            qnear_span: None,
+        };
         match self.eval(e, 0) {
             Ok(Value::Pose(p)) => {
                 // Polyscope's waypoint pair: `Name_p` beside `Name_q`.
@@ -584,7 +595,8 @@ impl<'a> Walker<'a> {
         let mut targets = Vec::new();
         let mut tcp_override = None;
         for (k, name) in names.iter().enumerate() {
-            let expr = if cmd == Command::GetInverseKin { Some(e) } else { positional_or(args, k, name).map(|a| &a.value) };
+            let expr =
+                if cmd == Command::GetInverseKin { Some(e) } else { positional_or(args, k, name).map(|a| &a.value) };
             let Some(expr) = expr else {
                 self.issue(e.span.start, format!("`{}` without its target", cmd.name()));
                 return None;
@@ -595,7 +607,10 @@ impl<'a> Walker<'a> {
                     targets.push(t);
                 }
                 Err(why) => {
-                    self.issue(expr.span.start, format!("the target of `{}` cannot be known before the program runs: {why}", cmd.name()));
+                    self.issue(
+                        expr.span.start,
+                        format!("the target of `{}` cannot be known before the program runs: {why}", cmd.name()),
+                    );
                     return None;
                 }
             }
@@ -608,10 +623,11 @@ impl<'a> Walker<'a> {
                 return None;
             }
         };
-        let blend = cmd.blend_index().and_then(|k| positional_or(args, k, "r")).and_then(|a| match self.eval(&a.value, 0) {
-            Ok(Value::Num(r)) => Some((r * 1e3, a.value.span)),
-            _ => None,
-        });
+        let blend =
+            cmd.blend_index().and_then(|k| positional_or(args, k, "r")).and_then(|a| match self.eval(&a.value, 0) {
+                Ok(Value::Num(r)) => Some((r * 1e3, a.value.span)),
+                _ => None,
+            });
         if !self.record {
             return None;
         }

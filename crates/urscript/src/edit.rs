@@ -49,7 +49,11 @@ impl Edits {
         let mut at = 0usize;
         let mut last = Span::new(0, 0);
         for (span, text) in &self.edits {
-            if span.start < at || span.end > src.len() || !src.is_char_boundary(span.start) || !src.is_char_boundary(span.end) {
+            if span.start < at
+                || span.end > src.len()
+                || !src.is_char_boundary(span.start)
+                || !src.is_char_boundary(span.end)
+            {
                 return Err(Overlap(last.start, last.end, span.start, span.end));
             }
             out.push_str(&src[at..span.start]);
@@ -92,5 +96,9 @@ pub fn format_joints(q: &[f64; 6]) -> String {
 
 fn number(x: f64) -> String {
     let s = format!("{x:.12}");
-    if s.starts_with("-0.000000000000") && s.trim_start_matches("-0.").bytes().all(|b| b == b'0') { s[1..].to_owned() } else { s }
+    if s.starts_with("-0.000000000000") && s.trim_start_matches("-0.").bytes().all(|b| b == b'0') {
+        s[1..].to_owned()
+    } else {
+        s
+    }
 }

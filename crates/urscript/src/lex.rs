@@ -31,8 +31,9 @@ pub struct Token {
     pub span: Span,
 }
 
-const OPS: [&str; 22] =
-    ["==", "!=", "<=", ">=", "+=", "-=", "(", ")", "[", "]", ",", ":", "=", "+", "-", "*", "/", "%", "<", ">", ".", "^"];
+const OPS: [&str; 22] = [
+    "==", "!=", "<=", ">=", "+=", "-=", "(", ")", "[", "]", ",", ":", "=", "+", "-", "*", "/", "%", "<", ">", ".", "^",
+];
 
 /// Splits `src` into tokens.
 pub fn lex(src: &str) -> Result<Vec<Token>, Error> {
@@ -94,7 +95,8 @@ pub fn lex(src: &str) -> Result<Vec<Token>, Error> {
                     while i < b.len() && b[i].is_ascii_hexdigit() {
                         i += 1;
                     }
-                    let v = u64::from_str_radix(&src[s + 2..i], 16).map_err(|_| Error::at(src, s, "bad hex number".into()))?;
+                    let v = u64::from_str_radix(&src[s + 2..i], 16)
+                        .map_err(|_| Error::at(src, s, "bad hex number".into()))?;
                     out.push(Token { tok: Tok::Num(v as f64), span: Span::new(s, i) });
                     continue;
                 }

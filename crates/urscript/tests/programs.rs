@@ -32,7 +32,10 @@ fn every_supported_construct_resolves() {
     // The Polyscope waypoint: the pose with its joints as the hint, the TCP of line 6.
     assert_eq!(m[0].targets[0].form, TargetForm::InverseKin);
     assert_eq!(m[0].targets[0].joints.map(|q| q[0]), Some(0.1569));
-    assert_eq!(m[0].tcp, Tcp::Set { pose: truepose_urscript::UrPose::from_metres([0.0, 0.0, 0.15, 0.0, 0.0, 0.0]), line: 6 });
+    assert_eq!(
+        m[0].tcp,
+        Tcp::Set { pose: truepose_urscript::UrPose::from_metres([0.0, 0.0, 0.15, 0.0, 0.0, 0.0]), line: 6 }
+    );
     let p = m[1].targets[0].pose.expect("a pose");
     assert!((p.position_mm[2] - 300.0).abs() < 1e-9, "metres become millimetres");
     assert_eq!(m[1].blend.map(|b| b.0), Some(0.5), "r=0.0005 m is 0.5 mm");
@@ -75,7 +78,8 @@ fn replaced_targets_parse_again_and_keep_every_other_byte() {
     assert_eq!(again.motions.len(), a.motions.len() - 1);
     assert_eq!(again.motions.last().map(|m| m.targets[0].form), Some(TargetForm::Joints));
     for (l0, l1) in EVERY.lines().zip(out.lines()) {
-        let is_motion = ["movej", "movel", "movep", "movec", "servoj", "q_pick"].iter().any(|k| l0.trim_start().starts_with(k));
+        let is_motion =
+            ["movej", "movel", "movep", "movec", "servoj", "q_pick"].iter().any(|k| l0.trim_start().starts_with(k));
         if !is_motion {
             assert_eq!(l0, l1);
         }
@@ -100,7 +104,8 @@ fn a_loop_that_changes_the_tcp_makes_it_unknown_in_the_loop() {
     let a = analyse(&parse(src).expect("parses"));
     assert_eq!(a.issues.len(), 1, "{:?}", a.issues);
     assert_eq!((a.issues[0].line, a.issues[0].column), (4, 5));
-    let src = "def f():\n  set_tcp(p[0,0,0.1,0,0,0])\n  while True:\n    movel(p[0.1, 0, 0.3, 0, 3.14, 0])\n  end\nend\n";
+    let src =
+        "def f():\n  set_tcp(p[0,0,0.1,0,0,0])\n  while True:\n    movel(p[0.1, 0, 0.3, 0, 3.14, 0])\n  end\nend\n";
     let a = analyse(&parse(src).expect("parses"));
     assert!(a.issues.is_empty() && a.motions[0].in_loop);
 }
@@ -135,7 +140,12 @@ fn deep_nesting_is_an_error_not_a_stack_overflow() {
 
 #[test]
 fn rotation_vectors_round_trip_near_a_half_turn() {
-    for rv in [[std::f64::consts::PI, 0.0, 0.0], [0.0, 3.14159, 0.0], [2.221441469079, -2.221441469079, 0.0], [1e-9, 0.0, 0.0]] {
+    for rv in [
+        [std::f64::consts::PI, 0.0, 0.0],
+        [0.0, 3.14159, 0.0],
+        [2.221441469079, -2.221441469079, 0.0],
+        [1e-9, 0.0, 0.0],
+    ] {
         let p = truepose_urscript::UrPose { position_mm: [1.0, 2.0, 3.0], rotation_vector: rv };
         let back = truepose_urscript::UrPose::from_isometry(&p.isometry());
         let d = (back.isometry().rotation.inverse() * p.isometry().rotation).angle();
@@ -144,7 +154,10 @@ fn rotation_vectors_round_trip_near_a_half_turn() {
 }
 
 fn program_text() -> impl Strategy<Value = String> {
-    let num = prop_oneof![(-2.0f64..2.0).prop_map(|v| format!("{v}")), (-2.0f64..2.0).prop_map(|v| format!("{v:.3}").replace("0.", "."))];
+    let num = prop_oneof![
+        (-2.0f64..2.0).prop_map(|v| format!("{v}")),
+        (-2.0f64..2.0).prop_map(|v| format!("{v:.3}").replace("0.", "."))
+    ];
     let six = proptest::collection::vec(num, 6).prop_map(|v| v.join(", "));
     let stmt = prop_oneof![
         six.clone().prop_map(|v| format!("movej([{v}], a=1.4, v=1.05)")),

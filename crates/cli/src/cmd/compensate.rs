@@ -2,7 +2,9 @@
 //! (a targets CSV, or a URScript program), beside the deviation the robot's nominal model would
 //! have had there.
 
-use crate::correct::{BranchChoice, Corrected, Failure, Models, Request, correct_targets, default_point, describe_point};
+use crate::correct::{
+    BranchChoice, Corrected, Failure, Models, Request, correct_targets, default_point, describe_point,
+};
 use anyhow::{Context, Result, anyhow, bail};
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -191,7 +193,10 @@ fn run_targets(args: &CompensateArgs, targets_path: &std::path::Path) -> Result<
 pub fn describe_choice(choice: BranchChoice, used: &std::collections::BTreeMap<String, usize>) -> String {
     let list: Vec<String> = used.iter().map(|(b, n)| format!("{b} ×{n}")).collect();
     let how = match choice {
-        BranchChoice::Program => "the program's (its joints where given, else the target before; the first on the first that solves)".to_string(),
+        BranchChoice::Program => {
+            "the program's (its joints where given, else the target before; the first on the first that solves)"
+                .to_string()
+        }
         BranchChoice::Fixed(b) => format!("{b} (requested)"),
         BranchChoice::Each => "each target its own".to_string(),
     };
@@ -206,7 +211,15 @@ fn write_row(out: &mut String, c: &Corrected, worst: &mut f64) {
         Some(e) => {
             let d = e.fixed_rows::<3>(0).norm();
             *worst = worst.max(d);
-            let _ = write!(out, "{:.6},{:.6},{:.6},{:.6},{:.6},ok", e[0], e[1], e[2], d, e.fixed_rows::<3>(3).norm().to_degrees());
+            let _ = write!(
+                out,
+                "{:.6},{:.6},{:.6},{:.6},{:.6},ok",
+                e[0],
+                e[1],
+                e[2],
+                d,
+                e.fixed_rows::<3>(3).norm().to_degrees()
+            );
         }
         None => out.push_str(",,,,,ok (nominal model has no solution)"),
     }

@@ -5,6 +5,7 @@ pub mod calibrate;
 pub mod collect;
 pub mod compensate;
 pub mod demo;
+pub mod execute_script;
 pub mod predict;
 pub mod run;
 pub mod run_params;

@@ -81,6 +81,13 @@ pub struct MultiHoleArgs {
     /// Machine-readable JSON.
     #[arg(long)]
     pub json: bool,
+    /// Also run the program as URScript on the virtual UR controller: as written, compensated
+    /// `--as joints`, `--as poses`, and `--as poses` without splitting.
+    #[arg(long)]
+    pub script: bool,
+    /// Write the first seed's program as URScript, as an offline tool would (uncompensated).
+    #[arg(long, value_name = "FILE")]
+    pub write_script: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub truth: TruthOptions,
 }
@@ -98,8 +105,45 @@ pub fn run(cmd: &SimulateCommand) -> Result<String> {
 pub fn multi_hole(a: &MultiHoleArgs) -> Result<String> {
     let truth = a.truth.load()?;
     let plate = Plate { rows: a.rows, cols: a.cols, clearance_mm: a.clearance_mm, ..Plate::for_truth(&truth) };
-    let runs = (0..a.seeds).map(|s| multihole::run(&truth, a.seed + s, &plate, a.poses)).collect::<Result<Vec<_>>>()?;
-    if a.json { Ok(serde_json::to_string_pretty(&runs)? + "\n") } else { Ok(multihole::table(&runs)) }
+    let out = match &a.write_script {
+        Some(p) => Some(truepose_io::check_output(p, &a.truth.truth.iter().map(|p| p.as_path()).collect::<Vec<_>>())?),
+        None => None,
+    };
+    let mut runs = Vec::new();
+    let mut scripts = Vec::new();
+    let mut written = String::new();
+    for k in 0..a.seeds {
+        let seed = a.seed + k;
+        let c = multihole::calibrate(&truth, seed, &plate, a.poses)?;
+        if let (Some(path), 0) = (&out, k) {
+            let text = crate::multihole_script::write_script(
+                &c.holes,
+                &plate,
+                c.calibrated.tracker_from_base(),
+                &c.nominal,
+                c.ur,
+            )?;
+            truepose_io::write_atomic(path, text.as_bytes())?;
+            written =
+                format!("wrote {} (seed {seed}, {} holes, uncompensated URScript)\n", path.display(), c.holes.len());
+        }
+        let mut r = multihole::run_calibrated(&c, seed, &plate);
+        if a.script {
+            let v = crate::multihole_script::run(&truth, &c, &plate, seed)?;
+            r.script = Some(v.clone());
+            scripts.push((seed, v));
+        }
+        runs.push(r);
+    }
+    if a.json {
+        return Ok(serde_json::to_string_pretty(&runs)? + "\n");
+    }
+    let mut s = multihole::table(&runs);
+    if a.script {
+        s.push_str(&crate::multihole_script::table(&scripts));
+    }
+    s.push_str(&written);
+    Ok(s)
 }
 
 fn scenario_text(title: &str, sc: &Scenario, args: &SimOptions) -> Result<String> {

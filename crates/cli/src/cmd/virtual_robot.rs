@@ -29,7 +29,7 @@ pub struct VirtualRobotArgs {
     #[arg(long, default_value_t = 500.0, value_parser = rate_hz)]
     pub rate_hz: f64,
     /// Start joints q1..q6 (deg), comma-separated.
-    #[arg(long, default_value = "11.46,-74.48,85.94,-103.13,-89.95,0", value_parser = crate::args::joints_deg, allow_hyphen_values = true)]
+    #[arg(long, default_value = crate::args::START_DEG_TEXT, value_parser = crate::args::joints_deg, allow_hyphen_values = true)]
     pub start_deg: [f64; 6],
     /// Scale of the virtual cell's gravity compliance (1 = as the file says, about 0.3 mm at
     /// reach; 0 = none).
