@@ -110,6 +110,20 @@ pub fn pin(cpu: Option<usize>) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A positive, finite length (mm).
+pub fn positive_mm(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("`{s}`: a positive length in mm")),
+    }
+}
+
+/// The virtual robot's start joints (deg): `virtual-robot --start-deg` and `execute-script
+/// --start-deg` default to these.
+pub const START_DEG: [f64; 6] = [11.46, -74.48, 85.94, -103.13, -89.95, 0.0];
+/// [`START_DEG`] as the flags' default text.
+pub const START_DEG_TEXT: &str = "11.46,-74.48,85.94,-103.13,-89.95,0";
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -127,18 +141,9 @@ mod tests {
         assert_eq!(natnet_addr("127.0.0.1").map(|a| a.port()), Ok(1510));
         assert!(branch("right,up,noflip").is_ok() && branch("up").is_err());
     }
-}
 
-/// A positive, finite length (mm).
-pub fn positive_mm(s: &str) -> Result<f64, String> {
-    match s.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("`{s}`: a positive length in mm")),
+    #[test]
+    fn the_start_joints_text_is_the_start_joints() {
+        assert_eq!(joints_deg(START_DEG_TEXT), Ok(START_DEG));
     }
 }
-
-/// The virtual robot's start joints (deg): `virtual-robot --start-deg` and `execute-script
-/// --start-deg` default to these.
-pub const START_DEG: [f64; 6] = [11.46, -74.48, 85.94, -103.13, -89.95, 0.0];
-/// [`START_DEG`] as the flags' default text.
-pub const START_DEG_TEXT: &str = "11.46,-74.48,85.94,-103.13,-89.95,0";

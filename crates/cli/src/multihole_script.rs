@@ -117,33 +117,38 @@ pub fn run(spec: &VirtualCellSpec, c: &Calibrated, plate: &Plate, seed: u64) -> 
         };
         let mut rng = truepose_sim::rng(seed ^ 0x5c41 ^ k as u64);
         let ex = execute(&cell, &text, name, start, &mut rng)?;
-        let ends: Vec<_> = ex.endpoints.iter().filter(|e| !e.split).collect();
-        if ends.len() != 4 * c.holes.len() {
-            return Err(anyhow!("{name}: {} motions executed, {} expected", ends.len(), 4 * c.holes.len()));
-        }
-        let mut attained = Vec::new();
-        let mut path_max = 0.0f64;
-        let mut straight = 0.0f64;
-        for (h, hole) in c.holes.iter().enumerate() {
-            let (entry, depth) = (ends[4 * h + 1], ends[4 * h + 2]);
-            attained.push(Some([entry.tcp, depth.tcp]));
-            let prog = program(hole, plate);
-            let stroke = &ex.samples[entry.samples.1..depth.samples.1];
-            path_max = path_max.max(line_deviation(stroke, &prog[1].translation.vector, &prog[2].translation.vector));
-            let stroke = &ex.samples[entry.samples.1 - 1..depth.samples.1];
-            if let (Some(a), Some(b)) = (stroke.first(), stroke.last()) {
-                straight = straight.max(line_deviation(stroke, &a.tcp.translation.vector, &b.tcp.translation.vector));
-            }
-        }
-        out.push(Variant {
-            name,
-            holes: score(&attained, &c.holes, plate),
-            insert_path_max_mm: path_max,
-            insert_straightness_mm: straight,
-            lines_split: split,
-        });
+        let (holes, insert_path_max_mm, insert_straightness_mm) = score_execution(&ex, &c.holes, plate, name)?;
+        out.push(Variant { name, holes, insert_path_max_mm, insert_straightness_mm, lines_split: split });
     }
     Ok(out)
+}
+
+/// Scores an execution of the multi-hole program: the holes, and the largest distance of the true
+/// tool during the insert strokes from the hole axis and from the stroke's own straight line (mm).
+pub fn score_execution(
+    ex: &crate::exec_script::Execution,
+    holes: &[Pose],
+    plate: &Plate,
+    name: &str,
+) -> Result<(Execution, f64, f64)> {
+    let ends: Vec<_> = ex.endpoints.iter().filter(|e| !e.split).collect();
+    if ends.len() != 4 * holes.len() {
+        return Err(anyhow!("{name}: {} motions executed, {} expected", ends.len(), 4 * holes.len()));
+    }
+    let mut attained = Vec::new();
+    let (mut path_max, mut straight) = (0.0f64, 0.0f64);
+    for (h, hole) in holes.iter().enumerate() {
+        let (entry, depth) = (ends[4 * h + 1], ends[4 * h + 2]);
+        attained.push(Some([entry.tcp, depth.tcp]));
+        let prog = program(hole, plate);
+        let stroke = &ex.samples[entry.samples.1..depth.samples.1];
+        path_max = path_max.max(line_deviation(stroke, &prog[1].translation.vector, &prog[2].translation.vector));
+        let stroke = &ex.samples[entry.samples.1.saturating_sub(1)..depth.samples.1];
+        if let (Some(a), Some(b)) = (stroke.first(), stroke.last()) {
+            straight = straight.max(line_deviation(stroke, &a.tcp.translation.vector, &b.tcp.translation.vector));
+        }
+    }
+    Ok((score(&attained, holes, plate), path_max, straight))
 }
 
 /// Text table of the variants over seeds.

@@ -135,11 +135,7 @@ pub fn lex(src: &str) -> Result<Vec<Token>, Error> {
                 };
                 match *op {
                     "(" | "[" => open.push(i),
-                    ")" | "]" => {
-                        if open.pop().is_none() {
-                            return err(i, format!("unmatched `{op}`"));
-                        }
-                    }
+                    ")" | "]" if open.pop().is_none() => return err(i, format!("unmatched `{op}`")),
                     _ => {}
                 }
                 out.push(Token { tok: Tok::Op(op), span: Span::new(i, i + op.len()) });

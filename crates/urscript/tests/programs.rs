@@ -1,5 +1,7 @@
 //! The URScript reader on real-looking programs, on malformed ones, and on random input.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
 use proptest::prelude::*;
 use truepose_urscript::{Command, Edits, TargetForm, Tcp, analyse, format_joints, format_pose, parse};
 
@@ -142,7 +144,7 @@ fn deep_nesting_is_an_error_not_a_stack_overflow() {
 fn rotation_vectors_round_trip_near_a_half_turn() {
     for rv in [
         [std::f64::consts::PI, 0.0, 0.0],
-        [0.0, 3.14159, 0.0],
+        [0.0, std::f64::consts::PI - 1e-7, 0.0],
         [2.221441469079, -2.221441469079, 0.0],
         [1e-9, 0.0, 0.0],
     ] {

@@ -104,16 +104,32 @@ pub fn run(args: &DemoArgs) -> Result<String> {
     let holes = crate::multihole::holes(nominal.tracker_from_base(), &plate);
     let program: Vec<truepose_model::Pose> = holes.iter().flat_map(|h| crate::multihole::program(h, &plate)).collect();
     let targets = dir.join("holes.csv");
-    write_atomic(&targets, write_poses(&program).as_bytes())?;
+    // As an offline tool writes it: every pose with the joints of its own (nominal) model on the
+    // plate's branch beside it, so that every target is solved on that branch.
+    let offline_solver = truepose_ik::Solver::new(
+        &nominal,
+        truepose_model::Point::Tool,
+        truepose_ik::UrGeometry::from_robot(&calfile.robot_description),
+    );
+    let mut csv = String::from("x_mm,y_mm,z_mm,qw,qx,qy,qz,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n");
+    for (p, row) in program.iter().zip(write_poses(&program).lines().skip(1)) {
+        let q = offline_solver
+            .solve_branch(p, crate::multihole::BRANCH)
+            .map_err(|e| anyhow!("the offline program's own model cannot reach a hole target: {e}"))?
+            .q;
+        let q: Vec<String> = q.iter().map(|v| format!("{:.9}", v.to_degrees())).collect();
+        csv.push_str(&format!("{row},{}\n", q.join(",")));
+    }
+    write_atomic(&targets, csv.as_bytes())?;
     let hole_joints = dir.join("hole-joints.csv");
     let summary = super::compensate::run(&super::compensate::CompensateArgs {
         calibration: cal.clone(),
         targets: Some(targets.clone()),
         program: None,
         out: hole_joints.clone(),
-        frame: Some(super::compensate::TargetFrame::Tracker),
-        point: Some(super::compensate::TargetPoint::Tool),
-        branch: Some(crate::correct::BranchChoice::Fixed(crate::multihole::BRANCH)),
+        frame: None,
+        point: None,
+        branch: None,
         keep_going: false,
         as_form: super::compensate::AsForm::Joints,
         path_tol_mm: 0.05,
@@ -158,6 +174,7 @@ pub fn run(args: &DemoArgs) -> Result<String> {
             e.succeeded, e.holes, e.lateral_mean_mm, e.lateral_max_mm, e.angle_mean_deg
         ));
     }
+    s.push_str(&script_leg(dir, &cal, &calfile, &calibrated, &nominal, &holes, &plate, &truth, &cell.truth, seed)?);
     if !online {
         return Ok(s);
     }
@@ -237,6 +254,77 @@ pub fn run(args: &DemoArgs) -> Result<String> {
             "   tracker exposure → command p50 {:.2} ms, p99 {:.2} ms\n",
             r.exposure_to_command.p50_us / 1e3,
             r.exposure_to_command.p99_us / 1e3
+        ));
+    }
+    Ok(s)
+}
+
+/// Step 4b: the same program as URScript, compensated both ways and run on the virtual UR
+/// controller.
+#[allow(clippy::too_many_arguments)]
+fn script_leg(
+    dir: &std::path::Path,
+    cal: &std::path::Path,
+    calfile: &CalibrationFile,
+    calibrated: &Kinematics<DOF>,
+    nominal: &Kinematics<DOF>,
+    holes: &[truepose_model::Pose],
+    plate: &crate::multihole::Plate,
+    truth: &truepose_sim::VirtualCellSpec,
+    true_robot: &Kinematics<DOF>,
+    seed: u64,
+) -> Result<String> {
+    use super::compensate::AsForm;
+    let ur = truepose_ik::UrGeometry::from_robot(&calfile.robot_description);
+    let script = dir.join("holes.script");
+    let text = crate::multihole_script::write_script(holes, plate, calibrated.tracker_from_base(), nominal, ur)?;
+    write_atomic(&script, text.as_bytes())?;
+    let mut s = format!(
+        "\n   the same program as URScript (movej to each approach, movel to insert and retract) -> {}\n",
+        script.display()
+    );
+    let belief = crate::multihole_script::belief(truth)?;
+    let cell =
+        crate::exec_script::Cell { truth: true_robot, belief: &belief, ur, repeatability_mm: plate.repeatability_mm };
+    let start = nalgebra::SVector::<f64, 6>::from_fn(|i, _| crate::args::START_DEG[i].to_radians());
+    let mut rows = Vec::new();
+    for (name, form) in
+        [("as written", None), ("--as joints", Some(AsForm::Joints)), ("--as poses", Some(AsForm::Poses))]
+    {
+        let path = match form {
+            None => script.clone(),
+            Some(f) => {
+                let out = dir.join(if f == AsForm::Joints { "holes-joints.script" } else { "holes-poses.script" });
+                let summary = super::compensate::run(&super::compensate::CompensateArgs {
+                    calibration: cal.to_path_buf(),
+                    targets: None,
+                    program: Some(script.clone()),
+                    out: out.clone(),
+                    frame: None,
+                    point: None,
+                    branch: None,
+                    keep_going: false,
+                    as_form: f,
+                    path_tol_mm: 0.05,
+                })?;
+                s.push_str(&format!("   {}", summary.lines().next().unwrap_or_default()));
+                s.push('\n');
+                out
+            }
+        };
+        let src = std::fs::read_to_string(&path).with_context(|| format!("{}: cannot read", path.display()))?;
+        let mut rng = truepose_sim::rng(seed ^ 0x5c41);
+        let ex = crate::exec_script::execute(&cell, &src, &path.display().to_string(), start, &mut rng)?;
+        let (h, _, straight) = crate::multihole_script::score_execution(&ex, holes, plate, name)?;
+        rows.push((name, h, straight));
+    }
+    s.push_str(
+        "   executed on the virtual UR controller (`truepose execute-script`: linear moves in its own model):\n",
+    );
+    for (name, h, straight) in rows {
+        s.push_str(&format!(
+            "     {name:<12} {:>2}/{} holes succeed; lateral error mean {:.4} mm, max {:.4} mm; insert strokes straight to {:.4} mm\n",
+            h.succeeded, h.holes, h.lateral_mean_mm, h.lateral_max_mm, straight
         ));
     }
     Ok(s)

@@ -1,0 +1,472 @@
+//! Offline programs in, compensated programs out (issue 13), through the binary on real files:
+//! per-target IK branches (`--branch each`, the program's joints), URScript round trips,
+//! splitting of linear moves, the multi-hole program as URScript on the virtual UR controller,
+//! and bad programs.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use nalgebra::SVector;
+use rand::RngExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use truepose_ik::{Branch, UrGeometry};
+use truepose_io::calfile::CalibrationFile;
+use truepose_model::{Kinematics, Pose};
+use truepose_urscript::{TargetForm, analyse, format_joints, format_pose, parse};
+
+const BIN: &str = env!("CARGO_BIN_EXE_truepose");
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("truepose-prog-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn truepose(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("run truepose")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+/// A calibration of the embedded virtual cell (the demo's), made by the binary from simulated
+/// measurements; the true robot beside it.
+fn calibration(dir: &Path) -> (PathBuf, Kinematics<6>) {
+    let spec = truepose_sim::VirtualCellSpec::embedded();
+    let sc = truepose_cli::scenario::Scenario::from_truth(&spec, spec.robot.clone());
+    let (cell, data) = sc.measure(1).unwrap();
+    let meas = dir.join("meas.csv");
+    std::fs::write(&meas, truepose_io::write_measurements(&data)).unwrap();
+    let cal = dir.join("cal.json");
+    let robot = Path::new(ROOT).join("config/robots/ur10.toml");
+    let cellf = Path::new(ROOT).join("config/cells/paper.toml");
+    let o = truepose(&["calibrate", "--robot", s(&robot), "--cell", s(&cellf), "--data", s(&meas), "--out", s(&cal)]);
+    assert!(o.status.success(), "{}", text(&o));
+    (cal, cell.truth)
+}
+
+fn models(cal: &Path) -> (Kinematics<6>, Kinematics<6>, UrGeometry) {
+    let f = CalibrationFile::load(cal).unwrap();
+    let calibrated: Kinematics<6> = f.model().unwrap();
+    let nominal =
+        Kinematics::new(&f.robot_description, calibrated.nominal_frames(), &truepose_model::ErrorParams::zeros(6))
+            .unwrap();
+    (calibrated, nominal, UrGeometry::from_robot(&f.robot_description).unwrap())
+}
+
+/// Random configurations within the limits, clear of the singularities, `per` on each branch.
+fn spread(ur: &UrGeometry, limits: &[(f64, f64); 6], per: usize, seed: u64) -> Vec<(SVector<f64, 6>, Branch)> {
+    let mut rng = truepose_sim::rng(seed);
+    let mut count = [0usize; 8];
+    let mut out = Vec::new();
+    while count.iter().any(|&c| c < per) {
+        // Joints 1, 4, 6 anywhere in one turn; 2, 3, 5 over their full limits.
+        let q = SVector::<f64, 6>::from_fn(|i, _| {
+            let (lo, hi) = limits[i];
+            let (lo, hi) = if matches!(i, 0 | 3 | 5) { (lo.max(-3.0), hi.min(3.0)) } else { (lo, hi) };
+            rng.random_range(lo..hi)
+        });
+        let ind = ur.indicators(&q.into());
+        if ind.shoulder_mm.abs() < 100.0 || ind.elbow.abs() < 0.15 || ind.wrist.abs() < 0.15 {
+            continue;
+        }
+        let Some(b) = ind.branch(1e-3, 1e-6) else { continue };
+        let k = Branch::ALL.iter().position(|x| *x == b).unwrap();
+        if count[k] < per {
+            count[k] += 1;
+            out.push((q, b));
+        }
+    }
+    out
+}
+
+fn targets_csv(path: &Path, poses: &[Pose], hints: Option<&[SVector<f64, 6>]>) {
+    let mut t = String::from("x_mm,y_mm,z_mm,qw,qx,qy,qz");
+    if hints.is_some() {
+        t.push_str(",q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg");
+    }
+    t.push('\n');
+    for (k, row) in truepose_io::write_poses(poses).lines().skip(1).enumerate() {
+        t.push_str(row);
+        if let Some(h) = hints {
+            for v in h[k].iter() {
+                t.push_str(&format!(",{:.9}", v.to_degrees()));
+            }
+        }
+        t.push('\n');
+    }
+    std::fs::write(path, t).unwrap();
+}
+
+/// (joints, branch) of every row of a compensate output.
+fn rows(path: &Path) -> Vec<(Option<SVector<f64, 6>>, String)> {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            let q = (!rec[0].is_empty()).then(|| SVector::from_fn(|i, _| rec[i].parse::<f64>().unwrap().to_radians()));
+            (q, rec[12].to_owned())
+        })
+        .collect()
+}
+
+#[test]
+fn targets_on_all_eight_branches_solve_each_on_its_own_or_on_their_joints_branch() {
+    let dir = scratch("branches");
+    let (cal, truth) = calibration(&dir);
+    let (calibrated, _, ur) = models(&cal);
+    let set = spread(&ur, calibrated.limits(), 40, 7);
+    let qs: Vec<SVector<f64, 6>> = set.iter().map(|(q, _)| *q).collect();
+    let poses: Vec<Pose> = qs.iter().map(|q| calibrated.tracker_from_tool(q)).collect();
+    let plain = dir.join("targets.csv");
+    targets_csv(&plain, &poses, None);
+
+    // Without a branch: the first target's is kept, and the others fail naming it.
+    let out = dir.join("locked.csv");
+    let o = truepose(&["compensate", "--calibration", s(&cal), "--targets", s(&plain), "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let t = text(&o);
+    assert!(t.contains("locked onto by the first target") || t.contains("the program's branch"), "{t}");
+    assert!(t.contains("it solves on"), "{t}");
+    assert!(!out.exists(), "nothing written");
+
+    // --branch each: every target.
+    let out = dir.join("each.csv");
+    let o = truepose(&[
+        "compensate",
+        "--calibration",
+        s(&cal),
+        "--targets",
+        s(&plain),
+        "--out",
+        s(&out),
+        "--branch",
+        "each",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("branch: each target its own"), "{}", text(&o));
+    let got = rows(&out);
+    assert_eq!(got.len(), poses.len());
+    let (mut sum, mut worst) = (0.0, 0.0f64);
+    for ((q, _), target) in got.iter().zip(&poses) {
+        let q = q.expect("every target solved");
+        let model_err = (calibrated.tracker_from_tool(&q).translation.vector - target.translation.vector).norm();
+        assert!(model_err < 1e-5, "{model_err}");
+        let e = (truth.tracker_from_tool(&q).translation.vector - target.translation.vector).norm();
+        sum += e;
+        worst = worst.max(e);
+    }
+    let mean = sum / poses.len() as f64;
+    println!(
+        "--branch each: {} targets on 8 branches, true tool error mean {mean:.4} mm, max {worst:.4} mm",
+        poses.len()
+    );
+    // The accuracy floor of the calibration over the whole workspace (held-out error of this
+    // calibration: about 0.05 mm per axis).
+    assert!(mean < 0.15 && worst < 0.5, "true error mean {mean:.4} mm, max {worst:.4} mm");
+
+    // The program's joints beside each target: every target on its joints' branch.
+    let hinted = dir.join("hinted.csv");
+    targets_csv(&hinted, &poses, Some(&qs));
+    let out = dir.join("hinted-out.csv");
+    let o = truepose(&["compensate", "--calibration", s(&cal), "--targets", s(&hinted), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains(&format!("({} with the program's joints)", poses.len())), "{}", text(&o));
+    for ((q, branch), (q0, b)) in rows(&out).iter().zip(&set) {
+        assert_eq!(branch, &b.to_string());
+        let q = q.unwrap();
+        assert!((q - q0).amax() < 0.05, "seeded at the program's joints: {:?} vs {:?}", q, q0);
+    }
+}
+
+/// A program of pose targets (base frame, the cell's tool), one per configuration.
+fn pose_program(poses_base: &[Pose], hints: Option<&[SVector<f64, 6>]>, tool: &Pose) -> String {
+    let mut p = format!("def prog():\n  set_tcp({})\n", format_pose(&truepose_cli::script_fix::ur_pose_of(tool)));
+    for (k, pose) in poses_base.iter().enumerate() {
+        let lit = format_pose(&truepose_cli::script_fix::ur_pose_of(pose));
+        match hints {
+            Some(h) => p.push_str(&format!(
+                "  movej(get_inverse_kin({lit}, qnear={}), a=1.4, v=1.05)\n",
+                format_joints(&h[k].into())
+            )),
+            None => p.push_str(&format!("  movel({lit}, a=1.2, v=0.25)\n")),
+        }
+    }
+    p.push_str("end\n");
+    p
+}
+
+fn joints_in(program: &str) -> Vec<SVector<f64, 6>> {
+    let a = analyse(&parse(program).unwrap());
+    a.motions
+        .iter()
+        .flat_map(|m| m.targets.iter())
+        .filter(|t| t.form == TargetForm::Joints)
+        .map(|t| SVector::from(t.joints.unwrap()))
+        .collect()
+}
+
+#[test]
+fn a_compensated_program_equals_compensated_targets_and_keeps_every_other_byte() {
+    let dir = scratch("roundtrip");
+    let (cal, _) = calibration(&dir);
+    let (calibrated, nominal, ur) = models(&cal);
+    // Every construct: non-motion lines byte for byte, and the output reads again.
+    let every = Path::new(ROOT).join("tests/data/programs/every-construct.script");
+    let out = dir.join("every.script");
+    let o = truepose(&["compensate", "--calibration", s(&cal), "--program", s(&every), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("frame: the robot's base frame (calibrated); point: the program's TCP"), "{}", text(&o));
+    let src = std::fs::read_to_string(&every).unwrap();
+    let got = std::fs::read_to_string(&out).unwrap();
+    let kept: Vec<&str> = got.lines().filter(|l| !l.contains("# truepose: split")).collect();
+    assert_eq!(kept.len(), src.lines().count());
+    let motion = |l: &str| {
+        ["movej(", "movel(", "movep(", "movec(", "servoj(", "q_pick ="].iter().any(|k| l.trim_start().starts_with(k))
+    };
+    let mut changed = 0;
+    for (a, b) in src.lines().zip(&kept) {
+        if motion(a) {
+            changed += usize::from(a != *b);
+        } else {
+            assert_eq!(a, *b, "a line that is not a motion target changed");
+        }
+    }
+    assert_eq!(changed, 10, "every motion line but `movej(q_pick)` (corrected where q_pick is set)");
+    let again = analyse(&parse(&got).expect("the output parses"));
+    assert!(again.issues.is_empty(), "{:?}", again.issues);
+
+    // The same targets as a targets file (frame base, point tool): the same joints.
+    let set = spread(&ur, calibrated.limits(), 3, 11);
+    let mut set: Vec<_> = set.into_iter().filter(|(_, b)| *b == truepose_cli::multihole::BRANCH).collect();
+    set.truncate(3);
+    let qs: Vec<SVector<f64, 6>> = set.iter().map(|(q, _)| *q).collect();
+    let base: Vec<Pose> =
+        qs.iter().map(|q| calibrated.tracker_from_base().inverse() * calibrated.tracker_from_tool(q)).collect();
+    for (name, hints) in [("hinted", Some(qs.as_slice())), ("plain", None)] {
+        let prog = dir.join(format!("{name}.script"));
+        std::fs::write(&prog, pose_program(&base, hints, nominal.flange_from_tool())).unwrap();
+        let out = dir.join(format!("{name}-out.script"));
+        let o = truepose(&[
+            "compensate",
+            "--calibration",
+            s(&cal),
+            "--program",
+            s(&prog),
+            "--out",
+            s(&out),
+            "--path-tol-mm",
+            "1000",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let from_script = joints_in(&std::fs::read_to_string(&out).unwrap());
+        let csv = dir.join(format!("{name}.csv"));
+        targets_csv(&csv, &base, hints);
+        let out = dir.join(format!("{name}-out.csv"));
+        let o = truepose(&[
+            "compensate",
+            "--calibration",
+            s(&cal),
+            "--targets",
+            s(&csv),
+            "--out",
+            s(&out),
+            "--frame",
+            "base",
+            "--point",
+            "tool",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let from_csv: Vec<SVector<f64, 6>> = rows(&out).into_iter().map(|(q, _)| q.unwrap()).collect();
+        assert_eq!(from_script.len(), from_csv.len());
+        for (a, b) in from_script.iter().zip(&from_csv) {
+            // Equal as configurations (a joint may be a turn apart where two turns are equally
+            // near the previous target's).
+            let d =
+                (a - b).map(|x| (x + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI);
+            assert!(d.amax().to_degrees() < 1e-5, "{name}: {a:?} vs {b:?}");
+        }
+    }
+}
+
+#[test]
+fn a_long_linear_move_is_split_so_that_the_robot_stays_on_its_line() {
+    let dir = scratch("split");
+    let (cal, _) = calibration(&dir);
+    let (calibrated, nominal, _) = models(&cal);
+    let tool = *nominal.flange_from_tool();
+    let q0 = SVector::<f64, 6>::from([0.3, -1.9, 2.0, -1.7, -1.57, 0.0]);
+    let q1 = SVector::<f64, 6>::from([-0.5, -1.5, 1.5, -1.6, -1.57, 0.0]);
+    let to = calibrated.tracker_from_base().inverse() * calibrated.tracker_from_tool(&q1);
+    let prog = format!(
+        "def line():\n  set_tcp({})\n  movej({}, a=1.4, v=1.05)\n  movel({}, a=1.2, v=0.1, r=0.002)\nend\n",
+        format_pose(&truepose_cli::script_fix::ur_pose_of(&tool)),
+        format_joints(&q0.into()),
+        format_pose(&truepose_cli::script_fix::ur_pose_of(&to))
+    );
+    let p = dir.join("line.script");
+    std::fs::write(&p, &prog).unwrap();
+    let mut deviation = Vec::new();
+    for (name, tol) in [("split", "0.05"), ("whole", "1000")] {
+        let out = dir.join(format!("{name}.script"));
+        let o = truepose(&[
+            "compensate",
+            "--calibration",
+            s(&cal),
+            "--program",
+            s(&p),
+            "--out",
+            s(&out),
+            "--as",
+            "poses",
+            "--path-tol-mm",
+            tol,
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let written = std::fs::read_to_string(&out).unwrap();
+        let pieces = written.lines().filter(|l| l.contains("# truepose: split")).count();
+        if name == "split" {
+            assert!(pieces >= 1, "{}", text(&o));
+            assert!(text(&o).contains("1 split (line 4 into"), "{}", text(&o));
+        } else {
+            assert_eq!(pieces, 0);
+        }
+        let o = truepose(&[
+            "execute-script",
+            "--program",
+            s(&out),
+            "--reference",
+            s(&p),
+            "--calibration",
+            s(&cal),
+            "--json",
+            "--seed",
+            "3",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON document");
+        deviation.push(v["comparisons"][1]["path_deviation_mm"].as_f64().unwrap());
+    }
+    let (split, whole) = (deviation[0], deviation[1]);
+    println!(
+        "a {:.0} mm line: true path off the line {whole:.4} mm as one move, {split:.4} mm split",
+        (calibrated.tracker_from_tool(&q1).translation.vector - calibrated.tracker_from_tool(&q0).translation.vector)
+            .norm()
+    );
+    assert!(whole > 0.2, "the robot's own model bends the line: {whole}");
+    // Split, what is left is the calibration's own error at the ends (and the repeatability).
+    assert!(split < 0.25 && split < whole / 2.0, "split {split} vs whole {whole}");
+}
+
+#[test]
+fn the_multi_hole_program_as_urscript_fails_as_written_and_succeeds_compensated_both_ways() {
+    let o = truepose(&["simulate", "multi-hole", "--seeds", "3", "--script", "--json"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON document");
+    for seed in v.as_array().unwrap() {
+        let script = seed["script"].as_array().unwrap();
+        let by = |name: &str| script.iter().find(|x| x["name"] == name).unwrap();
+        let ok = |name: &str| by(name)["holes"]["succeeded"].as_u64().unwrap();
+        assert!(ok("as written") <= 2, "as written: {}", ok("as written"));
+        for name in ["--as joints", "--as poses", "--as poses, not split"] {
+            assert_eq!(ok(name), 20, "{name}");
+            let straight = by(name)["insert_straightness_mm"].as_f64().unwrap();
+            assert!(straight <= 0.05, "{name}: insert stroke straight to {straight} mm");
+        }
+    }
+}
+
+#[test]
+fn bad_programs_are_refused_by_line_and_column_and_nothing_is_written() {
+    let dir = scratch("bad");
+    let (cal, _) = calibration(&dir);
+    let cases: [(&str, &str, &str); 4] = [
+        (
+            "syntax.script",
+            "def f():\n  movel(p[0.5, 0.2, 0.3, 0, 3.14, 0]\nend\n",
+            "line 2, column 8: this bracket is never closed",
+        ),
+        (
+            "runtime.script",
+            "def f():\n  x = get_actual_tcp_pose()\n  movel(x)\nend\n",
+            "line 3, column 9: the target of `movel` cannot be known",
+        ),
+        ("empty.script", "", "0 motions"),
+        ("binary.script", "def f():\n  \u{0}\nend\n", "line 2, column 3: unexpected character"),
+    ];
+    for (name, body, want) in cases {
+        let p = dir.join(name);
+        std::fs::write(&p, body).unwrap();
+        let out = dir.join(format!("{name}.out"));
+        let o = truepose(&["compensate", "--calibration", s(&cal), "--program", s(&p), "--out", s(&out)]);
+        let t = text(&o);
+        assert!(t.contains(want), "{name}: {t}");
+        if name == "empty.script" {
+            assert!(o.status.success(), "an empty program is a program: {t}");
+            continue;
+        }
+        assert_eq!(o.status.code(), Some(1), "{name}: {t}");
+        assert!(t.contains(s(&p)), "names the file: {t}");
+        assert!(!out.exists(), "{name}: nothing written");
+    }
+    // --keep-going: the rest corrected, the line kept as it was and listed.
+    let p = dir.join("mixed.script");
+    let body = "def f():\n  set_tcp(p[0, 0, 0.15, 0, 0, 0])\n  movel(get_actual_tcp_pose())\n  movej([0.3, -1.9, 2.0, -1.7, -1.57, 0.0])\nend\n";
+    std::fs::write(&p, body).unwrap();
+    let out = dir.join("mixed.out");
+    let o = truepose(&["compensate", "--calibration", s(&cal), "--program", s(&p), "--out", s(&out), "--keep-going"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("kept: ") && text(&o).contains("line 3, column 9"), "{}", text(&o));
+    let written = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(written.lines().nth(2), body.lines().nth(2), "the line that cannot be corrected stays");
+    assert_ne!(written.lines().nth(3), body.lines().nth(3));
+    // A program's frame and point are its own.
+    let o =
+        truepose(&["compensate", "--calibration", s(&cal), "--program", s(&p), "--out", s(&out), "--frame", "tracker"]);
+    assert_eq!(o.status.code(), Some(1));
+    // The input is never the output.
+    let o = truepose(&["compensate", "--calibration", s(&cal), "--program", s(&p), "--out", s(&p)]);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(std::fs::read_to_string(&p).unwrap(), body);
+    // execute-script runs programs without conditions.
+    let c = dir.join("cond.script");
+    std::fs::write(&c, "def f():\n  if True:\n    movej([0.3, -1.9, 2.0, -1.7, -1.57, 0.0])\n  end\nend\n").unwrap();
+    let o = truepose(&["execute-script", "--program", s(&c)]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("line 3, column 5: a motion inside an `if`"), "{}", text(&o));
+}
+
+#[test]
+fn execute_script_logs_the_true_path() {
+    let dir = scratch("exec");
+    let p = dir.join("p.script");
+    std::fs::write(
+        &p,
+        "def f():\n  set_tcp(p[0, 0, 0.15, 0, 0, 0])\n  movej([0.3, -1.9, 2.0, -1.7, -1.57, 0.0])\n  movel([0.35, -1.9, 2.0, -1.7, -1.57, 0.0])\n  while True:\n    movel([0.4, -1.85, 1.95, -1.7, -1.57, 0.0])\n  end\nend\n",
+    )
+    .unwrap();
+    let log = dir.join("path.csv");
+    let o = truepose(&["execute-script", "--program", s(&p), "--log", s(&log)]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("3 motions") && text(&o).contains("1 inside loops, run once"), "{}", text(&o));
+    let csv = std::fs::read_to_string(&log).unwrap();
+    assert!(csv.starts_with("motion,line,s,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,x_mm,y_mm,z_mm,qw,qx,qy,qz\n"));
+    let lines: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(lines.len() > 100, "{}", lines.len());
+    // A move of about 50 mm, sampled every 0.5 mm at most.
+    let last: Vec<Vec<f64>> = lines
+        .iter()
+        .filter(|l| l.split(',').nth(1) == Some("6"))
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let xyz = |r: &Vec<f64>| nalgebra::Vector3::new(r[9], r[10], r[11]);
+    let len = (xyz(&last[last.len() - 1]) - xyz(&last[0])).norm();
+    assert!(len > 20.0 && last.len() as f64 >= len / 0.5, "{} samples over {len} mm", last.len());
+}
