@@ -470,3 +470,56 @@ fn execute_script_logs_the_true_path() {
     let len = (xyz(&last[last.len() - 1]) - xyz(&last[0])).norm();
     assert!(len > 20.0 && last.len() as f64 >= len / 0.5, "{} samples over {len} mm", last.len());
 }
+
+#[test]
+fn run_takes_the_branch_of_the_programs_joints_and_refuses_a_program_on_two() {
+    let dir = scratch("runbranch");
+    let (cal, _) = calibration(&dir);
+    let (calibrated, _, ur) = models(&cal);
+    let set = spread(&ur, calibrated.limits(), 1, 5);
+    let two: Vec<_> = set.iter().take(2).collect();
+    assert_ne!(two[0].1, two[1].1);
+    let poses: Vec<Pose> = two.iter().map(|(q, _)| calibrated.tracker_from_tool(q)).collect();
+    let qs: Vec<SVector<f64, 6>> = two.iter().map(|(q, _)| *q).collect();
+    let f = dir.join("two.csv");
+    targets_csv(&f, &poses, Some(&qs));
+    let o = truepose(&[
+        "run",
+        "--calibration",
+        s(&cal),
+        "--program",
+        s(&f),
+        "--domain",
+        "truepose-test-runbranch",
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let t = text(&o);
+    assert!(t.contains("lie on 2 IK branches") && t.contains("(from line 2)") && t.contains("(from line 3)"), "{t}");
+}
+
+#[test]
+fn documented_examples_run_as_written_and_partial_joint_columns_are_refused() {
+    let dir = scratch("docs");
+    let (cal, _) = calibration(&dir);
+    // The URScript example of config/README.md compensates both ways.
+    let doc = std::fs::read_to_string(Path::new(ROOT).join("config/README.md")).unwrap();
+    let start = doc.find("```\ndef pick():").expect("the example") + 4;
+    let example = &doc[start..start + doc[start..].find("```").unwrap()];
+    let p = dir.join("pick.script");
+    std::fs::write(&p, example).unwrap();
+    for form in ["joints", "poses"] {
+        let out = dir.join(format!("pick-{form}.script"));
+        let o = truepose(&["compensate", "--calibration", s(&cal), "--program", s(&p), "--out", s(&out), "--as", form]);
+        assert!(o.status.success(), "{}", text(&o));
+        assert!(text(&o).contains("2 targets corrected"), "{}", text(&o));
+    }
+    // A targets file with some of the joint columns.
+    let f = dir.join("partial.csv");
+    std::fs::write(&f, "x_mm,y_mm,z_mm,qw,qx,qy,qz,q1_deg,q2_deg,q3_deg\n2500,2200,-130,0,1,0,0,39,110,139\n").unwrap();
+    let out = dir.join("partial-out.csv");
+    let o = truepose(&["compensate", "--calibration", s(&cal), "--targets", s(&f), "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("missing column `q4_deg`"), "{}", text(&o));
+    assert!(!out.exists());
+}

@@ -49,7 +49,7 @@ pub fn run_cell(
         .context("starting tracker-sim")?;
     std::thread::sleep(std::time::Duration::from_millis(300));
     let mut cmd = std::process::Command::new(exe);
-    cmd.args(["run", "--quiet", "--domain", &domain, "--branch", "right,up,noflip", "--calibration"])
+    cmd.args(["run", "--quiet", "--domain", &domain, "--calibration"])
         .arg(calibration)
         .arg("--program")
         .arg(program)

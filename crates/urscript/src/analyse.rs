@@ -17,7 +17,7 @@
 use crate::ast::{Arg, Expr, ExprKind, Stmt, StmtKind};
 use crate::parse::Program;
 use crate::value::{UrPose, Value};
-use crate::{Span, line_col};
+use crate::{LineIndex, Span};
 use std::collections::HashMap;
 
 /// The commands whose targets are corrected.
@@ -204,6 +204,7 @@ enum TcpState {
 
 struct Walker<'a> {
     src: &'a str,
+    lines: LineIndex,
     assigned: HashMap<&'a str, Vec<&'a Expr>>,
     assigned_lines: HashMap<&'a str, Vec<usize>>,
     functions: HashMap<&'a str, bool>,
@@ -217,6 +218,7 @@ struct Walker<'a> {
 pub fn analyse(program: &Program<'_>) -> Analysis {
     let mut w = Walker {
         src: program.src,
+        lines: LineIndex::new(program.src),
         assigned: HashMap::new(),
         assigned_lines: HashMap::new(),
         functions: HashMap::new(),
@@ -243,7 +245,7 @@ fn sets_tcp(body: &[Stmt]) -> bool {
 
 impl<'a> Walker<'a> {
     fn lc(&self, at: usize) -> (usize, usize) {
-        line_col(self.src, at)
+        self.lines.line_col(self.src, at)
     }
 
     fn issue(&mut self, at: usize, message: String) {
@@ -276,7 +278,7 @@ impl<'a> Walker<'a> {
                         v.push(value);
                         v.push(value);
                     }
-                    let line = line_col(self.src, s.span.start).0;
+                    let line = self.lc(s.span.start).0;
                     self.assigned_lines.entry(n).or_default().push(line);
                 }
                 _ => {}
@@ -634,7 +636,7 @@ impl<'a> Walker<'a> {
         if tcp == Tcp::Installation && cmd != Command::GetInverseKin {
             self.out.before_set_tcp += 1;
         }
-        let line_start = self.src[..s.span.start].rfind('\n').map_or(0, |i| i + 1);
+        let line_start = self.lines.line_start(s.span.start);
         let indent: String = self.src[line_start..].chars().take_while(|c| *c == ' ' || *c == '\t').collect();
         let (line, column) = self.lc(e.span.start);
         self.out.motions.push(Motion {

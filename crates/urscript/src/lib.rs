@@ -56,6 +56,33 @@ pub fn line_col(src: &str, at: usize) -> (usize, usize) {
     (line, col)
 }
 
+/// Line starts of a text, for [`line_col`] in O(log n) per lookup.
+#[derive(Debug, Clone)]
+pub(crate) struct LineIndex {
+    starts: Vec<usize>,
+}
+
+impl LineIndex {
+    pub(crate) fn new(src: &str) -> Self {
+        let mut starts = vec![0];
+        starts.extend(src.bytes().enumerate().filter(|(_, b)| *b == b'\n').map(|(i, _)| i + 1));
+        Self { starts }
+    }
+
+    /// As [`line_col`].
+    pub(crate) fn line_col(&self, src: &str, at: usize) -> (usize, usize) {
+        let at = floor_char_boundary(src, at.min(src.len()));
+        let line = self.starts.partition_point(|&s| s <= at);
+        let start = self.starts[line - 1];
+        (line, src[start..at].chars().count() + 1)
+    }
+
+    /// Byte offset where `at`'s line starts.
+    pub(crate) fn line_start(&self, at: usize) -> usize {
+        self.starts[self.starts.partition_point(|&s| s <= at) - 1]
+    }
+}
+
 fn floor_char_boundary(s: &str, mut i: usize) -> usize {
     while i > 0 && !s.is_char_boundary(i) {
         i -= 1;

@@ -194,7 +194,7 @@ pub fn describe_choice(choice: BranchChoice, used: &std::collections::BTreeMap<S
     let list: Vec<String> = used.iter().map(|(b, n)| format!("{b} ×{n}")).collect();
     let how = match choice {
         BranchChoice::Program => {
-            "the program's (its joints where given, else the target before; the first on the first that solves)"
+            "the program's (each target on its joints' branch where given, else on the branch of the target before)"
                 .to_string()
         }
         BranchChoice::Fixed(b) => format!("{b} (requested)"),

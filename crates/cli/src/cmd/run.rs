@@ -132,17 +132,56 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         eprintln!("{w}");
     }
     let model: Kinematics<DOF> = cal.model().map_err(|e| anyhow!("{}: {e}", calibration.display()))?;
-    let program: Option<Vec<Pose>> = match &args.program {
-        Some(p) => Some(truepose_io::read_poses(p)?.into_iter().map(|(p, _)| p).collect()),
+    let rows = match &args.program {
+        Some(p) => Some(truepose_io::read_targets(p)?),
         None => None,
     };
+    let program: Option<Vec<Pose>> = rows.as_ref().map(|r| r.iter().map(|t| t.pose).collect());
+    // A program that gives its joints beside its targets gives its branch: the controller keeps
+    // one branch per program, so its joints must agree on one.
+    let ur = UrGeometry::from_robot(&cal.robot_description);
+    let mut branch = args.branch;
+    let mut branch_note = String::new();
+    if let (None, Some(rows), Some(ur), Some(path)) = (branch, &rows, ur, &args.program) {
+        let mut seen: Vec<(truepose_ik::Branch, u64)> = Vec::new();
+        for r in rows {
+            let Some(h) = r.hint else { continue };
+            let ind = ur.indicators(&h.into());
+            let Some(b) = ind.branch(truepose_ik::solver::BRANCH_MARGIN_MM, truepose_ik::solver::BRANCH_MARGIN) else {
+                bail!(
+                    "{}: line {}: the program's joints lie on a branch boundary (a singularity); pass --branch",
+                    path.display(),
+                    r.line
+                );
+            };
+            if !seen.iter().any(|(x, _)| *x == b) {
+                seen.push((b, r.line));
+            }
+        }
+        match seen.as_slice() {
+            [] => {}
+            [(b, _)] => {
+                branch = Some(*b);
+                branch_note = format!("  branch: {b} (the program's joints)\n");
+            }
+            many => {
+                let l: Vec<String> = many.iter().map(|(b, line)| format!("{b} (from line {line})")).collect();
+                bail!(
+                    "{}: the program's joints lie on {} IK branches: {}; run keeps one branch per program: pass --branch, or split the program",
+                    path.display(),
+                    many.len(),
+                    l.join(", ")
+                );
+            }
+        }
+    }
     let point = match args.point {
         Some(RunPoint::Tool) => Point::Tool,
         Some(RunPoint::Marker) => Point::Marker,
         None => crate::correct::default_point(&cal),
     };
-    let used = format!("  frame: tracker; point: {}\n", crate::correct::describe_point(point, &cal));
-    let solver = Solver::new(&model, point, UrGeometry::from_robot(&cal.robot_description));
+    let used = format!("  frame: tracker; point: {}\n{branch_note}", crate::correct::describe_point(point, &cal));
+    let solver = Solver::new(&model, point, ur);
     let marker_from_point = match point {
         Point::Tool => model.flange_from_marker().inverse() * model.flange_from_tool(),
         Point::Marker => Pose::identity(),
@@ -186,8 +225,8 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
     }
     let config = params.config().for_rate(rate_hz);
     let mut ctl = match &program {
-        Some(p) => Controller::new(config, solver, args.branch, p, marker_from_point),
-        None => Controller::streaming(config, solver, args.branch, params.program_capacity, marker_from_point),
+        Some(p) => Controller::new(config, solver, branch, p, marker_from_point),
+        None => Controller::streaming(config, solver, branch, params.program_capacity, marker_from_point),
     };
     let mut hardening = String::new();
     if let Some(prio) = params.rt_priority {
