@@ -20,6 +20,11 @@ enum Command {
     Predict(cmd::predict::PredictArgs),
     /// Joints from the calibrated model for every target of an offline program.
     Compensate(cmd::compensate::CompensateArgs),
+    /// A UR controller's own kinematics (factory calibration) in and out.
+    Robot {
+        #[command(subcommand)]
+        command: cmd::robot::RobotCommand,
+    },
     /// Run a URScript program on the virtual UR controller and log the true tool path.
     ExecuteScript(cmd::execute_script::ExecuteScriptArgs),
     /// The simulated robot as its own process: serves joint commands, publishes joint states and ground truth.
@@ -52,6 +57,7 @@ fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<(String, u8)> {
         Command::Predict(a) => ok(cmd::predict::run(&a)),
         Command::Compensate(a) => ok(cmd::compensate::run(&a)),
         Command::ExecuteScript(a) => ok(cmd::execute_script::run(&a)),
+        Command::Robot { command } => ok(cmd::robot::run(&command)),
         Command::VirtualRobot(a) => ok(cmd::virtual_robot::run(&a)),
         Command::TrackerSim(a) => ok(cmd::tracker_sim::run(&a)),
         Command::TrackerBridge(a) => ok(cmd::tracker_bridge::run(&a)),

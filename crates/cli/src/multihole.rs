@@ -208,9 +208,21 @@ pub struct Calibrated {
     pub holes: Vec<Pose>,
 }
 
-/// Calibrates the virtual cell for `seed` from simulated tracker data.
+/// Calibrates the virtual cell for `seed` from simulated tracker data, starting from what the
+/// robot believes (its factory model, or the catalogue robot).
 pub fn calibrate(truth: &VirtualCellSpec, seed: u64, plate: &Plate, calibration_poses: usize) -> Result<Calibrated> {
-    let sc = Scenario { poses: calibration_poses, ..Scenario::from_truth(truth, truth.robot.clone()) };
+    calibrate_from(truth, seed, plate, calibration_poses, truth.belief())
+}
+
+/// [`calibrate`] starting from `fit_robot`.
+pub fn calibrate_from(
+    truth: &VirtualCellSpec,
+    seed: u64,
+    plate: &Plate,
+    calibration_poses: usize,
+    fit_robot: truepose_model::RobotDescription,
+) -> Result<Calibrated> {
+    let sc = Scenario { poses: calibration_poses, ..Scenario::from_truth(truth, fit_robot) };
     let (cell, data) = sc.measure(seed)?;
     let id = identify(&Problem { robot: &sc.fit_robot, cell: &sc.cell, data: &data }, &Options::default())?;
     let calibrated = id.model(&sc.fit_robot)?;

@@ -65,7 +65,8 @@ pub fn write_script(
 /// One way of running the program.
 #[derive(Debug, Clone, Serialize)]
 pub struct Variant {
-    /// `as written`, `--as joints`, `--as poses`, `--as poses, not split`.
+    /// `as written`, `--as joints`, `--as poses`, `--as poses, not split`; with a factory model,
+    /// also `--as joints, catalogue` and `--as poses, catalogue` (calibrated from the catalogue).
     pub name: &'static str,
     /// Hole scores.
     pub holes: Execution,
@@ -79,31 +80,48 @@ pub struct Variant {
     pub lines_split: usize,
 }
 
-/// The virtual UR controller's own model (the catalogue robot of the virtual cell).
+/// The virtual UR controller's own model: the virtual cell's factory calibration (or its
+/// catalogue robot when it has none).
 pub fn belief(spec: &VirtualCellSpec) -> Result<Kinematics<6>> {
-    Ok(Kinematics::new(&spec.robot, &spec.frames(), &ErrorParams::zeros(6))?)
+    Ok(Kinematics::new(&spec.belief(), &spec.frames(), &ErrorParams::zeros(6))?)
 }
 
-/// Runs the four variants on one calibrated seed.
-pub fn run(spec: &VirtualCellSpec, c: &Calibrated, plate: &Plate, seed: u64) -> Result<Vec<Variant>> {
+/// Runs the variants on one calibrated seed: the program as written, compensated `--as joints`,
+/// `--as poses`, `--as poses` without splitting — and, when the robot believes a factory model,
+/// the two forms compensated with a calibration from the catalogue robot instead (a wrong belief:
+/// joints do not care, poses do).
+pub fn run(spec: &VirtualCellSpec, c: &Calibrated, plate: &Plate, seed: u64, poses: usize) -> Result<Vec<Variant>> {
     let src = write_script(&c.holes, plate, c.calibrated.tracker_from_base(), &c.nominal, c.ur)?;
     let models = Models { calibrated: c.calibrated.clone(), nominal: c.nominal.clone(), ur: c.ur };
+    // The wrong belief: calibrated from the catalogue robot, the workpiece measured in that
+    // calibration's base frame (a program is written in the base frame of its calibration).
+    let wrong = match spec.factory {
+        Some(_) => {
+            let w = crate::multihole::calibrate_from(spec, seed, plate, poses, spec.robot.clone())?;
+            let src = write_script(&c.holes, plate, w.calibrated.tracker_from_base(), &w.nominal, w.ur)?;
+            Some((Models { calibrated: w.calibrated, nominal: w.nominal, ur: w.ur }, src))
+        }
+        None => None,
+    };
     let belief = belief(spec)?;
     let cell = Cell { truth: &c.truth, belief: &belief, ur: c.ur, repeatability_mm: plate.repeatability_mm };
     let start = SVector::<f64, 6>::from_fn(|i, _| crate::args::START_DEG[i].to_radians());
     let mut out = Vec::new();
-    for (k, (name, form)) in [
+    type Form<'m> = Option<(AsForm, bool, &'m Models, &'m str)>;
+    let mut variants: Vec<(&'static str, Form<'_>)> = vec![
         ("as written", None),
-        ("--as joints", Some((AsForm::Joints, true))),
-        ("--as poses", Some((AsForm::Poses, true))),
-        ("--as poses, not split", Some((AsForm::Poses, false))),
-    ]
-    .into_iter()
-    .enumerate()
-    {
+        ("--as joints", Some((AsForm::Joints, true, &models, &src))),
+        ("--as poses", Some((AsForm::Poses, true, &models, &src))),
+        ("--as poses, not split", Some((AsForm::Poses, false, &models, &src))),
+    ];
+    if let Some((w, wsrc)) = &wrong {
+        variants.push(("--as joints, catalogue", Some((AsForm::Joints, true, w, wsrc))));
+        variants.push(("--as poses, catalogue", Some((AsForm::Poses, true, w, wsrc))));
+    }
+    for (k, (name, form)) in variants.into_iter().enumerate() {
         let (text, split) = match form {
             None => (src.clone(), 0),
-            Some((as_form, split)) => {
+            Some((as_form, split, m, program)) => {
                 let opts = ScriptOptions {
                     as_form,
                     path_tol_mm: 0.05,
@@ -111,7 +129,7 @@ pub fn run(spec: &VirtualCellSpec, c: &Calibrated, plate: &Plate, seed: u64) -> 
                     branch: BranchChoice::Program,
                     keep_going: false,
                 };
-                let f = correct_script(&models, &src, "multi-hole program", &opts)?;
+                let f = correct_script(m, program, "multi-hole program", &opts)?;
                 (f.text, f.split.len())
             }
         };

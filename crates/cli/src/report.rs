@@ -77,17 +77,35 @@ pub fn identifiability(a: &Identifiability) -> String {
 
 /// Parameter table: identified value ± 1σ, and the injected truth when known.
 pub fn parameters(id: &Identification<6>, injected: Option<&dyn Fn(ParamId) -> f64>) -> String {
+    parameters_with(id, injected, None)
+}
+
+/// [`parameters`] with one more column: the identified value plus an offset per parameter
+/// (`None`: the column is empty for it), under `title`.
+#[allow(clippy::type_complexity)]
+pub fn parameters_with(
+    id: &Identification<6>,
+    injected: Option<&dyn Fn(ParamId) -> f64>,
+    plus: Option<(&str, &dyn Fn(ParamId) -> Option<f64>)>,
+) -> String {
     let mut s = String::new();
     let head_inj = if injected.is_some() { format!("{:>10}", "injected") } else { String::new() };
-    let _ =
-        writeln!(s, "  {:<34} {:<16} {:>4} {head_inj} {:>11} {:>9}", "parameter", "paper", "unit", "identified", "±1σ");
+    let head_plus = plus.map(|(t, _)| format!(" {t:>12}")).unwrap_or_default();
+    let _ = writeln!(
+        s,
+        "  {:<34} {:<16} {:>4} {head_inj} {:>11} {:>9}{head_plus}",
+        "parameter", "paper", "unit", "identified", "±1σ"
+    );
     for e in &id.estimates {
         let (name, sym) = label(&id.analysis, e.id);
         let u = e.id.unit();
         let inj = injected.map(|f| format!("{:>10.4}", u.to_surface(f(e.id)))).unwrap_or_default();
+        let extra = plus
+            .map(|(_, f)| f(e.id).map_or(format!(" {:>12}", "-"), |o| format!(" {:>12.4}", u.to_surface(e.value + o))))
+            .unwrap_or_default();
         let _ = writeln!(
             s,
-            "  {:<34} {:<16} {:>4} {inj} {:>11.4} {:>9.4}",
+            "  {:<34} {:<16} {:>4} {inj} {:>11.4} {:>9.4}{extra}",
             name,
             sym,
             u.surface_name(),

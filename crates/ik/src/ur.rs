@@ -186,6 +186,11 @@ pub struct UrGeometry {
 }
 
 const GEOMETRY_TOL: f64 = 1e-9;
+
+/// A description this close (deg) to a UR-type one is seeded by that one.
+pub const NEAR_UR_DEG: f64 = 5.0;
+/// See [`NEAR_UR_DEG`] (mm), for the lengths a UR has as 0.
+pub const NEAR_UR_MM: f64 = 20.0;
 /// `(cos α, sin α)` for α = 90°, 0, −90°, exact.
 const UP: (f64, f64) = (0.0, 1.0);
 const FLAT: (f64, f64) = (1.0, 0.0);
@@ -198,9 +203,56 @@ fn wrap(a: f64) -> f64 {
 }
 
 impl UrGeometry {
-    /// Recognises a UR-type description (standard or modified DH, zero θ offsets and tilts);
-    /// `None` for other geometries.
+    /// Recognises a UR-type description (standard or modified DH, zero θ offsets and tilts), or
+    /// one within [`NEAR_UR_DEG`] and [`NEAR_UR_MM`] of one (a controller's factory calibration
+    /// imported): that is seeded by the nearest UR-type geometry, and the seed passes move the
+    /// seed onto the description's own. `None` for other geometries.
     pub fn from_robot(robot: &RobotDescription) -> Option<Self> {
+        Self::exact(robot).or_else(|| Self::exact(&Self::idealised(robot)?))
+    }
+
+    /// The nearest UR-type description: twists to the UR pattern, offsets θ and tilts β to 0,
+    /// the lengths UR has as 0 to 0 — each only when within the near-UR bounds.
+    fn idealised(robot: &RobotDescription) -> Option<RobotDescription> {
+        if robot.dof() != 6 {
+            return None;
+        }
+        let (alphas, zero_a, zero_d): ([f64; 6], [bool; 6], [bool; 6]) = match robot.convention {
+            Convention::StandardDh => (
+                [90.0, 0.0, 0.0, 90.0, -90.0, 0.0],
+                [true, false, false, true, true, true],
+                [false, true, true, false, false, false],
+            ),
+            Convention::ModifiedDh => (
+                [0.0, 90.0, 0.0, 0.0, 90.0, -90.0],
+                [true, true, false, false, true, true],
+                [false, true, true, false, false, false],
+            ),
+        };
+        let mut r = robot.clone();
+        r.factory = None;
+        for (i, j) in r.joints.iter_mut().enumerate() {
+            let near_deg = |v: f64, to: f64| (v - to).abs() <= NEAR_UR_DEG;
+            if !(near_deg(j.alpha_deg, alphas[i]) && near_deg(j.theta_deg, 0.0) && near_deg(j.beta_deg, 0.0)) {
+                return None;
+            }
+            if (zero_a[i] && !(j.a_mm.abs() <= NEAR_UR_MM)) || (zero_d[i] && !(j.d_mm.abs() <= NEAR_UR_MM)) {
+                return None;
+            }
+            j.alpha_deg = alphas[i];
+            j.theta_deg = 0.0;
+            j.beta_deg = 0.0;
+            if zero_a[i] {
+                j.a_mm = 0.0;
+            }
+            if zero_d[i] {
+                j.d_mm = 0.0;
+            }
+        }
+        Some(r)
+    }
+
+    fn exact(robot: &RobotDescription) -> Option<Self> {
         if robot.dof() != 6
             || robot.joints.iter().any(|j| j.theta_deg.abs() > GEOMETRY_TOL || j.beta_deg.abs() > GEOMETRY_TOL)
         {

@@ -14,6 +14,7 @@ pub mod calfile;
 pub mod csvfile;
 pub mod hash;
 pub mod output;
+pub mod urcal;
 
 pub use atomic::write_atomic;
 pub use calfile::{CalFileError, CalibrationFile, ParameterRecord, ParameterStatus, SourceFile};

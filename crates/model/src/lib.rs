@@ -18,6 +18,7 @@
 
 pub mod builtin;
 pub mod cell;
+pub mod factory;
 pub mod kinematics;
 pub mod measurement;
 pub mod params;
@@ -31,4 +32,4 @@ pub use kinematics::{JointFrames, Kinematics, KinematicsError, NominalFrames, Pa
 pub use measurement::Measurement;
 pub use params::{ErrorParams, ParamId, ParamKind, ParamSite, ParamUnit};
 pub use pose::{Pose, PoseMean};
-pub use robot::{Convention, JointRow, RobotDescription, RobotError};
+pub use robot::{Convention, FactoryKinematics, JointRow, RobotDescription, RobotError};

@@ -31,14 +31,39 @@ pub struct JointRow {
     /// Nominal Hayati tilt β about the y axis (deg); 0 unless the robot is known to be tilted.
     #[serde(default)]
     pub beta_deg: f64,
-    /// This row's axes are parallel (`alpha_deg = 0`): the tilt β becomes an error parameter and
-    /// the offset d is not one (along parallel axes only the sum of the offsets is identifiable).
+    /// This row's axis is parallel to the previous one (`|alpha_deg|` and `|beta_deg|` at most
+    /// [`MAX_PARALLEL_TWIST_DEG`]): the tilt β becomes an error parameter and the offset d is not
+    /// one (along parallel axes only the sum of the offsets is identifiable).
     #[serde(default)]
     pub parallel: bool,
     /// Lower joint limit (deg).
     pub min_deg: f64,
     /// Upper joint limit (deg).
     pub max_deg: f64,
+}
+
+/// Where a description's geometry came from when it is a UR controller's own (factory)
+/// calibration: the controller's standard DH rows as it holds them (catalogue plus deltas), in
+/// UR's units (m, rad), so that a connected controller can be checked against them. The joint
+/// rows are the same geometry, converted (`truepose_model::factory`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FactoryKinematics {
+    /// What it was read from (`calibration.conf` and its SHA-256, or `ur://HOST` primary interface).
+    pub source: String,
+    /// The catalogue model the deltas are relative to (`ur10`, `ur10e`).
+    pub catalogue: String,
+    /// θ of each standard DH row (rad).
+    pub dh_theta_rad: [f64; 6],
+    /// a (m).
+    pub dh_a_m: [f64; 6],
+    /// d (m).
+    pub dh_d_m: [f64; 6],
+    /// α (rad).
+    pub dh_alpha_rad: [f64; 6],
+    /// The controller's per-joint checksums, when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_checksum: Option<[u32; 6]>,
 }
 
 /// A robot description: name, convention, joint rows.
@@ -49,6 +74,9 @@ pub struct RobotDescription {
     pub name: String,
     /// Convention of the joint rows.
     pub convention: Convention,
+    /// The controller's own kinematics, when the rows are a UR factory calibration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub factory: Option<FactoryKinematics>,
     /// Joint rows, base to flange.
     #[serde(rename = "joint")]
     pub joints: Vec<JointRow>,
@@ -56,6 +84,10 @@ pub struct RobotDescription {
 
 /// The longest link length or offset a robot file may give (mm): 10 m.
 pub const MAX_LENGTH_MM: f64 = 10_000.0;
+
+/// The largest twist α and tilt β of a `parallel` row (deg): its axis is nearly parallel to
+/// the previous one (Hayati's parameters hold there).
+pub const MAX_PARALLEL_TWIST_DEG: f64 = 5.0;
 
 /// Why a robot description could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -92,6 +124,14 @@ pub enum RobotError {
         joint: usize,
         /// The key.
         field: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// The factory block is inconsistent.
+    #[error("{path}: [factory]: {message}")]
+    Factory {
+        /// The file.
+        path: PathBuf,
         /// What is wrong.
         message: String,
     },
@@ -175,12 +215,52 @@ impl RobotDescription {
             if j.min_deg >= j.max_deg {
                 return Err(invalid(n, "min_deg", format!("{} is not below max_deg = {}", j.min_deg, j.max_deg)));
             }
-            if j.parallel && j.alpha_deg.abs() > 1e-9 {
-                return Err(invalid(
-                    n,
-                    "parallel",
-                    format!("a parallel row needs alpha_deg = 0 (its axes are parallel), found {}", j.alpha_deg),
-                ));
+            for (field, v) in [("alpha_deg", j.alpha_deg), ("beta_deg", j.beta_deg)] {
+                if j.parallel && !(v.abs() <= MAX_PARALLEL_TWIST_DEG) {
+                    return Err(invalid(
+                        n,
+                        field,
+                        format!(
+                            "a parallel row needs |{field}| ≤ {MAX_PARALLEL_TWIST_DEG} (its axis is nearly parallel to the previous one), found {v}"
+                        ),
+                    ));
+                }
+            }
+        }
+        if let Some(f) = &self.factory {
+            self.check_factory(f, origin)?;
+        }
+        Ok(())
+    }
+
+    /// The factory block must be the joint rows' geometry (a file edited in one place only is
+    /// refused).
+    fn check_factory(&self, f: &FactoryKinematics, origin: &Path) -> Result<(), RobotError> {
+        let bad = |message: String| RobotError::Factory { path: origin.to_owned(), message };
+        let all = [f.dh_theta_rad, f.dh_a_m, f.dh_d_m, f.dh_alpha_rad];
+        if all.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(bad("a value of the [factory] block is not finite".into()));
+        }
+        if self.dof() != 6 || self.convention != Convention::ModifiedDh {
+            return Err(bad("a factory block needs six modified-DH rows".into()));
+        }
+        let cat = crate::factory::StandardDh::catalogue(&f.catalogue).map_err(|e| bad(e.to_string()))?;
+        let dh = crate::factory::StandardDh::from_factory(f);
+        let rows = dh.to_description(&self.name, &cat, (-360.0, 360.0)).map_err(|e| bad(e.to_string()))?;
+        for (i, (a, b)) in rows.joints.iter().zip(&self.joints).enumerate() {
+            for (field, x, y, tol) in [
+                ("alpha_deg", a.alpha_deg, b.alpha_deg, 1e-9),
+                ("a_mm", a.a_mm, b.a_mm, 1e-7),
+                ("d_mm", a.d_mm, b.d_mm, 1e-7),
+                ("theta_deg", a.theta_deg, b.theta_deg, 1e-9),
+                ("beta_deg", a.beta_deg, b.beta_deg, 1e-9),
+            ] {
+                if !((x - y).abs() <= tol) {
+                    return Err(bad(format!(
+                        "joint {}: `{field}` = {y} but the [factory] block gives {x}: the rows and the block disagree (edited in one place?)",
+                        i + 1
+                    )));
+                }
             }
         }
         Ok(())

@@ -312,6 +312,19 @@ pub fn serve_scripts(
     stop: Arc<AtomicBool>,
     on_program: Arc<dyn Fn(String) + Send + Sync>,
 ) -> std::io::Result<()> {
+    serve_primary(listener, stop, on_program, None)
+}
+
+/// A script port that is also the primary interface: besides taking programs, it sends every
+/// client `state()` (robot-state packets, [`crate::primary`]) on connection and then at 10 Hz,
+/// until the client goes or sends a program.
+pub fn serve_primary(
+    listener: TcpListener,
+    stop: Arc<AtomicBool>,
+    on_program: Arc<dyn Fn(String) + Send + Sync>,
+    state: Option<Arc<dyn Fn() -> Vec<u8> + Send + Sync>>,
+) -> std::io::Result<()> {
+    use std::io::Write as _;
     listener.set_nonblocking(true)?;
     while !stop.load(Ordering::Relaxed) {
         match listener.accept() {
@@ -319,8 +332,18 @@ pub fn serve_scripts(
                 stream.set_nonblocking(false)?;
                 let f = on_program.clone();
                 let stop = stop.clone();
+                let state = state.clone();
                 std::thread::spawn(move || {
-                    let _ = stream.set_read_timeout(Some(std::time::Duration::from_millis(200)));
+                    let period = std::time::Duration::from_millis(if state.is_some() { 100 } else { 200 });
+                    let _ = stream.set_read_timeout(Some(period));
+                    let _ = stream.set_write_timeout(Some(std::time::Duration::from_millis(500)));
+                    let send = |s: &mut TcpStream| match &state {
+                        Some(st) => s.write_all(&st()).is_ok(),
+                        None => true,
+                    };
+                    if !send(&mut stream) {
+                        return;
+                    }
                     let mut text = Vec::new();
                     let mut chunk = [0u8; 4096];
                     loop {
@@ -329,7 +352,12 @@ pub fn serve_scripts(
                             Ok(n) => text.extend_from_slice(&chunk[..n]),
                             Err(_) if !text.is_empty() => break,
                             Err(_) if stop.load(Ordering::Relaxed) => return,
-                            Err(_) => continue,
+                            Err(_) => {
+                                if !send(&mut stream) {
+                                    return;
+                                }
+                                continue;
+                            }
                         }
                         if text.len() > 1 << 20 {
                             return; // not a program

@@ -17,6 +17,8 @@ use truepose_model::{CellDescription, ErrorParams, NominalFrames, RobotDescripti
 
 /// `config/cells/virtual.toml`: the demo's virtual UR10 cell.
 pub const VIRTUAL_TOML: &str = include_str!("../../../config/cells/virtual.toml");
+/// `config/cells/ur10-factory.conf`: the virtual UR10's factory calibration (`calibration.conf`).
+pub const UR10_FACTORY_CONF: &str = include_str!("../../../config/cells/ur10-factory.conf");
 /// `config/cells/paper-study.toml`: the source paper's simulation study.
 pub const PAPER_STUDY_TOML: &str = include_str!("../../../config/cells/paper-study.toml");
 
@@ -64,6 +66,15 @@ struct File {
     errors: BTreeMap<String, BTreeMap<String, f64>>,
     robot_effects: Effects,
     tracker: Tracker,
+    #[serde(default)]
+    factory: Option<Factory>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Factory {
+    calibration_conf: String,
+    catalogue: String,
 }
 
 #[derive(Debug, Deserialize)]
@@ -132,6 +143,11 @@ pub struct VirtualCellSpec {
     pub measurement_noise: NoiseModel,
     /// The online tracker.
     pub tracker: TrackerSpec,
+    /// What the virtual UR controller believes: its factory calibration as a robot description
+    /// (`[factory]`), when the file gives one; the catalogue robot otherwise.
+    pub factory: Option<RobotDescription>,
+    /// The `calibration.conf` the factory model was read from: its file name and text.
+    pub factory_conf: Option<(String, String)>,
 }
 
 impl VirtualCellSpec {
@@ -236,6 +252,13 @@ impl VirtualCellSpec {
                 orientation_sigma_deg: non_negative("tracker.orientation_sigma_deg", t.orientation_sigma_deg, 10.0)?,
             },
         };
+        let (factory, factory_conf) = match &f.factory {
+            None => (None, None),
+            Some(fac) => {
+                let (d, c) = resolve_factory(fac, dir, &robot).map_err(|m| invalid("factory.calibration_conf", m))?;
+                (Some(d), Some(c))
+            }
+        };
         Ok(Self {
             origin: origin.display().to_string(),
             name: f.name,
@@ -246,7 +269,15 @@ impl VirtualCellSpec {
             offline_repeatability_mm,
             measurement_noise,
             tracker,
+            factory,
+            factory_conf,
         })
+    }
+
+    /// The robot description the virtual UR controller computes with (and a user calibrates
+    /// from): its factory model, or the catalogue robot when the cell has none.
+    pub fn belief(&self) -> RobotDescription {
+        self.factory.clone().unwrap_or_else(|| self.robot.clone())
     }
 
     /// The truth's frames: the cell's nominal frames (the paper's placement where the cell
@@ -266,6 +297,40 @@ fn resolve_robot(name: &str, dir: Option<&Path>) -> Result<RobotDescription, Str
             None => Err(format!("`{path}`: a built-in robot (ur10, ur10-paper, ur10-standard-dh)")),
         },
     }
+}
+
+/// The factory model of a `[factory]` table: a `calibration.conf` relative to the file's
+/// directory (the embedded file's own name for the embedded cell), on a catalogue model.
+fn resolve_factory(
+    f: &Factory,
+    dir: Option<&Path>,
+    robot: &RobotDescription,
+) -> Result<(RobotDescription, (String, String)), String> {
+    use truepose_model::factory::StandardDh;
+    let cat = StandardDh::catalogue(&f.catalogue).map_err(|e| e.to_string())?;
+    let (text, path) = match dir {
+        Some(d) => {
+            let p = d.join(&f.calibration_conf);
+            (std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display()))?, p)
+        }
+        None if f.calibration_conf == "ur10-factory.conf" => {
+            (UR10_FACTORY_CONF.as_bytes().to_vec(), PathBuf::from("config/cells/ur10-factory.conf"))
+        }
+        None => return Err(format!("`{}`: the embedded cell knows ur10-factory.conf", f.calibration_conf)),
+    };
+    let conf = truepose_io::urcal::parse_calibration_conf(&text, &path).map_err(|e| e.to_string())?;
+    let factory = cat.plus(&conf.deltas);
+    let limits = robot.joints.first().map_or((-360.0, 360.0), |j| (j.min_deg, j.max_deg));
+    let mut desc = factory
+        .to_description(&format!("{} (factory calibration)", f.catalogue.to_uppercase()), &cat, limits)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    desc.factory = Some(factory.to_factory(
+        &format!("{} (sha256 {})", path.display(), conf.sha256),
+        &f.catalogue,
+        conf.joint_checksum,
+    ));
+    let name = path.file_name().map_or("calibration.conf".into(), |n| n.to_string_lossy().into_owned());
+    Ok((desc, (name, String::from_utf8_lossy(&text).into_owned())))
 }
 
 fn resolve_cell(name: &str, dir: Option<&Path>) -> Result<CellDescription, String> {
@@ -320,6 +385,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("truepose-truth-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("r.toml"), builtin::UR10_TOML).unwrap();
+        std::fs::write(dir.join("ur10-factory.conf"), UR10_FACTORY_CONF).unwrap();
         let text = VIRTUAL_TOML.replace("robot = \"ur10\"", "robot = \"r.toml\"");
         std::fs::write(dir.join("v.toml"), text).unwrap();
         let v = VirtualCellSpec::from_file(&dir.join("v.toml")).unwrap();

@@ -10,6 +10,32 @@ use truepose_io::calfile::{CalibrationFile, FORMAT, FORMAT_VERSION, ParameterRec
 use truepose_io::read_measurements;
 use truepose_model::{CellDescription, PoseSpec, RobotDescription};
 
+/// For a factory description: the catalogue's name and, per arm parameter, how far the factory
+/// rows are from the catalogue's (mm, rad), so that identified + offset is the total.
+#[allow(clippy::type_complexity)]
+fn factory_offsets(
+    robot: &truepose_model::RobotDescription,
+) -> Result<Option<(String, Box<dyn Fn(truepose_model::ParamId) -> Option<f64>>)>> {
+    use truepose_model::{ParamKind, ParamSite};
+    let Some(f) = &robot.factory else { return Ok(None) };
+    let cat = truepose_model::factory::StandardDh::catalogue(&f.catalogue)?;
+    let cat_rows = cat.to_description("catalogue", &cat, (-360.0, 360.0))?.joints;
+    let rows = robot.joints.clone();
+    let off = move |p: truepose_model::ParamId| -> Option<f64> {
+        let ParamSite::Joint(j) = p.site else { return Some(0.0) };
+        let (r, c) = (rows.get(j as usize)?, cat_rows.get(j as usize)?);
+        Some(match p.kind {
+            ParamKind::Alpha => (r.alpha_deg - c.alpha_deg).to_radians(),
+            ParamKind::A => r.a_mm - c.a_mm,
+            ParamKind::D => r.d_mm - c.d_mm,
+            ParamKind::Theta => (r.theta_deg - c.theta_deg).to_radians(),
+            ParamKind::Beta => (r.beta_deg - c.beta_deg).to_radians(),
+            _ => 0.0,
+        })
+    };
+    Ok(Some((f.catalogue.clone(), Box::new(off))))
+}
+
 /// Identify the error model from a measurement file and write a calibration file.
 #[derive(clap::Args, Debug, Clone)]
 pub struct CalibrateArgs {
@@ -169,10 +195,27 @@ pub fn run(args: &CalibrateArgs) -> Result<String> {
         if data.full_pose { "full-pose" } else { "position-only" },
         args.data.display()
     ));
-    s.push_str(&format!("  nominal base: {:?}\n", id.base_source));
+    s.push_str(&format!(
+        "  nominal base frame (tracker_from_base the errors are relative to): {}\n",
+        match id.base_source {
+            truepose_identify::BaseSource::Cell => "the cell file's",
+            truepose_identify::BaseSource::FirstMeasurement => "estimated from the first full-pose measurement",
+            truepose_identify::BaseSource::PointFit => "estimated by a point fit of every position",
+        }
+    ));
     s.push_str(&report::identifiability(&id.analysis));
-    s.push_str("Identified errors (value ± 1σ; a group's value is its combination):\n");
-    s.push_str(&report::parameters(&id, None));
+    match factory_offsets(&robot.value)? {
+        Some((cat, offset)) => {
+            s.push_str(&format!(
+                "Identified errors (value ± 1σ; a group's value is its combination), relative to the factory model: what the\n  factory calibration missed; `vs {cat}`: the total relative to the catalogue robot (the factory's own deltas plus those):\n"
+            ));
+            s.push_str(&report::parameters_with(&id, None, Some((&format!("vs {cat}"), &offset))));
+        }
+        None => {
+            s.push_str("Identified errors (value ± 1σ; a group's value is its combination):\n");
+            s.push_str(&report::parameters(&id, None));
+        }
+    }
     s.push_str(&report::fit(&id.fit, Some(&data.lines)));
     s.push_str(&format!("wrote {}\n", args.out.display()));
     Ok(s)

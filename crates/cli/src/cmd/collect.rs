@@ -213,6 +213,10 @@ pub fn run(args: &CollectArgs) -> Result<String> {
     let _claim = crate::cmd::run::claim_domain(&bus)?;
     let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
     let timeout = std::time::Duration::from_secs(10);
+    // The controller's own kinematics against the description, before anything moves.
+    if let Some(w) = super::robot::check_against(&args.robot, &robot_description)? {
+        eprintln!("truepose collect: warning: {w}");
+    }
     let mut rtde = truepose_controller::RtdeLink::connect(&args.robot, timeout)
         .map_err(|e| anyhow!("{}: {e}", args.robot.rtde()))?;
     let version = rtde.controller_version();

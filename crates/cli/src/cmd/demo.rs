@@ -35,18 +35,45 @@ pub fn run(args: &DemoArgs) -> Result<String> {
     let (dir, seed, poses, online) = (args.dir.as_path(), args.seed, args.poses, !args.skip_online);
     let truth = args.truth.load()?;
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create the demo directory", dir.display()))?;
-    let robot_path = dir.join("ur10.toml");
     let cell_path = dir.join("paper.toml");
-    write_atomic(&robot_path, truepose_model::builtin::UR10_TOML.as_bytes())?;
     write_atomic(&cell_path, truepose_model::builtin::PAPER_CELL_TOML.as_bytes())?;
-    // The virtual cell (config/cells/virtual.toml unless --truth): calibrated with the shipped
-    // robot and cell files.
-    let sc = Scenario { poses, ..Scenario::from_truth(&truth, truepose_model::builtin::ur10()) };
+    let mut s = String::from("truepose demo: virtual UR10 + simulated tracker -> calibrate -> predict\n\n");
+    // The robot description calibration starts from: the virtual UR's own factory calibration,
+    // imported from its calibration.conf as a user would; the catalogue UR10 when it has none.
+    let robot_path = match &truth.factory_conf {
+        Some((name, text)) => {
+            let conf = dir.join(name);
+            write_atomic(&conf, text.as_bytes())?;
+            let out = dir.join("ur10-factory.toml");
+            let summary =
+                super::robot::run(&super::robot::RobotCommand::FromUrCalibration(super::robot::FromConfArgs {
+                    calibration_conf: conf,
+                    model: truth
+                        .factory
+                        .as_ref()
+                        .and_then(|f| f.factory.as_ref())
+                        .map_or("ur10".into(), |f| f.catalogue.clone()),
+                    out: out.clone(),
+                }))?;
+            s.push_str(&format!(
+                "0. the robot's factory calibration: {}\n",
+                summary.lines().next().unwrap_or_default()
+            ));
+            out
+        }
+        None => {
+            let p = dir.join("ur10.toml");
+            write_atomic(&p, truepose_model::builtin::UR10_TOML.as_bytes())?;
+            p
+        }
+    };
+    let fit_robot = truepose_model::RobotDescription::from_file(&robot_path)?;
+    // The virtual cell (config/cells/virtual.toml unless --truth): calibrated with those files.
+    let sc = Scenario { poses, ..Scenario::from_truth(&truth, fit_robot) };
     let (cell, data) = sc.measure(seed)?;
     let meas = dir.join("meas.csv");
     write_atomic(&meas, truepose_io::write_measurements(&data).as_bytes())?;
     let cal = dir.join("cal.json");
-    let mut s = String::from("truepose demo: virtual UR10 + simulated tracker -> calibrate -> predict\n\n");
     s.push_str(&format!("1. measured {poses} poses on the virtual cell -> {}\n\n2. ", meas.display()));
     s.push_str(&super::calibrate::run(&super::calibrate::CalibrateArgs {
         robot: robot_path,

@@ -7,6 +7,7 @@ pub mod compensate;
 pub mod demo;
 pub mod execute_script;
 pub mod predict;
+pub mod robot;
 pub mod run;
 pub mod run_params;
 pub mod send_program;

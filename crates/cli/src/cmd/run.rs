@@ -192,6 +192,17 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
     // Over the bus the link itself holds the command service; over RTDE the domain is claimed
     // the same way (and the UR refuses a second client of its input registers).
     let _claim = if args.robot.is_some() { Some(claim_domain(&bus)?) } else { None };
+    // A UR's own kinematics against the calibration's description, before anything moves.
+    let mut kinematics_note = String::new();
+    if let Some(addr) = &args.robot {
+        kinematics_note = match super::robot::check_against(addr, &cal.robot_description)? {
+            Some(w) => {
+                eprintln!("truepose run: warning: {w}");
+                format!("  robot kinematics: {w}\n")
+            }
+            None => "  robot kinematics: the controller's own match the calibration's description\n".into(),
+        };
+    }
     let mut link = open_link(args.robot.as_ref(), &bus)?;
     let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
     let status_out = bus.publisher::<ControllerStatus>(Service::Status)?;
@@ -261,7 +272,7 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         0 if !report.problems.is_empty() => 1,
         c => c,
     };
-    Ok((summary(&report, ctl.program_len(), hardening + &used), code))
+    Ok((summary(&report, ctl.program_len(), hardening + &used + &kinematics_note), code))
 }
 
 fn summary(report: &truepose_controller::RunReport, program_len: usize, hardening: String) -> String {

@@ -129,7 +129,7 @@ pub fn multi_hole(a: &MultiHoleArgs) -> Result<String> {
         }
         let mut r = multihole::run_calibrated(&c, seed, &plate);
         if a.script {
-            let v = crate::multihole_script::run(&truth, &c, &plate, seed)?;
+            let v = crate::multihole_script::run(&truth, &c, &plate, seed, a.poses)?;
             r.script = Some(v.clone());
             scripts.push((seed, v));
         }

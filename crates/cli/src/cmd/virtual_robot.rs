@@ -102,7 +102,7 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
         version: args.ur_version,
         drop_clients_after_s: args.drop_clients_after_s,
     });
-    let mut ur = ur_serve.as_ref().map(|u| UrSide::start(u, &spec.robot)).transpose()?;
+    let mut ur = ur_serve.as_ref().map(|u| UrSide::start(u, &spec.belief())).transpose()?;
     let rate_hz = ur.as_ref().map_or(args.rate_hz, |u| u.rtde.rate_hz());
     let commands = bus.subscriber::<JointCommand>(Service::Command)?;
     let status = bus.subscriber::<truepose_bus::ControllerStatus>(Service::Status)?;

@@ -64,6 +64,8 @@ impl UrSide {
         let l = bind(ur.rtde_port - 5)?;
         let (d, st) = (dashboard.clone(), stop.clone());
         std::thread::spawn(move || truepose_rtde::dashboard::serve(l, d, st));
+        // The primary interface (RTDE − 3) also sends the controller's kinematics, at 10 Hz.
+        let packet = truepose_rtde::primary::robot_state_packet(&[kinematics_info(robot)?.encode()]);
         for off in [3u16, 2, 1] {
             let l = bind(ur.rtde_port - off)?;
             let p = program.clone();
@@ -73,10 +75,17 @@ impl UrSide {
                 }
             });
             let st = stop.clone();
-            std::thread::spawn(move || truepose_rtde::server::serve_scripts(l, st, f));
+            let state: Option<Arc<dyn Fn() -> Vec<u8> + Send + Sync>> = if off == 3 {
+                let packet = packet.clone();
+                Some(Arc::new(move || packet.clone()))
+            } else {
+                None
+            };
+            std::thread::spawn(move || truepose_rtde::server::serve_primary(l, st, f, state));
         }
         let period_s = 1.0 / rtde.rate_hz();
-        // The controller's own model: the robot description, without the truth's errors.
+        // The controller's own model: its factory calibration (or the catalogue robot), without
+        // the truth's errors.
         let nominal = Kinematics::<6>::new(robot, &NominalFrames::paper(), &truepose_model::ErrorParams::zeros(6))?;
         Ok(Self {
             rtde,
@@ -157,6 +166,27 @@ impl UrSide {
             f.set(OUTPUTS[4], Value::Int32(i32::from(*running)));
         });
     }
+}
+
+/// What the controller's primary interface sends as its kinematics: the factory block's values
+/// as they are, or the standard DH rows of a description without one.
+pub fn kinematics_info(robot: &truepose_model::RobotDescription) -> Result<truepose_rtde::primary::KinematicsInfo> {
+    use truepose_model::factory::StandardDh;
+    let (dh, checksum, status) = match &robot.factory {
+        Some(f) => (StandardDh::from_factory(f), f.joint_checksum.unwrap_or([u32::MAX; 6]), 2),
+        None => {
+            let k = Kinematics::<6>::new(robot, &NominalFrames::paper(), &truepose_model::ErrorParams::zeros(6))?;
+            (StandardDh::from_model(&k, &StandardDh::catalogue("ur10")?)?.0, [u32::MAX; 6], 0)
+        }
+    };
+    Ok(truepose_rtde::primary::KinematicsInfo {
+        checksum,
+        dh_theta: dh.theta,
+        dh_a: dh.a.map(|v| v * 1e-3),
+        dh_d: dh.d.map(|v| v * 1e-3),
+        dh_alpha: dh.alpha,
+        calibration_status: status,
+    })
 }
 
 impl Drop for UrSide {

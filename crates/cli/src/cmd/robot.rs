@@ -1,0 +1,296 @@
+//! `truepose robot`: a UR controller's own kinematics (its factory calibration) in and out —
+//! imported from `calibration.conf` or read from a running controller's primary interface,
+//! exported as a `calibration.conf`-style file and as the kinematics YAML of UR's ROS drivers —
+//! and the check that a description matches the controller it drives.
+
+use anyhow::{Context, Result, anyhow, bail};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use truepose_io::calfile::CalibrationFile;
+use truepose_model::factory::{CATALOGUE, StandardDh};
+use truepose_model::{Kinematics, RobotDescription};
+
+/// Robot descriptions from and for a UR controller.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum RobotCommand {
+    /// A robot description from a controller's `calibration.conf` (the factory calibration).
+    FromUrCalibration(FromConfArgs),
+    /// A robot description from a running controller's primary interface.
+    FromUr(FromUrArgs),
+    /// The calibrated model as a `calibration.conf`-style file and the kinematics YAML of UR's
+    /// ROS drivers (for inspection and interchange).
+    Export(ExportArgs),
+}
+
+/// `robot from-ur-calibration`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct FromConfArgs {
+    /// The controller's `calibration.conf` (from `~/.urcontrol/` on the controller).
+    #[arg(long)]
+    pub calibration_conf: PathBuf,
+    /// The catalogue model its deltas are relative to.
+    #[arg(long, value_parser = model)]
+    pub model: String,
+    /// The robot description to write (TOML), atomically.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `robot from-ur`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct FromUrArgs {
+    /// The controller's host; its primary interface on `--primary-port`.
+    #[arg(long, required_unless_present = "robot", conflicts_with = "robot")]
+    pub host: Option<String>,
+    /// The primary interface's port.
+    #[arg(long, default_value_t = 30001)]
+    pub primary_port: u16,
+    /// Or the controller as `run --robot` names it, `ur://HOST[:RTDE_PORT]` (primary = RTDE − 3).
+    #[arg(long, value_parser = crate::args::ur_address)]
+    pub robot: Option<truepose_controller::UrAddress>,
+    /// The catalogue model the controller's values are compared with.
+    #[arg(long, value_parser = model)]
+    pub model: String,
+    /// The robot description to write (TOML), atomically.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `robot export`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ExportArgs {
+    /// Calibration file.
+    #[arg(long)]
+    pub calibration: PathBuf,
+    /// The catalogue model the deltas are relative to.
+    #[arg(long, value_parser = model, default_value = "ur10")]
+    pub model: String,
+    /// Write a `calibration.conf`-style file.
+    #[arg(long, value_name = "FILE", required_unless_present = "ros_yaml")]
+    pub calibration_conf: Option<PathBuf>,
+    /// Write the kinematics YAML UR's ROS drivers read.
+    #[arg(long, value_name = "FILE")]
+    pub ros_yaml: Option<PathBuf>,
+}
+
+fn model(s: &str) -> Result<String, String> {
+    if CATALOGUE.contains(&s) { Ok(s.to_owned()) } else { Err(format!("`{s}`: one of {}", CATALOGUE.join(", "))) }
+}
+
+/// Joint limits of an imported description (deg): a UR's ±360°.
+const LIMITS_DEG: (f64, f64) = (-360.0, 360.0);
+
+/// Runs a `robot` subcommand.
+pub fn run(cmd: &RobotCommand) -> Result<String> {
+    match cmd {
+        RobotCommand::FromUrCalibration(a) => {
+            let out = truepose_io::check_output(&a.out, &[&a.calibration_conf])?;
+            let conf = truepose_io::urcal::read_calibration_conf(&a.calibration_conf)?;
+            let cat = StandardDh::catalogue(&a.model)?;
+            let factory = cat.plus(&conf.deltas);
+            let source = format!("{} (sha256 {})", a.calibration_conf.display(), conf.sha256);
+            write_description(&out, &factory, &cat, &a.model, &source, conf.joint_checksum)
+        }
+        RobotCommand::FromUr(a) => {
+            let out = truepose_io::check_output(&a.out, &[])?;
+            let addr = match (&a.host, &a.robot) {
+                (Some(h), _) => format!("{h}:{}", a.primary_port),
+                (None, Some(r)) => format!("{}:{}", r.host, r.rtde_port - 3),
+                _ => bail!("--host or --robot"),
+            };
+            let k = truepose_rtde::primary::read_kinematics(&addr, std::time::Duration::from_secs(5))?;
+            let factory = StandardDh {
+                theta: k.dh_theta,
+                a: k.dh_a.map(|v| v * 1e3),
+                d: k.dh_d.map(|v| v * 1e3),
+                alpha: k.dh_alpha,
+            };
+            let cat = StandardDh::catalogue(&a.model)?;
+            let source = format!("ur primary interface {addr} (calibration status {})", k.calibration_status);
+            write_description(&out, &factory, &cat, &a.model, &source, Some(k.checksum))
+        }
+        RobotCommand::Export(a) => export(a),
+    }
+}
+
+fn write_description(
+    out: &std::path::Path,
+    factory: &StandardDh,
+    cat: &StandardDh,
+    model: &str,
+    source: &str,
+    checksum: Option<[u32; 6]>,
+) -> Result<String> {
+    let mut desc = factory
+        .to_description(&format!("{} (factory calibration)", model.to_uppercase()), cat, LIMITS_DEG)
+        .map_err(|e| anyhow!("{source}: {e}"))?;
+    desc.factory = Some(factory.to_factory(source, model, checksum));
+    desc.validate(out).map_err(|e| anyhow!("{e}"))?;
+    // How exact the conversion is, measured.
+    let worst = fk_difference(&desc, factory, 10_000)?;
+    let deltas = factory.minus(cat);
+    let longest = deltas.d.iter().chain(&deltas.a).fold(0.0f64, |m, v| m.max(v.abs()));
+    let mut text = format!(
+        "# A UR controller's own kinematics (its factory calibration), from {source}.\n# The controller's standard DH rows (catalogue {model} plus its deltas, the longest {:.1} mm) as\n# modified DH rows with a Hayati tilt on the parallel joints 3 and 4: the same geometry (forward\n# kinematics equal to {worst:.1e} mm over 10 000 random configurations), every value of the size of the\n# robot. [factory] keeps the controller's values (m, rad) for the connect-time check. Units: mm, degrees.\n",
+        longest
+    );
+    text.push_str(&toml::to_string(&desc)?);
+    truepose_io::write_atomic(out, text.as_bytes()).with_context(|| format!("{}: cannot write", out.display()))?;
+    let mut s = format!(
+        "truepose robot: the factory kinematics of {source} -> {}\n  catalogue {model}; deltas up to {longest:.3} mm (the long cancelling offsets of the parallel joints), converted to\n  modified DH + Hayati tilts; forward kinematics equal to the factory model's to {worst:.2e} mm (10 000 random configurations)\n",
+        out.display()
+    );
+    s.push_str("  joint  alpha_deg      a_mm        d_mm       theta_deg    beta_deg\n");
+    for (i, j) in desc.joints.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "  {:>5} {:>10.6} {:>11.4} {:>11.4} {:>12.6} {:>11.6}{}",
+            i + 1,
+            j.alpha_deg,
+            j.a_mm,
+            j.d_mm,
+            j.theta_deg,
+            j.beta_deg,
+            if j.parallel { "  (parallel)" } else { "" }
+        );
+    }
+    Ok(s)
+}
+
+/// Largest distance (mm, and rad × 1000 mm) between a description's FK and standard DH rows'
+/// over `n` random configurations.
+pub fn fk_difference(desc: &RobotDescription, dh: &StandardDh, n: usize) -> Result<f64> {
+    use rand::RngExt;
+    let k =
+        Kinematics::<6>::new(desc, &truepose_model::NominalFrames::paper(), &truepose_model::ErrorParams::zeros(6))?;
+    let mut rng = truepose_sim::rng(0x6b1);
+    let mut worst = 0.0f64;
+    for _ in 0..n {
+        let q: [f64; 6] = std::array::from_fn(|_| rng.random_range(-std::f64::consts::TAU..std::f64::consts::TAU));
+        let (a, b) = (dh.base_from_flange(&q), k.base_from_flange(&nalgebra::SVector::from(q)));
+        worst = worst.max((a.translation.vector - b.translation.vector).norm());
+        // Orientation as the matrices' difference (acos of the trace is noisy near 0), at 1 m.
+        worst = worst.max((a.rotation.matrix() - b.rotation.matrix()).norm() * 1000.0);
+    }
+    Ok(worst)
+}
+
+fn export(a: &ExportArgs) -> Result<String> {
+    let outs: Vec<&std::path::Path> =
+        [a.calibration_conf.as_ref(), a.ros_yaml.as_ref()].into_iter().flatten().map(|p| p.as_path()).collect();
+    let resolved = truepose_io::check_outputs(&outs, &[&a.calibration])?;
+    let cal = CalibrationFile::load(&a.calibration)?;
+    let model: Kinematics<6> = cal.model().map_err(|e| anyhow!("{}: {e}", a.calibration.display()))?;
+    let cat = StandardDh::catalogue(&a.model)?;
+    let (dh, correction) =
+        StandardDh::from_model(&model, &cat).map_err(|e| anyhow!("{}: {e}", a.calibration.display()))?;
+    let deltas = dh.minus(&cat);
+    let mut notes = vec![
+        format!(
+            "From {} (calibrated {} from {} poses).",
+            a.calibration.display(),
+            cal.robot_description.name,
+            cal.dataset_poses
+        ),
+        "Not held here: where the robot stands in the tracker frame (tracker_from_base), the marker and".into(),
+        "the tool (flange_from_marker, the tool frame), and anything not geometric (compliance, thermal growth)."
+            .into(),
+        "Tilts of the parallel joints are held as UR holds them: by the long cancelling offsets d2..d4.".into(),
+        "Groups the tracker cannot separate are carried by one of their members (truepose calibrate lists them)."
+            .into(),
+    ];
+    let c = correction.translation.vector.norm();
+    if c > 0.0 || correction.rotation.angle() > 0.0 {
+        notes.push(format!(
+            "Joint 1 does not turn about the calibrated base frame's z axis: these rows are relative to a base frame moved by {c:.4} mm / {:.5}° (not held here).",
+            correction.rotation.angle().to_degrees()
+        ));
+    }
+    let mut s = format!("truepose robot export: {} (catalogue {})\n", a.calibration.display(), a.model);
+    let mut it = resolved.into_iter();
+    if a.calibration_conf.is_some()
+        && let Some(p) = it.next()
+    {
+        truepose_io::write_atomic(&p, truepose_io::urcal::write_calibration_conf(&deltas, &notes).as_bytes())
+            .with_context(|| format!("{}: cannot write", p.display()))?;
+        let _ = writeln!(s, "  calibration.conf-style deltas -> {}", p.display());
+    }
+    if a.ros_yaml.is_some()
+        && let Some(p) = it.next()
+    {
+        // The well-conditioned rows of the same chain.
+        let desc = dh.to_description(&cal.robot_description.name, &cat, LIMITS_DEG).map_err(|e| anyhow!("{e}"))?;
+        let hash =
+            format!("calib_truepose_{}", &truepose_io::hash::sha256_hex(toml::to_string(&desc)?.as_bytes())[..16]);
+        let yaml = truepose_io::urcal::write_kinematics_yaml(&desc, &hash, &notes)
+            .ok_or_else(|| anyhow!("not a six-joint arm"))?;
+        truepose_io::write_atomic(&p, yaml.as_bytes()).with_context(|| format!("{}: cannot write", p.display()))?;
+        let _ = writeln!(s, "  kinematics YAML (ur_description) -> {}", p.display());
+    }
+    for n in &notes[1..] {
+        let _ = writeln!(s, "  note: {n}");
+    }
+    Ok(s)
+}
+
+/// What `run` and `collect` check at connect time: the controller's kinematics against the
+/// description in use. `Err` when the description claims to be a factory model and the robot's
+/// differs; a warning when a catalogue description meets a calibrated robot (or the kinematics
+/// cannot be read); `None` when they agree.
+pub fn check_against(addr: &truepose_controller::UrAddress, desc: &RobotDescription) -> Result<Option<String>> {
+    let primary = format!("{}:{}", addr.host, addr.rtde_port - 3);
+    let k = match truepose_rtde::primary::read_kinematics(&primary, std::time::Duration::from_secs(3)) {
+        Ok(k) => k,
+        Err(e) => return Ok(Some(format!("the robot's own kinematics were not checked: {e}"))),
+    };
+    let robot =
+        StandardDh { theta: k.dh_theta, a: k.dh_a.map(|v| v * 1e3), d: k.dh_d.map(|v| v * 1e3), alpha: k.dh_alpha };
+    let (ours, strict) = match &desc.factory {
+        Some(f) => (StandardDh::from_factory(f), true),
+        None => {
+            let kin = Kinematics::<6>::new(
+                desc,
+                &truepose_model::NominalFrames::paper(),
+                &truepose_model::ErrorParams::zeros(6),
+            )?;
+            let cat = StandardDh::catalogue("ur10")?;
+            (StandardDh::from_model(&kin, &cat).map_err(|e| anyhow!("{}: {e}", desc.name))?.0, false)
+        }
+    };
+    let (tol_mm, tol_rad) = if strict { (1e-6, 1e-9) } else { (1e-3, 1e-6) };
+    let mut diffs = Vec::new();
+    for i in 0..6 {
+        let w = |x: f64| (x + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        for (field, a, b, tol, unit, scale) in [
+            ("theta", ours.theta[i], robot.theta[i], tol_rad, "°", 180.0 / std::f64::consts::PI),
+            ("a", ours.a[i], robot.a[i], tol_mm, " mm", 1.0),
+            ("d", ours.d[i], robot.d[i], tol_mm, " mm", 1.0),
+            ("alpha", ours.alpha[i], robot.alpha[i], tol_rad, "°", 180.0 / std::f64::consts::PI),
+        ] {
+            let diff = if unit == "°" { w(a - b) } else { a - b };
+            if !(diff.abs() <= tol) {
+                diffs.push(format!(
+                    "joint {} {field}: robot {:.6}{unit}, description {:.6}{unit}",
+                    i + 1,
+                    b * scale,
+                    a * scale
+                ));
+            }
+        }
+    }
+    if diffs.is_empty() {
+        return Ok(None);
+    }
+    let list = diffs.iter().take(4).cloned().collect::<Vec<_>>().join("; ");
+    let more = if diffs.len() > 4 { format!(" (and {} more)", diffs.len() - 4) } else { String::new() };
+    if strict {
+        bail!(
+            "the robot at {primary} is not the one of the description `{}` (its factory kinematics differ: {list}{more}); nothing was moved. Read its own with `truepose robot from-ur`",
+            desc.name
+        );
+    }
+    Ok(Some(format!(
+        "the robot's own kinematics (its factory calibration) differ from the description `{}`: {list}{more}; `truepose robot from-ur` imports them",
+        desc.name
+    )))
+}
