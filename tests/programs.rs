@@ -375,6 +375,10 @@ fn the_multi_hole_program_as_urscript_fails_as_written_and_succeeds_compensated_
         let by = |name: &str| script.iter().find(|x| x["name"] == name).unwrap();
         let ok = |name: &str| by(name)["holes"]["succeeded"].as_u64().unwrap();
         assert!(ok("as written") <= 2, "as written: {}", ok("as written"));
+        // The virtual UR believes its factory model: calibrated from the catalogue instead,
+        // joints still land (they do not go through the robot's model) and poses do not.
+        assert_eq!(ok("--as joints, catalogue"), 20);
+        assert!(ok("--as poses, catalogue") <= 2, "a wrong belief: {}", ok("--as poses, catalogue"));
         for name in ["--as joints", "--as poses", "--as poses, not split"] {
             assert_eq!(ok(name), 20, "{name}");
             let straight = by(name)["insert_straightness_mm"].as_f64().unwrap();

@@ -260,12 +260,7 @@ struct Row {
 /// Walks the joint axes: each frame's `θ, d` are chosen for the next axis (the common normal, or
 /// for a parallel next axis `d = 0` and the point where it crosses this frame's x–y plane), then
 /// `α, a, β` reach it. `reference`'s θ pick the sign of each normal.
-fn walk(
-    axes: &Axes,
-    flange: &Pose,
-    parallel: &[bool; 6],
-    reference: &StandardDh,
-) -> Result<[Row; 6], FactoryError> {
+fn walk(axes: &Axes, flange: &Pose, parallel: &[bool; 6], reference: &StandardDh) -> Result<[Row; 6], FactoryError> {
     let (p1, u1) = axes[0];
     let tilt = u1.angle(&Vector3::z());
     if tilt > 1e-12 || p1.xy().norm() > 1e-9 {

@@ -89,7 +89,8 @@ pub fn run(cmd: &RobotCommand) -> Result<String> {
             let cat = StandardDh::catalogue(&a.model)?;
             let factory = cat.plus(&conf.deltas);
             let source = format!("{} (sha256 {})", a.calibration_conf.display(), conf.sha256);
-            write_description(&out, &factory, &cat, &a.model, &source, conf.joint_checksum)
+            let block = factory.to_factory(&source, &a.model, conf.joint_checksum);
+            write_description(&out, &factory, &cat, &a.model, block)
         }
         RobotCommand::FromUr(a) => {
             let out = truepose_io::check_output(&a.out, &[])?;
@@ -107,7 +108,16 @@ pub fn run(cmd: &RobotCommand) -> Result<String> {
             };
             let cat = StandardDh::catalogue(&a.model)?;
             let source = format!("ur primary interface {addr} (calibration status {})", k.calibration_status);
-            write_description(&out, &factory, &cat, &a.model, &source, Some(k.checksum))
+            let block = truepose_model::FactoryKinematics {
+                source: source.clone(),
+                catalogue: a.model.clone(),
+                dh_theta_rad: k.dh_theta,
+                dh_a_m: k.dh_a,
+                dh_d_m: k.dh_d,
+                dh_alpha_rad: k.dh_alpha,
+                joint_checksum: Some(k.checksum),
+            };
+            write_description(&out, &factory, &cat, &a.model, block)
         }
         RobotCommand::Export(a) => export(a),
     }
@@ -118,13 +128,13 @@ fn write_description(
     factory: &StandardDh,
     cat: &StandardDh,
     model: &str,
-    source: &str,
-    checksum: Option<[u32; 6]>,
+    block: truepose_model::FactoryKinematics,
 ) -> Result<String> {
+    let source = block.source.clone();
     let mut desc = factory
         .to_description(&format!("{} (factory calibration)", model.to_uppercase()), cat, LIMITS_DEG)
         .map_err(|e| anyhow!("{source}: {e}"))?;
-    desc.factory = Some(factory.to_factory(source, model, checksum));
+    desc.factory = Some(block);
     desc.validate(out).map_err(|e| anyhow!("{e}"))?;
     // How exact the conversion is, measured.
     let worst = fk_difference(&desc, factory, 10_000)?;
@@ -261,28 +271,31 @@ pub fn check_against(addr: &truepose_controller::UrAddress, desc: &RobotDescript
     let mut diffs = Vec::new();
     for i in 0..6 {
         let w = |x: f64| (x + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-        for (field, a, b, tol, unit, scale) in [
-            ("theta", ours.theta[i], robot.theta[i], tol_rad, "°", 180.0 / std::f64::consts::PI),
-            ("a", ours.a[i], robot.a[i], tol_mm, " mm", 1.0),
-            ("d", ours.d[i], robot.d[i], tol_mm, " mm", 1.0),
-            ("alpha", ours.alpha[i], robot.alpha[i], tol_rad, "°", 180.0 / std::f64::consts::PI),
+        let mut fields = Vec::new();
+        for (field, a, b, tol, angle) in [
+            ("θ", ours.theta[i], robot.theta[i], tol_rad, true),
+            ("a", ours.a[i], robot.a[i], tol_mm, false),
+            ("d", ours.d[i], robot.d[i], tol_mm, false),
+            ("α", ours.alpha[i], robot.alpha[i], tol_rad, true),
         ] {
-            let diff = if unit == "°" { w(a - b) } else { a - b };
+            let diff = if angle { w(b - a) } else { b - a };
             if !(diff.abs() <= tol) {
-                diffs.push(format!(
-                    "joint {} {field}: robot {:.6}{unit}, description {:.6}{unit}",
-                    i + 1,
-                    b * scale,
-                    a * scale
-                ));
+                fields.push(if angle {
+                    format!("{field} {:+.6}°", diff.to_degrees())
+                } else {
+                    format!("{field} {diff:+.6} mm")
+                });
             }
+        }
+        if !fields.is_empty() {
+            diffs.push(format!("joint {} ({})", i + 1, fields.join(", ")));
         }
     }
     if diffs.is_empty() {
         return Ok(None);
     }
-    let list = diffs.iter().take(4).cloned().collect::<Vec<_>>().join("; ");
-    let more = if diffs.len() > 4 { format!(" (and {} more)", diffs.len() - 4) } else { String::new() };
+    let list = format!("the robot's minus the description's standard DH rows: {}", diffs.join("; "));
+    let more = "";
     if strict {
         bail!(
             "the robot at {primary} is not the one of the description `{}` (its factory kinematics differ: {list}{more}); nothing was moved. Read its own with `truepose robot from-ur`",

@@ -172,20 +172,26 @@ impl UrSide {
 /// as they are, or the standard DH rows of a description without one.
 pub fn kinematics_info(robot: &truepose_model::RobotDescription) -> Result<truepose_rtde::primary::KinematicsInfo> {
     use truepose_model::factory::StandardDh;
-    let (dh, checksum, status) = match &robot.factory {
-        Some(f) => (StandardDh::from_factory(f), f.joint_checksum.unwrap_or([u32::MAX; 6]), 2),
-        None => {
-            let k = Kinematics::<6>::new(robot, &NominalFrames::paper(), &truepose_model::ErrorParams::zeros(6))?;
-            (StandardDh::from_model(&k, &StandardDh::catalogue("ur10")?)?.0, [u32::MAX; 6], 0)
-        }
-    };
+    if let Some(f) = &robot.factory {
+        // The controller's own values as they are (no unit round trip).
+        return Ok(truepose_rtde::primary::KinematicsInfo {
+            checksum: f.joint_checksum.unwrap_or([u32::MAX; 6]),
+            dh_theta: f.dh_theta_rad,
+            dh_a: f.dh_a_m,
+            dh_d: f.dh_d_m,
+            dh_alpha: f.dh_alpha_rad,
+            calibration_status: 2,
+        });
+    }
+    let k = Kinematics::<6>::new(robot, &NominalFrames::paper(), &truepose_model::ErrorParams::zeros(6))?;
+    let dh = StandardDh::from_model(&k, &StandardDh::catalogue("ur10")?)?.0;
     Ok(truepose_rtde::primary::KinematicsInfo {
-        checksum,
+        checksum: [u32::MAX; 6],
         dh_theta: dh.theta,
         dh_a: dh.a.map(|v| v * 1e-3),
         dh_d: dh.d.map(|v| v * 1e-3),
         dh_alpha: dh.alpha,
-        calibration_status: status,
+        calibration_status: 0,
     })
 }
 
