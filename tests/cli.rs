@@ -316,7 +316,8 @@ fn demo_runs_the_pipeline_through_real_files() {
     let dir = scratch("demo");
     let out = ok(&["demo", "--dir", s(&dir), "--skip-online"]);
     for f in [
-        "ur10.toml",
+        "ur10-factory.conf",
+        "ur10-factory.toml",
         "paper.toml",
         "meas.csv",
         "cal.json",
@@ -324,10 +325,15 @@ fn demo_runs_the_pipeline_through_real_files() {
         "predicted.csv",
         "holes.csv",
         "hole-joints.csv",
+        "holes.script",
+        "holes-joints.script",
+        "holes-poses.script",
     ] {
         assert!(dir.join(f).exists(), "{f} missing");
     }
     assert!(out.contains("rank 30 of 36"), "{out}");
+    assert!(out.contains("0. the robot's factory calibration") && out.contains("UR10 (factory calibration)"), "{out}");
+    assert!(out.contains("--as poses   20/20 holes succeed"), "{out}");
     let calibrated = out.lines().find(|l| l.trim_start().starts_with("calibrated") && l.contains("   ")).unwrap();
     let x: f64 = calibrated.split_whitespace().nth(1).unwrap().parse().unwrap();
     assert!(x < 0.05, "{calibrated}");

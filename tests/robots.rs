@@ -5,6 +5,7 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 #[path = "support/proc.rs"]
+#[allow(dead_code)]
 mod proc;
 
 use nalgebra::{Matrix4, SVector};

@@ -17,12 +17,14 @@ mod analyse;
 mod ast;
 mod edit;
 mod lex;
+mod motion;
 mod parse;
 mod value;
 
-pub use analyse::{Analysis, Command, Issue, Motion, MotionTarget, TargetForm, Tcp, analyse};
+pub use analyse::analyse;
 pub use ast::{Arg, Expr, ExprKind, Stmt, StmtKind};
 pub use edit::{Edits, format_joints, format_pose};
+pub use motion::{Analysis, Command, Issue, Motion, MotionTarget, TargetForm, Tcp};
 pub use parse::{Program, parse};
 pub use value::{UrPose, Value};
 
