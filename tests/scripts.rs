@@ -8,7 +8,8 @@
 mod support;
 
 use nalgebra::SVector;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 use support::*;
 use truepose_model::Pose;
 use truepose_urscript::{TargetForm, analyse, format_joints, format_pose, parse};
@@ -257,7 +258,7 @@ fn bad_programs_are_refused_by_line_and_column_and_nothing_is_written() {
             "def f():\n  x = get_actual_tcp_pose()\n  movel(x)\nend\n",
             "line 3, column 9: the target of `movel` cannot be known",
         ),
-        ("empty.script", "", "0 motions"),
+        ("empty.script", "", "no motion target corrected (0 motions read"),
         ("binary.script", "def f():\n  \u{0}\nend\n", "line 2, column 3: unexpected character"),
     ];
     for (name, body, want) in cases {
@@ -267,10 +268,6 @@ fn bad_programs_are_refused_by_line_and_column_and_nothing_is_written() {
         let o = truepose(&["compensate", "--calibration", s(&cal), "--program", s(&p), "--out", s(&out)]);
         let t = text(&o);
         assert!(t.contains(want), "{name}: {t}");
-        if name == "empty.script" {
-            assert!(o.status.success(), "an empty program is a program: {t}");
-            continue;
-        }
         assert_eq!(o.status.code(), Some(1), "{name}: {t}");
         assert!(t.contains(s(&p)), "names the file: {t}");
         assert!(!out.exists(), "{name}: nothing written");
@@ -354,4 +351,92 @@ fn documented_examples_run_as_written_and_partial_joint_columns_are_refused() {
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("missing column `q4_deg`"), "{}", text(&o));
     assert!(!out.exists());
+}
+
+#[test]
+fn inputs_that_once_got_through_are_refused() {
+    let dir = scratch("attack");
+    let (cal, _) = calibration(&dir);
+    let compensate = |name: &str, body: &str, extra: &[&str]| -> (Output, PathBuf) {
+        let p = dir.join(name);
+        std::fs::write(&p, body).unwrap();
+        let out = dir.join(format!("{name}.out"));
+        let mut a = vec!["compensate", "--calibration", s(&cal), "--program", s(&p), "--out", s(&out)];
+        a.extend_from_slice(extra);
+        (truepose(&a), out)
+    };
+    for (name, body, want) in [
+        ("huge.script", "def f():\n  movej([1e9, 1.9, 2.4, -2.6, 1.6, -0.8])\nend\n", "outside its limits"),
+        (
+            "elem.script",
+            "def f():\n  x = p[0.53, 0.23, -0.14, -3.01, 0.02, -0.14]\n  x[2] = 0.5\n  movel(x)\nend\n",
+            "changed element by element",
+        ),
+        ("empty.script", "", "no motion target corrected"),
+        (
+            "chain.script",
+            &format!("def f():\n  movel(p[0.53{}, 0.23, -0.14, -3.01, 0.02, -0.14])\nend\n", "+0".repeat(30_000)),
+            "nested deeper",
+        ),
+        (
+            "waypoint.script",
+            "def f():\n  global W_p=p[0.53, 0.23, -0.14, -3.01, 0.02, -0.14]\n  global W_q=[0.1, -1.5, 1.5, -1.5, -1.5, 0]\n  movel(W_p)\nend\n",
+            "not this target's configuration",
+        ),
+    ] {
+        let (o, out) = compensate(name, body, &[]);
+        assert_eq!(o.status.code(), Some(1), "{name}: {}", text(&o));
+        assert!(text(&o).contains(want), "{name}: {}", text(&o));
+        assert!(!out.exists(), "{name}: nothing written");
+    }
+    // --branch each cannot join two branches with a straight line.
+    let holes = dir.join("holes.script");
+    assert!(truepose(&["simulate", "multi-hole", "--seeds", "1", "--write-script", s(&holes)]).status.success());
+    let out = dir.join("each.script");
+    let o = truepose(&[
+        "compensate",
+        "--calibration",
+        s(&cal),
+        "--program",
+        s(&holes),
+        "--out",
+        s(&out),
+        "--branch",
+        "each",
+    ]);
+    if !o.status.success() {
+        assert!(text(&o).contains("no straight line joins them"), "{}", text(&o));
+        assert!(!out.exists());
+    }
+    // Program options with a targets file; a FIFO as the program.
+    let csv = dir.join("t.csv");
+    std::fs::write(&csv, "x_mm,y_mm,z_mm,qw,qx,qy,qz\n2500,2200,-130,0,1,0,0\n").unwrap();
+    let o = truepose(&[
+        "compensate",
+        "--calibration",
+        s(&cal),
+        "--targets",
+        s(&csv),
+        "--out",
+        s(&dir.join("t.out")),
+        "--as",
+        "poses",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let fifo = dir.join("fifo.script");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let o = truepose(&["compensate", "--calibration", s(&cal), "--program", s(&fifo), "--out", s(&dir.join("f.out"))]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("not a regular file"), "{}", text(&o));
+    // Joints beside a target that are not its configuration (radians under degree headers).
+    let (calibrated, _, _) = models(&cal);
+    let q = SVector::<f64, 6>::from([0.3, -1.9, 2.0, -1.7, -1.57, 0.0]);
+    let pose = calibrated.tracker_from_tool(&q);
+    let rad = SVector::<f64, 6>::from_fn(|i, _| q[i].to_radians()); // written as degrees: q in "rad°"
+    let hinted = dir.join("h.csv");
+    targets_csv(&hinted, &[pose, pose, pose], Some(&[q, q, rad]));
+    let o =
+        truepose(&["compensate", "--calibration", s(&cal), "--targets", s(&hinted), "--out", s(&dir.join("h.out"))]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("line 4") && text(&o).contains("not this target's configuration"), "{}", text(&o));
 }

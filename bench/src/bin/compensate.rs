@@ -9,7 +9,7 @@ use nalgebra::SVector;
 use std::time::Instant;
 use truepose_bench::{histogram, machine, percentiles};
 use truepose_cli::cmd::calibrate::{CalibrateArgs, run as calibrate};
-use truepose_cli::cmd::compensate::{AsForm, CompensateArgs, TargetFrame, TargetPoint, run as compensate};
+use truepose_cli::cmd::compensate::{CompensateArgs, TargetFrame, TargetPoint, run as compensate};
 use truepose_io::calfile::CalibrationFile;
 
 const TARGETS: usize = 100_000;
@@ -63,8 +63,8 @@ fn main() {
             point: Some(TargetPoint::Tool),
             branch: None,
             keep_going: false,
-            as_form: AsForm::Joints,
-            path_tol_mm: 0.05,
+            as_form: None,
+            path_tol_mm: None,
         })
         .expect("compensate");
         h.saturating_record(t.elapsed().as_nanos() as u64);

@@ -96,8 +96,8 @@ fn main() {
             point: None,
             branch: None,
             keep_going: false,
-            as_form: AsForm::Joints,
-            path_tol_mm: 0.05,
+            as_form: None,
+            path_tol_mm: None,
         })
         .expect("compensate --targets");
         base.saturating_record(t.elapsed().as_nanos() as u64);
@@ -117,8 +117,8 @@ fn main() {
                 point: None,
                 branch: None,
                 keep_going: false,
-                as_form,
-                path_tol_mm: 0.05,
+                as_form: Some(as_form),
+                path_tol_mm: None,
             })
             .expect("compensate");
             h.saturating_record(t.elapsed().as_nanos() as u64);

@@ -118,6 +118,14 @@ pub fn positive_mm(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A path tolerance (mm): 0.0001 … 10000.
+pub fn path_tol_mm(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (1e-4..=1e4).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}`: a tolerance in mm, 0.0001 … 10000")),
+    }
+}
+
 /// The virtual robot's start joints (deg): `virtual-robot --start-deg` and `execute-script
 /// --start-deg` default to these.
 pub const START_DEG: [f64; 6] = [11.46, -74.48, 85.94, -103.13, -89.95, 0.0];

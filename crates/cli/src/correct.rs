@@ -238,3 +238,51 @@ pub fn describe_point(point: Point, cal: &CalibrationFile) -> String {
         Point::Flange => "flange".into(),
     }
 }
+
+/// How far (mm, deg) the nominal robot at a target's own joints may be from the target before
+/// the joints are taken for another configuration (or another unit) than the target's.
+pub const HINT_TOL_MM: f64 = 100.0;
+/// See [`HINT_TOL_MM`].
+pub const HINT_TOL_DEG: f64 = 10.0;
+
+/// A number for a message: fixed up to a million, scientific beyond.
+pub fn num(v: f64) -> String {
+    if v.abs() < 1e6 { format!("{v:.3}") } else { format!("{v:.3e}") }
+}
+
+/// A program's joints (a hint or a joint target) within the robot's limits, or why not.
+pub fn check_joints(q: &nalgebra::SVector<f64, 6>, limits: &[(f64, f64); 6]) -> Result<(), String> {
+    for (j, (lo, hi)) in limits.iter().enumerate() {
+        if !(q[j] >= *lo && q[j] <= *hi) {
+            return Err(format!(
+                "joint {} = {}° is outside its limits [{:.1}°, {:.1}°]",
+                j + 1,
+                num(q[j].to_degrees()),
+                lo.to_degrees(),
+                hi.to_degrees()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The program's joints for a target agree with it: the nominal model at those joints lands
+/// within [`HINT_TOL_MM`] / [`HINT_TOL_DEG`] of it (`target` and `at_hint` in one frame).
+pub fn check_hint(target: &Pose, at_hint: &Pose) -> Result<(), String> {
+    let d = (target.translation.vector - at_hint.translation.vector).norm();
+    let a = angle_between(&target.rotation, &at_hint.rotation).to_degrees();
+    if !(d <= HINT_TOL_MM && a <= HINT_TOL_DEG) {
+        return Err(format!(
+            "the joints beside this target put the robot {} mm / {:.1}° from it (more than {HINT_TOL_MM} mm / {HINT_TOL_DEG}°): they are not this target's configuration (radians in degree columns?)",
+            num(d),
+            a
+        ));
+    }
+    Ok(())
+}
+
+/// The angle (rad) between two rotations, robust at zero (the trace's `acos` is not: it can be
+/// NaN there, and a NaN compares false).
+pub fn angle_between(a: &nalgebra::Rotation3<f64>, b: &nalgebra::Rotation3<f64>) -> f64 {
+    nalgebra::UnitQuaternion::from_rotation_matrix(&(a.inverse() * b)).angle()
+}

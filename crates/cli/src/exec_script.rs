@@ -84,7 +84,7 @@ pub struct Execution {
 fn physical_tool(cell: &Cell<'_>, tcp: &Pose) -> Pose {
     let nominal = cell.belief.flange_from_tool();
     let same = (nominal.translation.vector - tcp.translation.vector).norm() <= 1e-3
-        && (nominal.rotation.inverse() * tcp.rotation).angle() <= 1e-6;
+        && crate::correct::angle_between(&nominal.rotation, &tcp.rotation) <= 1e-6;
     if same { *cell.truth.flange_from_tool() } else { *tcp }
 }
 
@@ -136,6 +136,9 @@ pub fn execute(
                 .ok_or_else(|| fail("the robot's own model has no solution for this pose".into()))
         };
         let joints_of = |t: &truepose_urscript::MotionTarget, near: &SVector<f64, 6>| -> Result<SVector<f64, 6>> {
+            if let Some(q) = t.joints {
+                crate::correct::check_joints(&SVector::from(q), cell.belief.limits()).map_err(&fail)?;
+            }
             match t.form {
                 TargetForm::Joints => Ok(SVector::from(t.joints.unwrap_or_default())),
                 TargetForm::Variable(k) => {
@@ -194,7 +197,7 @@ pub fn execute(
                     p
                 };
                 let len = (to.translation.vector - from.translation.vector).norm();
-                let rot = (from.rotation.inverse() * to.rotation).angle();
+                let rot = crate::correct::angle_between(&from.rotation, &to.rotation);
                 let n = samples_for((len / STEP_MM).max(rot / STEP_RAD) * if via.is_some() { 1.6 } else { 1.0 });
                 let mut qs = q;
                 for k in 1..=n {

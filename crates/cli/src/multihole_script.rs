@@ -124,7 +124,7 @@ pub fn run(spec: &VirtualCellSpec, c: &Calibrated, plate: &Plate, seed: u64, pos
             Some((as_form, split, m, program)) => {
                 let opts = ScriptOptions {
                     as_form,
-                    path_tol_mm: 0.05,
+                    path_tol_mm: crate::script_fix::DEFAULT_PATH_TOL_MM,
                     split,
                     branch: BranchChoice::Program,
                     keep_going: false,

@@ -19,6 +19,8 @@ use truepose_io::calfile::CalibrationFile;
 use truepose_model::{Point, Pose};
 use truepose_urscript::{Command, Edits, Motion, TargetForm, UrPose, analyse, format_joints, format_pose, parse};
 
+/// `--path-tol-mm` when not given (mm).
+pub const DEFAULT_PATH_TOL_MM: f64 = 0.05;
 /// Linear moves are checked at this many points along their length.
 pub const PATH_SAMPLES: usize = 16;
 /// A linear move is split into at most this many moves.
@@ -88,8 +90,10 @@ pub struct ScriptOptions {
 pub struct Fixed {
     /// The program text.
     pub text: String,
-    /// Motions read.
+    /// Motions whose targets resolve.
     pub motions: usize,
+    /// Targets that do not resolve (reported by line and column).
+    pub unresolved: usize,
     /// Targets corrected, per command.
     pub corrected: BTreeMap<&'static str, usize>,
     /// Lines left as they were (with `keep_going`), with why.
@@ -115,14 +119,15 @@ struct Job {
 }
 
 fn same_pose(a: &Pose, b: &Pose) -> bool {
-    (a.translation.vector - b.translation.vector).norm() <= 1e-3 && (a.rotation.inverse() * b.rotation).angle() <= 1e-6
+    (a.translation.vector - b.translation.vector).norm() <= 1e-3
+        && crate::correct::angle_between(&a.rotation, &b.rotation) <= 1e-6
 }
 
 /// Corrects `src`; `origin` names it in errors.
 pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOptions) -> Result<Fixed> {
     let program = parse(src).map_err(|e| anyhow!("{origin}: {e}"))?;
     let analysis = analyse(&program);
-    let mut fixed = Fixed { motions: analysis.motions.len(), ..Fixed::default() };
+    let mut fixed = Fixed { motions: analysis.motions.len(), unresolved: analysis.issues.len(), ..Fixed::default() };
     let issue_lines: Vec<String> = analysis.issues.iter().map(|i| format!("{origin}: {i}")).collect();
     if !issue_lines.is_empty() && !opts.keep_going {
         bail!(
@@ -137,6 +142,7 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
     let base = *cal.tracker_from_base();
     let mut jobs = Vec::new();
     let mut requests = Vec::new();
+    let mut bad_joints = Vec::new();
     let mut seen_tcp = std::collections::BTreeSet::new();
     for (mi, m) in analysis.motions.iter().enumerate() {
         let tcp = pose_of(&m.tcp.pose());
@@ -160,6 +166,25 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
                 continue;
             }
             let Some(intended_base) = intended_base(&models.nominal, t, &tcp, &analysis.motions) else { continue };
+            // The program's joints: within the limits, and (beside a pose) its configuration.
+            if let Some(h) = t.joints.map(SVector::from) {
+                // (`qnear` only picks the branch; a waypoint's `Name_q` is its configuration.)
+                let why = crate::correct::check_joints(&h, models.nominal.limits()).and_then(|()| match t.form {
+                    TargetForm::Pose => {
+                        crate::correct::check_hint(&intended_base, &(models.nominal.base_from_flange(&h) * tcp))
+                    }
+                    _ => Ok(()),
+                });
+                if let Err(e) = why {
+                    bad_joints.push(format!(
+                        "{origin}: line {}, column {}: `{}`: {e}",
+                        m.line,
+                        m.column,
+                        m.command.name()
+                    ));
+                    continue;
+                }
+            }
             requests.push(Request {
                 pose: base * intended_base * flange_from_point.inverse(),
                 hint: t.joints.map(SVector::from),
@@ -171,7 +196,7 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
     // Per motion: the corrected joints of each target (None where it failed).
     let mut solved: Vec<Vec<Option<SVector<f64, 6>>>> =
         analysis.motions.iter().map(|m| vec![None; m.targets.len()]).collect();
-    let mut failed = Vec::new();
+    let mut failed = bad_joints;
     for (job, r) in jobs.iter().zip(&results) {
         let m = &analysis.motions[job.motion];
         match r {
@@ -197,6 +222,29 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
             }
         }
     }
+    // A linear move from one IK branch to another cannot be a straight line: the controller
+    // would not end on the calibrated joints.
+    let cal_solver = Solver::new(cal, Point::Flange, models.ur);
+    let mut blocked = std::collections::BTreeSet::new();
+    for (mi, m) in analysis.motions.iter().enumerate() {
+        let (Some(prev), true) = (m.previous, m.command.linear()) else { continue };
+        let (Some(Some(qa)), Some(Some(qb))) = (solved[prev].last().copied(), solved[mi].first().copied()) else {
+            continue;
+        };
+        let (ba, bb) = (cal_solver.branch_of(&qa), cal_solver.branch_of(&qb));
+        if ba != bb {
+            let name = |b: Option<truepose_ik::Branch>| b.map_or("a branch boundary".into(), |b| b.to_string());
+            failed.push(format!(
+                "{origin}: line {}, column {}: this `{}` goes from branch {} to {}: no straight line joins them (keep the program's branch: no --branch each, or move there with movej)",
+                m.line,
+                m.column,
+                m.command.name(),
+                name(ba),
+                name(bb)
+            ));
+            blocked.insert(mi);
+        }
+    }
     if !failed.is_empty() && !opts.keep_going {
         bail!(
             "{} target(s) cannot be solved (nothing written; --keep-going leaves them as they are):\n{}",
@@ -206,8 +254,8 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
     }
     fixed.kept.extend(failed);
     let nominal_solver = Solver::new(&models.nominal, Point::Flange, models.ur);
-    let cal_solver = Solver::new(cal, Point::Flange, models.ur);
     let mut edits = Edits::new();
+    let eol = truepose_urscript::line_ending(src);
     let target_text = |m: &Motion, q: &SVector<f64, 6>, tcp: &Pose, form: TargetForm| -> String {
         let poses = opts.as_form == AsForm::Poses && m.command != Command::Servoj;
         match form {
@@ -217,7 +265,7 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
     };
     for (mi, m) in analysis.motions.iter().enumerate() {
         let job_tcp = pose_of(&m.tcp.pose());
-        if solved[mi].iter().any(Option::is_none) {
+        if solved[mi].iter().any(Option::is_none) || blocked.contains(&mi) {
             continue;
         }
         for (ti, t) in m.targets.iter().enumerate() {
@@ -242,17 +290,6 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
         let (Some(prev), true) = (m.previous, m.command.linear()) else { continue };
         let (Some(Some(qa)), Some(qb)) = (solved[prev].last().copied(), solved[mi][0]) else { continue };
         let fp = jobs.iter().find(|j| j.motion == mi).map_or(job_tcp, |j| j.flange_from_point);
-        let (ba, bb) = (cal_solver.branch_of(&qa), cal_solver.branch_of(&qb));
-        if ba != bb {
-            let name = |b: Option<truepose_ik::Branch>| b.map_or("a branch boundary".into(), |b| b.to_string());
-            fixed.kept.push(format!(
-                "{origin}: line {}: this linear move goes from branch {} to {}: no straight line joins them (not checked)",
-                m.line,
-                name(ba),
-                name(bb)
-            ));
-            continue;
-        }
         let dev = deviation(models, &nominal_solver, &qa, &qb, &job_tcp, &fp);
         fixed.linear_checked += 1;
         fixed.deviation_mm.0 = fixed.deviation_mm.0.max(dev);
@@ -306,7 +343,8 @@ pub fn correct_script(models: &Models, src: &str, origin: &str, opts: &ScriptOpt
                 sub.replace(shift(span), format!("{:.6}", r.min(BLEND_SHARE * len) * 1e-3));
             }
             let text = sub.apply(call).map_err(|e| anyhow!("{origin}: line {}: {e}", m.line))?;
-            edits.insert(m.line_start, format!("{}{text}  # truepose: split {k}/{n} of line {}\n", m.indent, m.line));
+            edits
+                .insert(m.line_start, format!("{}{text}  # truepose: split {k}/{n} of line {}{eol}", m.indent, m.line));
         }
         if let Some((r, span)) = m.blend
             && r > BLEND_SHARE * len
@@ -370,34 +408,58 @@ pub fn run(args: &CompensateArgs, program: &Path) -> Result<String> {
         eprintln!("{w}");
     }
     let models = Models::from_file(&cal).map_err(|e| anyhow!("{}: {e}", args.calibration.display()))?;
-    let bytes = std::fs::read(program).with_context(|| format!("{}: cannot read", program.display()))?;
-    let src = String::from_utf8(bytes)
-        .map_err(|e| anyhow!("{}: not UTF-8 text (byte {})", program.display(), e.utf8_error().valid_up_to()))?;
+    let src = read_text(program)?;
     let opts = ScriptOptions {
-        as_form: args.as_form,
-        path_tol_mm: args.path_tol_mm,
+        as_form: args.as_form.unwrap_or(AsForm::Joints),
+        path_tol_mm: args.path_tol_mm.unwrap_or(DEFAULT_PATH_TOL_MM),
         split: true,
         branch: args.branch.unwrap_or_default(),
         keep_going: args.keep_going,
     };
     let fixed = correct_script(&models, &src, &program.display().to_string(), &opts)?;
+    if fixed.corrected.is_empty() {
+        bail!(
+            "{}: no motion target corrected ({} motions read, {} not knowable before the program runs): nothing written{}",
+            program.display(),
+            fixed.motions + fixed.unresolved,
+            fixed.unresolved,
+            if fixed.kept.is_empty() { String::new() } else { format!(":\n{}", fixed.kept.join("\n")) }
+        );
+    }
     truepose_io::write_atomic(&out_path, fixed.text.as_bytes())
         .with_context(|| format!("{}: cannot write", args.out.display()))?;
     Ok(summary(&fixed, program, &args.out, &opts))
+}
+
+/// A program's text: a regular file (a FIFO or device is refused, not waited on), UTF-8 (an
+/// invalid byte is named by line and column).
+pub fn read_text(p: &Path) -> Result<String> {
+    let meta = std::fs::metadata(p).with_context(|| format!("{}: cannot read", p.display()))?;
+    if !meta.is_file() {
+        bail!("{}: not a regular file", p.display());
+    }
+    let bytes = std::fs::read(p).with_context(|| format!("{}: cannot read", p.display()))?;
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let ok = String::from_utf8_lossy(&e.as_bytes()[..at]).into_owned();
+        let (line, column) = truepose_urscript::line_col(&ok, at);
+        anyhow!("{}: line {line}, column {column}: not UTF-8 text", p.display())
+    })
 }
 
 /// What `compensate --program` prints.
 pub fn summary(f: &Fixed, program: &Path, out: &Path, opts: &ScriptOptions) -> String {
     let per: Vec<String> = f.corrected.iter().map(|(c, n)| format!("{c} {n}")).collect();
     let mut s = format!(
-        "truepose compensate: {} -> {} (--as {}): {} motions, {} targets corrected ({}), {} kept as they were; the nominal model would have missed them by up to {:.3} mm\n",
+        "truepose compensate: {} -> {} (--as {}): {} motions read ({} with targets that cannot be known before the program runs), {} targets corrected ({}), {} line(s) kept as they were; the nominal model would have missed them by up to {:.3} mm\n",
         program.display(),
         out.display(),
         match opts.as_form {
             AsForm::Joints => "joints",
             AsForm::Poses => "poses",
         },
-        f.motions,
+        f.motions + f.unresolved,
+        f.unresolved,
         f.corrected.values().sum::<usize>(),
         per.join(", "),
         f.kept.len(),

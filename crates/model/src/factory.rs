@@ -17,6 +17,17 @@ use crate::pose::{Pose, from_rot, rot_x, rot_y, rot_z, trans};
 use crate::robot::{Convention, JointRow, RobotDescription};
 use nalgebra::{SVector, Vector3};
 
+/// The angle of a direction from z, robust near 0 (the `acos` of the dot product is not).
+trait AngleZ {
+    fn angle_robust_z(&self) -> f64;
+}
+
+impl AngleZ for Vector3<f64> {
+    fn angle_robust_z(&self) -> f64 {
+        self.cross(&Vector3::z()).norm().atan2(self.z)
+    }
+}
+
 /// Joint axes: a point on each and its unit direction.
 type Axes = [(Vector3<f64>, Vector3<f64>); 6];
 
@@ -222,7 +233,7 @@ impl StandardDh {
         let flange = base_inv * flange_m;
         // The base frame the rows need: z along joint 1, origin where it meets the old x-y plane.
         let (p1, u1) = axes[0];
-        let tilt = u1.angle(&Vector3::z());
+        let tilt = u1.angle_robust_z();
         let correction = if tilt < 1e-12 && p1.xy().norm() < 1e-9 {
             Pose::identity()
         } else {
@@ -262,7 +273,7 @@ struct Row {
 /// `α, a, β` reach it. `reference`'s θ pick the sign of each normal.
 fn walk(axes: &Axes, flange: &Pose, parallel: &[bool; 6], reference: &StandardDh) -> Result<[Row; 6], FactoryError> {
     let (p1, u1) = axes[0];
-    let tilt = u1.angle(&Vector3::z());
+    let tilt = u1.angle_robust_z();
     if tilt > 1e-12 || p1.xy().norm() > 1e-9 {
         return Err(FactoryError::BaseOffAxis { offset_mm: p1.xy().norm(), tilt_rad: tilt });
     }
@@ -273,7 +284,7 @@ fn walk(axes: &Axes, flange: &Pose, parallel: &[bool; 6], reference: &StandardDh
         let fi = f.inverse();
         let p = (fi * nalgebra::Point3::from(axes[k + 1].0)).coords;
         let u = fi.rotation * axes[k + 1].1;
-        let angle = u.angle(&Vector3::z());
+        let angle = u.angle_robust_z();
         let near_parallel = angle.min(std::f64::consts::PI - angle) < 0.1;
         if parallel[k + 1] && !near_parallel {
             return Err(FactoryError::NotUrLayout { joint: k + 2, prev: k + 1, angle_deg: angle.to_degrees() });
@@ -318,7 +329,7 @@ fn walk(axes: &Axes, flange: &Pose, parallel: &[bool; 6], reference: &StandardDh
     let rel = f.inverse() * flange;
     let t = rel.translation.vector;
     let z = rel.rotation.matrix().column(2).into_owned();
-    let tilt = z.angle(&Vector3::z());
+    let tilt = z.angle_robust_z();
     if t.xy().norm() > 1e-9 || tilt > 1e-12 {
         return Err(FactoryError::FlangeOffAxis { offset_mm: t.xy().norm(), tilt_rad: tilt });
     }

@@ -54,16 +54,27 @@ pub struct FactoryKinematics {
     /// The catalogue model the deltas are relative to (`ur10`, `ur10e`).
     pub catalogue: String,
     /// θ of each standard DH row (rad).
+    #[serde(deserialize_with = "six")]
     pub dh_theta_rad: [f64; 6],
     /// a (m).
+    #[serde(deserialize_with = "six")]
     pub dh_a_m: [f64; 6],
     /// d (m).
+    #[serde(deserialize_with = "six")]
     pub dh_d_m: [f64; 6],
     /// α (rad).
+    #[serde(deserialize_with = "six")]
     pub dh_alpha_rad: [f64; 6],
     /// The controller's per-joint checksums, when known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_checksum: Option<[u32; 6]>,
+}
+
+/// Exactly six numbers (a fixed-size array would take the first six of seven).
+fn six<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 6], D::Error> {
+    let v: Vec<f64> = Vec::deserialize(d)?;
+    <[f64; 6]>::try_from(v.as_slice())
+        .map_err(|_| serde::de::Error::custom(format!("{} values, a UR arm has 6 joints", v.len())))
 }
 
 /// A robot description: name, convention, joint rows.
@@ -237,9 +248,15 @@ impl RobotDescription {
     /// refused).
     fn check_factory(&self, f: &FactoryKinematics, origin: &Path) -> Result<(), RobotError> {
         let bad = |message: String| RobotError::Factory { path: origin.to_owned(), message };
-        let all = [f.dh_theta_rad, f.dh_a_m, f.dh_d_m, f.dh_alpha_rad];
-        if all.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(bad("a value of the [factory] block is not finite".into()));
+        for (key, v, max) in [
+            ("dh_theta_rad", f.dh_theta_rad, 10.0),
+            ("dh_a_m", f.dh_a_m, 1000.0),
+            ("dh_d_m", f.dh_d_m, 1000.0),
+            ("dh_alpha_rad", f.dh_alpha_rad, 10.0),
+        ] {
+            if let Some((j, x)) = v.iter().enumerate().find(|(_, x)| !(x.abs() <= max)) {
+                return Err(bad(format!("`{key}` joint {}: {x:e} is not a finite value within ±{max}", j + 1)));
+            }
         }
         if self.dof() != 6 || self.convention != Convention::ModifiedDh {
             return Err(bad("a factory block needs six modified-DH rows".into()));
@@ -255,7 +272,12 @@ impl RobotDescription {
                 ("theta_deg", a.theta_deg, b.theta_deg, 1e-9),
                 ("beta_deg", a.beta_deg, b.beta_deg, 1e-9),
             ] {
-                if !((x - y).abs() <= tol) {
+                if !((x - y).abs() <= tol) || a.parallel != b.parallel {
+                    let (field, x, y) = if a.parallel != b.parallel {
+                        ("parallel", f64::from(u8::from(a.parallel)), f64::from(u8::from(b.parallel)))
+                    } else {
+                        (field, x, y)
+                    };
                     return Err(bad(format!(
                         "joint {}: `{field}` = {y} but the [factory] block gives {x}: the rows and the block disagree (edited in one place?)",
                         i + 1

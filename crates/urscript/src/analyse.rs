@@ -30,11 +30,20 @@ enum TcpState {
     Unknown(String),
 }
 
+/// The blocks around a statement: each block's statement offset and branch.
+type BlockPath = Vec<(usize, usize)>;
+
 struct Walker<'a> {
     src: &'a str,
     lines: LineIndex,
     assigned: HashMap<&'a str, Vec<&'a Expr>>,
     assigned_lines: HashMap<&'a str, Vec<usize>>,
+    /// Where each name is first assigned: byte offset and the block path there.
+    assigned_at: HashMap<&'a str, (usize, BlockPath)>,
+    /// Names changed element by element (`x[2] = …`, `x.z = …`), with the lines.
+    modified: HashMap<&'a str, Vec<usize>>,
+    /// The blocks around the statement being looked at: (statement offset, branch).
+    path: BlockPath,
     functions: HashMap<&'a str, bool>,
     out: Analysis,
     record: bool,
@@ -49,6 +58,9 @@ pub fn analyse(program: &Program<'_>) -> Analysis {
         lines: LineIndex::new(program.src),
         assigned: HashMap::new(),
         assigned_lines: HashMap::new(),
+        assigned_at: HashMap::new(),
+        modified: HashMap::new(),
+        path: Vec::new(),
         functions: HashMap::new(),
         out: Analysis { motions: Vec::new(), issues: Vec::new(), before_set_tcp: 0 },
         record: true,
@@ -93,10 +105,22 @@ impl<'a> Walker<'a> {
                         self.assigned.entry(p).or_default();
                         self.assigned_lines.entry(p).or_default().push(0);
                     }
+                    self.path.push((s.span.start, 0));
                     self.collect(body);
+                    self.path.pop();
                 }
-                StmtKind::If(branches) => branches.iter().for_each(|(_, b)| self.collect(b)),
-                StmtKind::While(_, b) => self.collect(b),
+                StmtKind::If(branches) => {
+                    for (i, (_, b)) in branches.iter().enumerate() {
+                        self.path.push((s.span.start, i));
+                        self.collect(b);
+                        self.path.pop();
+                    }
+                }
+                StmtKind::While(_, b) => {
+                    self.path.push((s.span.start, 0));
+                    self.collect(b);
+                    self.path.pop();
+                }
                 StmtKind::Assign { target: Expr { kind: ExprKind::Ident(n), .. }, op, value, .. } => {
                     let v = self.assigned.entry(n).or_default();
                     if *op == "=" {
@@ -108,6 +132,13 @@ impl<'a> Walker<'a> {
                     }
                     let line = self.lc(s.span.start).0;
                     self.assigned_lines.entry(n).or_default().push(line);
+                    self.assigned_at.entry(n).or_insert_with(|| (s.span.start, self.path.clone()));
+                }
+                StmtKind::Assign { target, .. } => {
+                    if let Some(n) = base_name(target) {
+                        let line = self.lc(s.span.start).0;
+                        self.modified.entry(n).or_default().push(line);
+                    }
                 }
                 _ => {}
             }
@@ -153,6 +184,24 @@ impl<'a> Walker<'a> {
                 }
             }
             ExprKind::Ident(n) => {
+                if let Some(lines) = self.modified.get(n.as_str()) {
+                    let l: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+                    return Err(format!(
+                        "`{n}` is changed element by element (line {}), so its value is the program's",
+                        l.join(", ")
+                    ));
+                }
+                if let Some((at, path)) = self.assigned_at.get(n.as_str()) {
+                    if *at > e.span.start {
+                        return Err(format!("`{n}` is used before it is assigned (line {})", self.lc(*at).0));
+                    }
+                    if depth == 0 && !self.path.starts_with(path) {
+                        let line = path.last().map_or(0, |(o, _)| self.lc(*o).0);
+                        return Err(format!(
+                            "`{n}` is assigned only inside the block at line {line}, which may not have run"
+                        ));
+                    }
+                }
                 let assigned = self.assigned.get(n.as_str());
                 match assigned.map(Vec::as_slice) {
                     None | Some([]) if n == "pi" => Ok(Value::Num(std::f64::consts::PI)),
@@ -206,13 +255,15 @@ impl<'a> Walker<'a> {
                         TcpState::Unknown(format!("inside `{name}` the TCP is the one active where it is called"))
                     };
                     let mut p = None;
+                    self.path.push((s.span.start, 0));
                     self.block(body, &mut inner, &mut p, depth + 1);
+                    self.path.pop();
                 }
                 StmtKind::If(branches) => {
                     let entry = tcp.clone();
                     let mut same = true;
                     let mut moved = false;
-                    for (cond, b) in branches {
+                    for (bi, (cond, b)) in branches.iter().enumerate() {
                         if let Some(c) = cond {
                             self.scan(c, tcp);
                         }
@@ -220,7 +271,9 @@ impl<'a> Walker<'a> {
                         let n0 = self.out.motions.len();
                         let mut p = None;
                         self.conditional += 1;
+                        self.path.push((s.span.start, bi));
                         self.block(b, &mut t, &mut p, depth + 1);
+                        self.path.pop();
                         self.conditional -= 1;
                         moved |= self.out.motions.len() > n0;
                         same &= t == entry;
@@ -242,7 +295,9 @@ impl<'a> Walker<'a> {
                     let record = std::mem::replace(&mut self.record, false);
                     let n0 = self.out.motions.len();
                     let mut p = None;
+                    self.path.push((s.span.start, 0));
                     self.block(b, &mut t, &mut p, depth + 1);
+                    self.path.pop();
                     self.out.motions.truncate(n0);
                     self.record = record;
                     let mut start = entry.clone();
@@ -255,7 +310,9 @@ impl<'a> Walker<'a> {
                     let mut p = None;
                     let mut t2 = start.clone();
                     self.in_loop += 1;
+                    self.path.push((s.span.start, 0));
                     self.block(b, &mut t2, &mut p, depth + 1);
+                    self.path.pop();
                     self.in_loop -= 1;
                     if t2 != entry {
                         let line = self.lc(s.span.start).0;
@@ -484,6 +541,15 @@ impl<'a> Walker<'a> {
             in_loop: self.in_loop > 0,
         });
         Some(self.out.motions.len() - 1)
+    }
+}
+
+/// The variable an element or member assignment changes (`x` of `x[2]`, `x.z`, `x[0][1]`).
+fn base_name(e: &Expr) -> Option<&str> {
+    match &e.kind {
+        ExprKind::Ident(n) => Some(n),
+        ExprKind::Index(b, _) | ExprKind::Member(b, _) => base_name(b),
+        _ => None,
     }
 }
 

@@ -45,7 +45,15 @@ pub fn lex(src: &str) -> Result<Vec<Token>, Error> {
     while i < b.len() {
         let c = b[i];
         match c {
-            b' ' | b'\t' | b'\r' => i += 1,
+            b' ' | b'\t' => i += 1,
+            // A lone carriage return ends a line too (old Mac line endings); `\r\n` is one end.
+            b'\r' if b.get(i + 1) != Some(&b'\n') => {
+                if open.is_empty() && !matches!(out.last(), Some(Token { tok: Tok::Newline, .. }) | None) {
+                    out.push(Token { tok: Tok::Newline, span: Span::new(i, i + 1) });
+                }
+                i += 1;
+            }
+            b'\r' => i += 1,
             b'\\' if b.get(i + 1) == Some(&b'\n') => i += 2,
             b'\n' => {
                 if open.is_empty() && !matches!(out.last(), Some(Token { tok: Tok::Newline, .. }) | None) {
@@ -54,13 +62,13 @@ pub fn lex(src: &str) -> Result<Vec<Token>, Error> {
                 i += 1;
             }
             b'#' => {
-                while i < b.len() && b[i] != b'\n' {
+                while i < b.len() && b[i] != b'\n' && b[i] != b'\r' {
                     i += 1;
                 }
             }
             b'$' => {
                 let s = i;
-                while i < b.len() && b[i] != b'\n' {
+                while i < b.len() && b[i] != b'\n' && b[i] != b'\r' {
                     i += 1;
                 }
                 out.push(Token { tok: Tok::Label, span: Span::new(s, i) });

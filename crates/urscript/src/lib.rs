@@ -49,13 +49,21 @@ impl Span {
     }
 }
 
-/// 1-based line and column (in characters) of byte `at` of `src`.
+/// 1-based line and column (in characters) of byte `at` of `src`. Lines end with `\n`, `\r\n`
+/// or a lone `\r`.
 pub fn line_col(src: &str, at: usize) -> (usize, usize) {
-    let at = floor_char_boundary(src, at.min(src.len()));
-    let before = &src[..at];
-    let line = before.bytes().filter(|&b| b == b'\n').count() + 1;
-    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, col)
+    LineIndex::new(src).line_col(src, at)
+}
+
+/// The line ending a text uses (`\r\n`, a lone `\r`, or `\n`), for lines added to it.
+pub fn line_ending(src: &str) -> &'static str {
+    if src.contains("\r\n") {
+        "\r\n"
+    } else if src.contains('\r') && !src.contains('\n') {
+        "\r"
+    } else {
+        "\n"
+    }
 }
 
 /// Line starts of a text, for [`line_col`] in O(log n) per lookup.
@@ -66,8 +74,13 @@ pub(crate) struct LineIndex {
 
 impl LineIndex {
     pub(crate) fn new(src: &str) -> Self {
+        let b = src.as_bytes();
         let mut starts = vec![0];
-        starts.extend(src.bytes().enumerate().filter(|(_, b)| *b == b'\n').map(|(i, _)| i + 1));
+        for (i, &c) in b.iter().enumerate() {
+            if c == b'\n' || (c == b'\r' && b.get(i + 1) != Some(&b'\n')) {
+                starts.push(i + 1);
+            }
+        }
         Self { starts }
     }
 

@@ -1,5 +1,6 @@
 //! Statements and expressions. Blocks (`def`, `thread`, `sec`, `if`, `while`) end with `end`;
-//! indentation carries no meaning. Nesting is bounded ([`MAX_DEPTH`]) so that no input can
+//! indentation carries no meaning. Nesting — brackets, blocks, and every operator or call of a
+//! chain, which nests the tree as deeply — is bounded ([`MAX_DEPTH`]) so that no input can
 //! exhaust the stack.
 
 use crate::ast::{Arg, Expr, ExprKind, Stmt, StmtKind};
@@ -7,7 +8,7 @@ use crate::lex::{Tok, Token, lex};
 use crate::{Error, Span};
 
 /// Deepest nesting of blocks plus brackets accepted.
-pub const MAX_DEPTH: usize = 100;
+pub const MAX_DEPTH: usize = 200;
 
 /// A parsed program: its source and its top-level statements.
 #[derive(Debug, Clone, PartialEq)]
@@ -275,18 +276,28 @@ impl<'s> Parser<'s> {
             return self.unary();
         }
         let mut lhs = self.binary(level + 1)?;
-        loop {
+        let entered = self.depth;
+        let out = loop {
             let op = match self.peek() {
                 Tok::Op(o) => LEVELS[level].iter().find(|x| *x == o).copied(),
                 Tok::Ident(s) => LEVELS[level].iter().find(|x| **x == s.as_str()).copied(),
                 _ => None,
             };
-            let Some(op) = op else { return Ok(lhs) };
+            let Some(op) = op else { break Ok(lhs) };
+            // Each operator of a chain nests the tree one level deeper.
+            if let Err(e) = self.enter() {
+                break Err(e);
+            }
             self.bump();
-            let rhs = self.binary(level + 1)?;
+            let rhs = match self.binary(level + 1) {
+                Ok(r) => r,
+                Err(e) => break Err(e),
+            };
             let span = lhs.span.to(rhs.span);
             lhs = Expr { kind: ExprKind::Binary(op, Box::new(lhs), Box::new(rhs)), span };
-        }
+        };
+        self.depth = entered;
+        out
     }
 
     fn unary(&mut self) -> Result<Expr, Error> {
@@ -312,8 +323,19 @@ impl<'s> Parser<'s> {
     }
 
     fn postfix(&mut self) -> Result<Expr, Error> {
+        let entered = self.depth;
+        let out = self.postfix_chain();
+        self.depth = entered;
+        out
+    }
+
+    fn postfix_chain(&mut self) -> Result<Expr, Error> {
         let mut e = self.atom()?;
         loop {
+            if self.is_op("(") || self.is_op("[") || self.is_op(".") {
+                // Each call, index or member of a chain nests the tree one level deeper.
+                self.enter()?;
+            }
             if self.is_op("(") {
                 self.bump();
                 let args = self.args()?;

@@ -223,3 +223,33 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn long_chains_are_bounded_and_changed_or_late_variables_do_not_resolve() {
+    // A chain of 30 000 operators or calls nests the tree as deeply as brackets do.
+    for src in [
+        format!("x = 1{}\n", "+1".repeat(30_000)),
+        format!("x = y{}\n", "[0]".repeat(30_000)),
+        format!("x = y{}\n", "()".repeat(30_000)),
+        format!("movel(p[0.5{}, 0, 0.3, 0, 3.14, 0])\n", "+0".repeat(30_000)),
+    ] {
+        assert!(parse(&src).expect_err("too deep").message.contains("nested deeper"));
+    }
+    // 150 terms are fine.
+    assert!(parse(&format!("x = 1{}\n", "+1".repeat(150))).is_ok());
+    let src = "def f():\n  x = p[0.5, 0.2, 0.3, 0, 3.14, 0]\n  x[2] = 0.5\n  movel(x)\n  movel(y)\n  y = p[0.5, 0.2, 0.3, 0, 3.14, 0]\n  if True:\n    z = p[0.5, 0.2, 0.3, 0, 3.14, 0]\n  end\n  movel(z)\nend\n";
+    let a = analyse(&parse(src).expect("parses"));
+    let msgs: Vec<String> = a.issues.iter().map(|i| i.to_string()).collect();
+    assert_eq!(msgs.len(), 3, "{msgs:#?}");
+    assert!(msgs[0].contains("line 4") && msgs[0].contains("changed element by element (line 3)"), "{}", msgs[0]);
+    assert!(msgs[1].contains("line 5") && msgs[1].contains("used before it is assigned (line 6)"), "{}", msgs[1]);
+    assert!(msgs[2].contains("line 10") && msgs[2].contains("only inside the block at line 7"), "{}", msgs[2]);
+}
+
+#[test]
+fn old_mac_line_endings_are_lines() {
+    let src = "def f():\r  movej([0.1, -1.5, 1.5, -1.5, -1.5, 0])\r  movel([0.2, -1.5, 1.5, -1.5, -1.5, 0])\rend\r";
+    let a = analyse(&parse(src).expect("parses"));
+    assert_eq!(a.motions.iter().map(|m| m.line).collect::<Vec<_>>(), vec![2, 3]);
+    assert_eq!(truepose_urscript::line_ending(src), "\r");
+}

@@ -86,13 +86,13 @@ pub struct CompensateArgs {
     /// program, those lines are kept as they were and listed).
     #[arg(long)]
     pub keep_going: bool,
-    /// URScript: give the corrected targets as joints or as poses.
-    #[arg(long = "as", value_enum, default_value = "joints")]
-    pub as_form: AsForm,
+    /// URScript: give the corrected targets as joints or as poses [default: joints].
+    #[arg(long = "as", value_enum)]
+    pub as_form: Option<AsForm>,
     /// URScript: a linear move whose predicted path would leave the programmed straight line by
-    /// more than this (mm) is split into shorter moves.
-    #[arg(long, default_value_t = 0.05, value_parser = crate::args::positive_mm)]
-    pub path_tol_mm: f64,
+    /// more than this (mm) is split into shorter moves [default: 0.05; 0.0001 … 10000].
+    #[arg(long, value_parser = crate::args::path_tol_mm)]
+    pub path_tol_mm: Option<f64>,
 }
 
 /// `truepose compensate`. Returns the summary text.
@@ -112,6 +112,9 @@ pub fn run(args: &CompensateArgs) -> Result<String> {
 }
 
 fn run_targets(args: &CompensateArgs, targets_path: &std::path::Path) -> Result<String> {
+    if args.as_form.is_some() || args.path_tol_mm.is_some() {
+        bail!("--as and --path-tol-mm apply to --program (a URScript program)");
+    }
     let out_path = truepose_io::check_output(&args.out, &[&args.calibration, targets_path])?;
     let cal = CalibrationFile::load(&args.calibration)?;
     if let Some(w) = cal.poor_fit_warning(&args.calibration) {
@@ -131,6 +134,19 @@ fn run_targets(args: &CompensateArgs, targets_path: &std::path::Path) -> Result<
             hint: r.hint,
         })
         .collect();
+    // The program's joints: within the limits, and this target's configuration.
+    let mut bad = Vec::new();
+    for (r, req) in rows.iter().zip(&requests) {
+        let Some(h) = r.hint else { continue };
+        let why = crate::correct::check_joints(&h, models.nominal.limits())
+            .and_then(|()| crate::correct::check_hint(&req.pose, &models.nominal.tracker_from(point, &h)));
+        if let Err(e) = why {
+            bad.push(format!("{}: line {}: {e}", targets_path.display(), r.line));
+        }
+    }
+    if !bad.is_empty() {
+        bail!("{} target(s) with joints that cannot be theirs (nothing written):\n{}", bad.len(), bad.join("\n"));
+    }
     let choice = args.branch.unwrap_or_default();
     let results = correct_targets(&models, point, &requests, choice);
     let mut out = String::with_capacity(180 * results.len() + 200);
@@ -155,6 +171,9 @@ fn run_targets(args: &CompensateArgs, targets_path: &std::path::Path) -> Result<
                 );
             }
         }
+    }
+    if nfail == rows.len() {
+        bail!("none of the {} targets can be solved (nothing written):\n{}", rows.len(), failures.trim_end());
     }
     if nfail > 0 && !args.keep_going {
         bail!(

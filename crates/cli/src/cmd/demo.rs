@@ -158,8 +158,8 @@ pub fn run(args: &DemoArgs) -> Result<String> {
         point: None,
         branch: None,
         keep_going: false,
-        as_form: super::compensate::AsForm::Joints,
-        path_tol_mm: 0.05,
+        as_form: None,
+        path_tol_mm: None,
     })?;
     let calibrated_q = read_joints::<DOF>(&hole_joints)?;
     let models = crate::correct::Models {
@@ -331,8 +331,8 @@ fn script_leg(
                     point: None,
                     branch: None,
                     keep_going: false,
-                    as_form: f,
-                    path_tol_mm: 0.05,
+                    as_form: Some(f),
+                    path_tol_mm: None,
                 })?;
                 s.push_str(&format!("   {}", summary.lines().next().unwrap_or_default()));
                 s.push('\n');

@@ -3,7 +3,7 @@
 
 use crate::args::TruthOptions;
 use crate::exec_script::{Cell, Execution, execute, line_deviation, reference_motions};
-use crate::script_fix::{intended_base, pose_of};
+use crate::script_fix::{intended_base, pose_of, read_text};
 use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::{SVector, UnitQuaternion};
 use serde::Serialize;
@@ -35,7 +35,7 @@ pub struct ExecuteScriptArgs {
     #[arg(long, requires = "calibration")]
     pub reference: Option<PathBuf>,
     /// Calibration file: the base frame the reference's poses are in.
-    #[arg(long)]
+    #[arg(long, requires = "reference")]
     pub calibration: Option<PathBuf>,
     /// One JSON document instead of text.
     #[arg(long)]
@@ -159,12 +159,6 @@ pub fn run(args: &ExecuteScriptArgs) -> Result<String> {
     Ok(s)
 }
 
-fn read_text(p: &std::path::Path) -> Result<String> {
-    let bytes = std::fs::read(p).with_context(|| format!("{}: cannot read", p.display()))?;
-    String::from_utf8(bytes)
-        .map_err(|e| anyhow!("{}: not UTF-8 text (byte {})", p.display(), e.utf8_error().valid_up_to()))
-}
-
 fn compare(ex: &Execution, reference: &str, origin: &str, calibration: &std::path::Path) -> Result<Vec<Comparison>> {
     let cal = CalibrationFile::load(calibration)?;
     let models = crate::correct::Models::from_file(&cal).map_err(|e| anyhow!("{}: {e}", calibration.display()))?;
@@ -183,6 +177,15 @@ fn compare(ex: &Execution, reference: &str, origin: &str, calibration: &std::pat
     let mut out = Vec::new();
     let mut prev: Option<(nalgebra::Vector3<f64>, usize)> = None;
     for (m, e) in motions.iter().zip(&ends) {
+        if m.command != e.command {
+            bail!(
+                "{origin}: line {}: a `{}` where the executed program has a `{}` (line {}): they are not the same program",
+                m.line,
+                m.command.name(),
+                e.command.name(),
+                e.line
+            );
+        }
         let tcp = pose_of(&m.tcp.pose());
         let Some(t) = m.targets.last() else { continue };
         let Some(p) = intended_base(&models.nominal, t, &tcp, &all) else { continue };

@@ -86,6 +86,12 @@ pub fn run(cmd: &RobotCommand) -> Result<String> {
         RobotCommand::FromUrCalibration(a) => {
             let out = truepose_io::check_output(&a.out, &[&a.calibration_conf])?;
             let conf = truepose_io::urcal::read_calibration_conf(&a.calibration_conf)?;
+            if let Some(st) = conf.calibration_status.filter(|s| *s != 2) {
+                eprintln!(
+                    "truepose robot: warning: {}: calibration_status = {st} (2 is linearised, a completed factory calibration)",
+                    a.calibration_conf.display()
+                );
+            }
             let cat = StandardDh::catalogue(&a.model)?;
             let factory = cat.plus(&conf.deltas);
             let source = format!("{} (sha256 {})", a.calibration_conf.display(), conf.sha256);
@@ -100,6 +106,12 @@ pub fn run(cmd: &RobotCommand) -> Result<String> {
                 _ => bail!("--host or --robot"),
             };
             let k = truepose_rtde::primary::read_kinematics(&addr, std::time::Duration::from_secs(5))?;
+            if k.calibration_status != 2 {
+                eprintln!(
+                    "truepose robot: warning: {addr}: calibration status {} (2 is a completed factory calibration)",
+                    k.calibration_status
+                );
+            }
             let factory = StandardDh {
                 theta: k.dh_theta,
                 a: k.dh_a.map(|v| v * 1e3),
@@ -135,7 +147,7 @@ fn write_description(
         .to_description(&format!("{} (factory calibration)", model.to_uppercase()), cat, LIMITS_DEG)
         .map_err(|e| anyhow!("{source}: {e}"))?;
     desc.factory = Some(block);
-    desc.validate(out).map_err(|e| anyhow!("{e}"))?;
+    desc.validate(std::path::Path::new(&source)).map_err(|e| anyhow!("{e}"))?;
     // How exact the conversion is, measured.
     let worst = fk_difference(&desc, factory, 10_000)?;
     let deltas = factory.minus(cat);
@@ -210,10 +222,11 @@ fn export(a: &ExportArgs) -> Result<String> {
             .into(),
     ];
     let c = correction.translation.vector.norm();
-    if c > 0.0 || correction.rotation.angle() > 0.0 {
+    let tilt = crate::correct::angle_between(&nalgebra::Rotation3::identity(), &correction.rotation);
+    if c > 0.0 || tilt > 0.0 {
         notes.push(format!(
             "Joint 1 does not turn about the calibrated base frame's z axis: these rows are relative to a base frame moved by {c:.4} mm / {:.5}° (not held here).",
-            correction.rotation.angle().to_degrees()
+            tilt.to_degrees()
         ));
     }
     let mut s = format!("truepose robot export: {} (catalogue {})\n", a.calibration.display(), a.model);
@@ -264,7 +277,15 @@ pub fn check_against(addr: &truepose_controller::UrAddress, desc: &RobotDescript
                 &truepose_model::ErrorParams::zeros(6),
             )?;
             let cat = StandardDh::catalogue("ur10")?;
-            (StandardDh::from_model(&kin, &cat).map_err(|e| anyhow!("{}: {e}", desc.name))?.0, false)
+            match StandardDh::from_model(&kin, &cat) {
+                Ok((dh, _)) => (dh, false),
+                Err(e) => {
+                    return Ok(Some(format!(
+                        "the robot's own kinematics were not compared: the description `{}` has no UR standard DH form ({e})",
+                        desc.name
+                    )));
+                }
+            }
         }
     };
     let (tol_mm, tol_rad) = if strict { (1e-6, 1e-9) } else { (1e-3, 1e-6) };
