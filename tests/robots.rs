@@ -7,27 +7,19 @@
 #[path = "support/proc.rs"]
 #[allow(dead_code)]
 mod proc;
+#[path = "support/programs.rs"]
+mod support;
 
 use nalgebra::{Matrix4, SVector};
-use proc::{BIN, Proc, s};
+use proc::Proc;
 use rand::RngExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use support::{ROOT, calibrate, factory_description, measurements, s, text, truepose};
 use truepose_io::calfile::CalibrationFile;
 use truepose_model::{Kinematics, RobotDescription};
 
-const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
-
 fn scratch(name: &str) -> PathBuf {
     proc::scratch("robots", name)
-}
-
-fn truepose(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("run truepose")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
 /// A calibration.conf as the UR forum shows one (programs.md §3.1): metre-size cancelling offsets.
@@ -163,23 +155,6 @@ fn a_real_calibration_conf_imports_with_the_factory_models_fk_to_a_nanometre() {
     assert!(!out2.exists());
 }
 
-/// Measurements of the embedded virtual cell (seed 1) and the held-out configurations.
-fn measurements(dir: &Path) -> (PathBuf, Kinematics<6>) {
-    let spec = truepose_sim::VirtualCellSpec::embedded();
-    let sc = truepose_cli::scenario::Scenario::from_truth(&spec, spec.robot.clone());
-    let (cell, data) = sc.measure(1).unwrap();
-    let meas = dir.join("meas.csv");
-    std::fs::write(&meas, truepose_io::write_measurements(&data)).unwrap();
-    (meas, cell.truth)
-}
-
-fn calibrate(robot: &Path, meas: &Path, out: &Path, extra: &[&str]) -> Output {
-    let cell = Path::new(ROOT).join("config/cells/paper.toml");
-    let mut a = vec!["calibrate", "--robot", s(robot), "--cell", s(&cell), "--data", s(meas), "--out", s(out)];
-    a.extend_from_slice(extra);
-    truepose(&a)
-}
-
 fn held_out_error(cal: &Path, truth: &Kinematics<6>) -> f64 {
     let model: Kinematics<6> = CalibrationFile::load(cal).unwrap().model().unwrap();
     let mut rng = truepose_sim::rng(77);
@@ -188,23 +163,6 @@ fn held_out_error(cal: &Path, truth: &Kinematics<6>) -> f64 {
         .map(|q| (model.tracker_from_tool(q).translation.vector - truth.tracker_from_tool(q).translation.vector).norm())
         .sum::<f64>()
         / qs.len() as f64
-}
-
-fn factory_description(dir: &Path) -> PathBuf {
-    let out = dir.join("ur10-factory.toml");
-    let conf = Path::new(ROOT).join("config/cells/ur10-factory.conf");
-    let o = truepose(&[
-        "robot",
-        "from-ur-calibration",
-        "--calibration-conf",
-        s(&conf),
-        "--model",
-        "ur10",
-        "--out",
-        s(&out),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    out
 }
 
 #[test]

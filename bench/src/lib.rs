@@ -49,3 +49,26 @@ pub fn machine() -> String {
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     format!("{model}, {cores} CPUs")
 }
+
+/// A calibration of the embedded virtual cell (seed 1, 30 poses) through `truepose calibrate`'s
+/// code path, written in `dir` (which is created): the calibration file and its model.
+pub fn calibrated_cell(dir: &std::path::Path) -> (std::path::PathBuf, truepose_model::Kinematics<6>) {
+    use truepose_cli::cmd::calibrate::{CalibrateArgs, run as calibrate};
+    let fail = |what: &str, e: &dyn std::fmt::Display| -> ! { panic!("bench setup: {what}: {e}") };
+    std::fs::create_dir_all(dir).unwrap_or_else(|e| fail("dir", &e));
+    let robot = dir.join("ur10.toml");
+    let cell = dir.join("paper.toml");
+    std::fs::write(&robot, truepose_model::builtin::UR10_TOML).unwrap_or_else(|e| fail("write", &e));
+    std::fs::write(&cell, truepose_model::builtin::PAPER_CELL_TOML).unwrap_or_else(|e| fail("write", &e));
+    let truth = truepose_sim::VirtualCellSpec::embedded();
+    let sc = truepose_cli::scenario::Scenario::from_truth(&truth, truepose_model::builtin::ur10());
+    let (_, data) = sc.measure(1).unwrap_or_else(|e| fail("measure", &e));
+    let meas = dir.join("meas.csv");
+    std::fs::write(&meas, truepose_io::write_measurements(&data)).unwrap_or_else(|e| fail("write", &e));
+    let cal = dir.join("cal.json");
+    calibrate(&CalibrateArgs { robot, cell, data: meas, out: cal.clone(), no_robust: false, accept_poor_fit: false })
+        .unwrap_or_else(|e| fail("calibrate", &e));
+    let model =
+        truepose_io::calfile::CalibrationFile::load(&cal).and_then(|f| f.model()).unwrap_or_else(|e| fail("load", &e));
+    (cal, model)
+}

@@ -37,14 +37,34 @@ pub fn text(o: &Output) -> String {
 /// A calibration of the embedded virtual cell (the demo's), made by the binary from simulated
 /// measurements, starting from the virtual UR's factory model; the true robot beside it.
 pub fn calibration(dir: &Path) -> (PathBuf, Kinematics<6>) {
+    let (meas, truth) = measurements(dir);
+    // From what the virtual UR believes, as a user would: its factory calibration imported.
+    let robot = factory_description(dir);
+    let cal = dir.join("cal.json");
+    let o = calibrate(&robot, &meas, &cal, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    (cal, truth)
+}
+
+/// Measurements of the embedded virtual cell (seed 1) and the held-out configurations.
+pub fn measurements(dir: &Path) -> (PathBuf, Kinematics<6>) {
     let spec = truepose_sim::VirtualCellSpec::embedded();
     let sc = truepose_cli::scenario::Scenario::from_truth(&spec, spec.robot.clone());
     let (cell, data) = sc.measure(1).unwrap();
     let meas = dir.join("meas.csv");
     std::fs::write(&meas, truepose_io::write_measurements(&data)).unwrap();
-    let cal = dir.join("cal.json");
-    // From what the virtual UR believes, as a user would: its factory calibration imported.
-    let robot = dir.join("ur10-factory.toml");
+    (meas, cell.truth)
+}
+
+pub fn calibrate(robot: &Path, meas: &Path, out: &Path, extra: &[&str]) -> Output {
+    let cell = Path::new(ROOT).join("config/cells/paper.toml");
+    let mut a = vec!["calibrate", "--robot", s(robot), "--cell", s(&cell), "--data", s(meas), "--out", s(out)];
+    a.extend_from_slice(extra);
+    truepose(&a)
+}
+
+pub fn factory_description(dir: &Path) -> PathBuf {
+    let out = dir.join("ur10-factory.toml");
     let conf = Path::new(ROOT).join("config/cells/ur10-factory.conf");
     let o = truepose(&[
         "robot",
@@ -54,13 +74,10 @@ pub fn calibration(dir: &Path) -> (PathBuf, Kinematics<6>) {
         "--model",
         "ur10",
         "--out",
-        s(&robot),
+        s(&out),
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let cellf = Path::new(ROOT).join("config/cells/paper.toml");
-    let o = truepose(&["calibrate", "--robot", s(&robot), "--cell", s(&cellf), "--data", s(&meas), "--out", s(&cal)]);
-    assert!(o.status.success(), "{}", text(&o));
-    (cal, cell.truth)
+    out
 }
 
 pub fn models(cal: &Path) -> (Kinematics<6>, Kinematics<6>, UrGeometry) {

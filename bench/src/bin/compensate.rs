@@ -8,28 +8,13 @@
 use nalgebra::SVector;
 use std::time::Instant;
 use truepose_bench::{histogram, machine, percentiles};
-use truepose_cli::cmd::calibrate::{CalibrateArgs, run as calibrate};
 use truepose_cli::cmd::compensate::{CompensateArgs, TargetFrame, TargetPoint, run as compensate};
-use truepose_io::calfile::CalibrationFile;
 
 const TARGETS: usize = 100_000;
 
 fn main() {
     let dir = std::env::temp_dir().join(format!("truepose-bench-compensate-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    let robot = dir.join("ur10.toml");
-    let cell = dir.join("paper.toml");
-    std::fs::write(&robot, truepose_model::builtin::UR10_TOML).expect("write");
-    std::fs::write(&cell, truepose_model::builtin::PAPER_CELL_TOML).expect("write");
-    let truth = truepose_sim::VirtualCellSpec::embedded();
-    let sc = truepose_cli::scenario::Scenario::from_truth(&truth, truepose_model::builtin::ur10());
-    let (_, data) = sc.measure(1).expect("measure");
-    let meas = dir.join("meas.csv");
-    std::fs::write(&meas, truepose_io::write_measurements(&data)).expect("write");
-    let cal = dir.join("cal.json");
-    calibrate(&CalibrateArgs { robot, cell, data: meas, out: cal.clone(), no_robust: false, accept_poor_fit: false })
-        .expect("calibrate");
-    let model: truepose_model::Kinematics<6> = CalibrationFile::load(&cal).expect("load").model().expect("model");
+    let (cal, model) = truepose_bench::calibrated_cell(&dir);
     // A program: a smooth tool path (about 0.5 mm between targets), as an offline program writes it.
     let q0 = SVector::<f64, 6>::from([0.4, -1.2, 1.3, -1.6, 1.2, 0.3]);
     let poses: Vec<_> = (0..TARGETS)

@@ -11,7 +11,6 @@ use nalgebra::SVector;
 use std::fmt::Write as _;
 use std::time::Instant;
 use truepose_bench::{histogram, machine, percentiles};
-use truepose_cli::cmd::calibrate::{CalibrateArgs, run as calibrate};
 use truepose_cli::cmd::compensate::{AsForm, CompensateArgs, run as compensate};
 use truepose_io::calfile::CalibrationFile;
 use truepose_urscript::{format_joints, format_pose};
@@ -20,21 +19,8 @@ const MOVES: usize = 10_000;
 
 fn main() {
     let dir = std::env::temp_dir().join(format!("truepose-bench-script-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    let robot = dir.join("ur10.toml");
-    let cell = dir.join("paper.toml");
-    std::fs::write(&robot, truepose_model::builtin::UR10_TOML).expect("write");
-    std::fs::write(&cell, truepose_model::builtin::PAPER_CELL_TOML).expect("write");
-    let truth = truepose_sim::VirtualCellSpec::embedded();
-    let sc = truepose_cli::scenario::Scenario::from_truth(&truth, truepose_model::builtin::ur10());
-    let (_, data) = sc.measure(1).expect("measure");
-    let meas = dir.join("meas.csv");
-    std::fs::write(&meas, truepose_io::write_measurements(&data)).expect("write");
-    let cal = dir.join("cal.json");
-    calibrate(&CalibrateArgs { robot, cell, data: meas, out: cal.clone(), no_robust: false, accept_poor_fit: false })
-        .expect("calibrate");
+    let (cal, model) = truepose_bench::calibrated_cell(&dir);
     let file = CalibrationFile::load(&cal).expect("load");
-    let model: truepose_model::Kinematics<6> = file.model().expect("model");
     let nominal = truepose_model::Kinematics::new(
         &file.robot_description,
         model.nominal_frames(),

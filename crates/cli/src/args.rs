@@ -110,14 +110,6 @@ pub fn pin(cpu: Option<usize>) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A positive, finite length (mm).
-pub fn positive_mm(s: &str) -> Result<f64, String> {
-    match s.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("`{s}`: a positive length in mm")),
-    }
-}
-
 /// A path tolerance (mm): 0.0001 … 10000.
 pub fn path_tol_mm(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {

@@ -262,16 +262,7 @@ fn arc(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, s: f64) -> Vector3<
 /// Largest distance (mm) of the true path of `samples` from the straight line `a`–`b` (tracker
 /// frame).
 pub fn line_deviation(samples: &[Sample], a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
-    let ab = b - a;
-    let len2 = ab.norm_squared();
-    samples
-        .iter()
-        .map(|s| {
-            let p = s.tcp.translation.vector;
-            let u = if len2 > 0.0 { ((p - a).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
-            (p - (a + u * ab)).norm()
-        })
-        .fold(0.0, f64::max)
+    samples.iter().map(|s| crate::script_fix::segment_distance(&s.tcp.translation.vector, a, b)).fold(0.0, f64::max)
 }
 
 /// The motions of a program that an execution's endpoints are compared with: every motion but

@@ -382,8 +382,6 @@ pub fn deviation(
     );
     let (sa, sb) =
         (models.nominal.tracker_from(Point::Flange, qa) * tcp, models.nominal.tracker_from(Point::Flange, qb) * tcp);
-    let ab = b.translation.vector - a.translation.vector;
-    let len2 = ab.norm_squared();
     let mut q = *qa;
     let mut worst = 0.0f64;
     for k in 1..PATH_SAMPLES {
@@ -394,10 +392,17 @@ pub fn deviation(
             Err(_) => return f64::INFINITY,
         }
         let p = (cal.tracker_from(Point::Flange, &q) * flange_from_point).translation.vector;
-        let u = if len2 > 0.0 { ((p - a.translation.vector).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
-        worst = worst.max((p - (a.translation.vector + u * ab)).norm());
+        worst = worst.max(segment_distance(&p, &a.translation.vector, &b.translation.vector));
     }
     worst
+}
+
+/// Distance (mm) of `p` from the segment `a`–`b`.
+pub fn segment_distance(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let u = if len2 > 0.0 { ((p - a).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    (p - (a + u * ab)).norm()
 }
 
 /// `truepose compensate --program`.
