@@ -246,7 +246,9 @@ fn a_cb3_controller_at_125_hz_runs_a_program() {
     let report = dir.join("guard.json");
     let o = run_ur(&c, &demo.join("cal.json"), &short, &["--report-json", s(&report), "--inject-command", "step@2"]);
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let written =
+        std::fs::read_to_string(&report).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)));
+    let r: serde_json::Value = serde_json::from_str(&written).unwrap();
     assert_eq!(r["outcome"]["kind"], "command_refused", "{}", r["outcome"]);
     let ended = r["ended_ns"].as_u64().unwrap();
     // The truth log is written through a buffer: let the 300 ms after the refusal reach the file.
