@@ -300,7 +300,7 @@ fn export_writes_a_conf_that_reimports_to_the_same_fk_and_says_what_it_cannot_ho
     let factory = factory_description(&dir);
     let cal = dir.join("cal.json");
     assert!(calibrate(&factory, &meas, &cal, &[]).status.success());
-    let (conf, yaml) = (dir.join("out.conf"), dir.join("out.yaml"));
+    let (conf, yaml, urdf) = (dir.join("out.conf"), dir.join("out.yaml"), dir.join("out.urdf"));
     let o = truepose(&[
         "robot",
         "export",
@@ -310,10 +310,20 @@ fn export_writes_a_conf_that_reimports_to_the_same_fk_and_says_what_it_cannot_ho
         s(&conf),
         "--ros-yaml",
         s(&yaml),
+        "--urdf",
+        s(&urdf),
     ]);
     assert!(o.status.success(), "{}", text(&o));
+    // The URDF: read by an independent parser, six revolute joints, the calibrated base in it
+    // (its FK is checked against truepose's in crates/io/tests/urdf.rs).
+    let robot = urdf_rs::read_from_string(&std::fs::read_to_string(&urdf).unwrap()).unwrap();
+    assert_eq!(robot.joints.iter().filter(|j| j.joint_type == urdf_rs::JointType::Revolute).count(), 6);
+    let base = robot.joints.iter().find(|j| j.name == "tracker_to_base_link").unwrap();
+    let want = CalibrationFile::load(&cal).unwrap().model::<6>().unwrap().tracker_from_base().translation.vector * 1e-3;
+    assert_eq!(base.origin.xyz.0, [want.x, want.y, want.z]);
     let t = text(&o);
     assert!(t.contains("marker") && t.contains("tracker_from_base") && t.contains("long cancelling offsets"), "{t}");
+    assert!(t.contains("URDF (tracker → base_link → link_1..6 → flange, marker, tool; metres) -> "), "{t}");
     let y = std::fs::read_to_string(&yaml).unwrap();
     for k in ["shoulder:", "upper_arm:", "forearm:", "wrist_1:", "wrist_2:", "wrist_3:", "hash: calib_truepose_"] {
         assert!(y.contains(k), "{k}: {y}");

@@ -36,6 +36,12 @@ enum Command {
     /// Automated data collection: drive the robot through planned poses, average the tracker at
     /// each, append every row to the measurement file (flushed and fsynced).
     Collect(cmd::collect::CollectArgs),
+    /// Plan the poses to measure: a DETMAX choice from a candidate pool by an observability index.
+    PlanPoses(cmd::plan_poses::PlanPosesArgs),
+    /// ISO 9283 pose accuracy and repeatability on the virtual cell (five poses, 30 cycles).
+    Iso9283(cmd::iso9283::Iso9283Args),
+    /// A calibration as a self-contained HTML page with figures (PNG and SVG beside it).
+    Report(cmd::report::ReportArgs),
     /// Stream a program (targets CSV) to a controller started with `run --program-service`.
     SendProgram(cmd::send_program::SendProgramArgs),
     /// The online controller: calibrated IK plus tracker feedback, at the robot's rate.
@@ -62,6 +68,9 @@ fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<(String, u8)> {
         Command::TrackerSim(a) => ok(cmd::tracker_sim::run(&a)),
         Command::TrackerBridge(a) => ok(cmd::tracker_bridge::run(&a)),
         Command::Collect(a) => ok(cmd::collect::run(&a)),
+        Command::PlanPoses(a) => ok(cmd::plan_poses::run(&a)),
+        Command::Iso9283(a) => ok(cmd::iso9283::run(&a)),
+        Command::Report(a) => ok(cmd::report::run(&a)),
         Command::SendProgram(a) => ok(cmd::send_program::run(&a)),
         Command::Run(a) => cmd::run::run(&a, matches.subcommand_matches("run")),
         Command::Simulate { scenario } => ok(cmd::simulate::run(&scenario)),

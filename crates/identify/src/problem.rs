@@ -108,6 +108,26 @@ pub struct FitSummary {
     pub before: PerAxis,
     /// Per-axis mean absolute error of the calibrated model on the inliers.
     pub after: PerAxis,
+    /// Every measurement's error before and after, in dataset order (the source paper's Fig. 9).
+    #[serde(default)]
+    pub per_pose: Vec<PoseResidual>,
+}
+
+/// One measurement's error against the nominal and the calibrated model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseResidual {
+    /// Position error of the nominal model (mm).
+    pub before_mm: f64,
+    /// Position error of the calibrated model (mm).
+    pub after_mm: f64,
+    /// Orientation error of the nominal model (deg), full-pose data only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub before_deg: Option<f64>,
+    /// Orientation error of the calibrated model (deg), full-pose data only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub after_deg: Option<f64>,
+    /// Excluded from the fit as an outlier.
+    pub outlier: bool,
 }
 
 /// One estimated parameter.

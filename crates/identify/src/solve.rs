@@ -33,7 +33,8 @@ fn kind(dof: usize) -> usize {
 }
 
 pub use crate::problem::{
-    BaseSource, Convergence, Estimate, FitSummary, Identification, IdentifyError, Options, Outlier, Problem,
+    BaseSource, Convergence, Estimate, FitSummary, Identification, IdentifyError, Options, Outlier, PoseResidual,
+    Problem,
 };
 
 /// Nominal `tracker_from_base` from the data when the cell does not give one.
@@ -385,6 +386,29 @@ pub fn identify<const N: usize>(
         max_position_mm: maxp,
         before: PerAxis::against_measurements(&nominal, &inliers),
         after: PerAxis::against_measurements(&model, &inliers),
+        per_pose: problem
+            .data
+            .iter()
+            .zip(&mask)
+            .map(|(m, inlier)| {
+                let err = |k: &Kinematics<N>| {
+                    let pred = k.tracker_from_marker(&m.q);
+                    let meas = Pose::from_parts(m.position.into(), m.rotation.unwrap_or(pred.rotation));
+                    let e = truepose_model::pose::pose_error(&meas, &pred);
+                    (Vector3::new(e[0], e[1], e[2]).norm(), Vector3::new(e[3], e[4], e[5]).norm().to_degrees())
+                };
+                let (b, bd) = err(&nominal);
+                let (a, ad) = err(&model);
+                let full = m.rotation.is_some();
+                PoseResidual {
+                    before_mm: b,
+                    after_mm: a,
+                    before_deg: full.then_some(bd),
+                    after_deg: full.then_some(ad),
+                    outlier: !inlier,
+                }
+            })
+            .collect(),
     };
     Ok(Identification { frames, base_source, errors, estimates, covariance, analysis, fit })
 }

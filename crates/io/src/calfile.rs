@@ -67,6 +67,21 @@ pub struct ParameterRecord {
     pub carries: Option<String>,
 }
 
+/// The estimated parameters and their covariance in internal units (mm, rad; row-major).
+pub type Covariance = (Vec<ParamId>, Vec<f64>);
+
+/// The covariance of the estimated parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CovarianceRecord {
+    /// The estimated parameters, in row order (names as in `parameters`).
+    pub parameters: Vec<String>,
+    /// Always `surface`: entry (i, j) in unit_i × unit_j, each unit mm or deg as its parameter's.
+    pub units: String,
+    /// The matrix, one row per parameter.
+    pub values: Vec<Vec<f64>>,
+}
+
 /// A calibration file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationFile {
@@ -98,6 +113,10 @@ pub struct CalibrationFile {
     pub identifiability: serde_json::Value,
     /// The fit summary (residuals, outliers, convergence, per-axis errors).
     pub fit: serde_json::Value,
+    /// Covariance of the estimated parameters (from the tracker's a priori noise), in surface
+    /// units; absent in files written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<CovarianceRecord>,
     /// Present only when the fit was refused as untrustworthy and written anyway with
     /// `calibrate --accept-poor-fit`: the reasons. Everything that loads the file warns.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -251,11 +270,67 @@ impl CalibrationFile {
         self.robot_description.validate(path).map_err(|e| field("robot_description", e.to_string()))?;
         self.cell_description.validate(path).map_err(|e| field("cell_description", e.to_string()))?;
         self.tracker_from_base_nominal.to_pose().map_err(|m| field("tracker_from_base_nominal", m))?;
-        self.errors().map_err(|e| match e {
+        let relabel = |e| match e {
             CalFileError::Field { field, message, .. } => CalFileError::Field { path: path.to_owned(), field, message },
             other => other,
-        })?;
+        };
+        self.errors().map_err(relabel)?;
+        self.covariance_internal().map_err(relabel)?;
         Ok(())
+    }
+
+    /// The estimated parameters and their covariance in internal units (mm, rad; row-major), when
+    /// the file records it.
+    pub fn covariance_internal(&self) -> Result<Option<Covariance>, CalFileError> {
+        let Some(c) = &self.covariance else { return Ok(None) };
+        let f = |message: String| CalFileError::Field { path: PathBuf::new(), field: "covariance".into(), message };
+        if c.units != "surface" {
+            return Err(f(format!("units `{}`, expected `surface`", c.units)));
+        }
+        let n = self.robot_description.dof();
+        let ids = c
+            .parameters
+            .iter()
+            .map(|name| ParamId::parse(name, n).ok_or_else(|| f(format!("`{name}` is not a parameter of this robot"))))
+            .collect::<Result<Vec<_>, _>>()?;
+        let k = ids.len();
+        if c.values.len() != k || c.values.iter().any(|r| r.len() != k) {
+            return Err(f(format!("{k} parameters need a {k} × {k} matrix")));
+        }
+        let mut out = Vec::with_capacity(k * k);
+        for (i, row) in c.values.iter().enumerate() {
+            for (j, v) in row.iter().enumerate() {
+                if !v.is_finite() || (i == j && !(*v >= 0.0)) || !(*v == c.values[j][i]) {
+                    return Err(f(format!(
+                        "entry ({}, {}) = {v}: not a covariance (finite, symmetric, variances ≥ 0)",
+                        i + 1,
+                        j + 1
+                    )));
+                }
+                out.push(v / (ids[i].unit().to_surface(1.0) * ids[j].unit().to_surface(1.0)));
+            }
+        }
+        Ok(Some((ids, out)))
+    }
+
+    /// The record of a covariance given in internal units (mm, rad; row-major).
+    pub fn covariance_record(ids: &[ParamId], covariance: &[f64]) -> CovarianceRecord {
+        let k = ids.len();
+        CovarianceRecord {
+            parameters: ids.iter().map(|p| p.to_string()).collect(),
+            units: "surface".into(),
+            values: (0..k)
+                .map(|i| {
+                    (0..k)
+                        .map(|j| {
+                            // Symmetric by construction: the mean of both halves.
+                            let v = 0.5 * (covariance[i * k + j] + covariance[j * k + i]);
+                            v * ids[i].unit().to_surface(1.0) * ids[j].unit().to_surface(1.0)
+                        })
+                        .collect()
+                })
+                .collect(),
+        }
     }
 
     /// The full error vector (mm, rad) from the parameter records.

@@ -3,7 +3,8 @@
 //!   and pose files (the output of `truepose predict`);
 //! - [`calfile`]: the calibration file (JSON, versioned, checksummed);
 //! - [`atomic`]: every output is written to a temporary file and renamed, never half-written;
-//! - [`hash`]: SHA-256 content hashes that tie a calibration to its inputs.
+//! - [`hash`]: SHA-256 content hashes that tie a calibration to its inputs;
+//! - [`urdf`]: the calibrated chain (tracker, base, joints, flange, marker, tool) as a URDF.
 //!
 //! Units at this surface: mm and degrees (or radians where a column says `_rad`).
 
@@ -15,6 +16,7 @@ pub mod csvfile;
 pub mod hash;
 pub mod output;
 pub mod urcal;
+pub mod urdf;
 
 pub use atomic::write_atomic;
 pub use calfile::{CalFileError, CalibrationFile, ParameterRecord, ParameterStatus, SourceFile};

@@ -274,6 +274,43 @@ impl<const N: usize> Kinematics<N> {
         self.chain(Pose::identity(), q)
     }
 
+    /// The chain in joint-origin form (URDF's): fixed transforms `origin_i` and `flange_tail`
+    /// (mm) such that, for every `q`,
+    ///
+    /// `base_from_flange(q) = origin_1 · Rz(q_1) · origin_2 · Rz(q_2) · … · origin_N · Rz(q_N) · flange_tail`
+    ///
+    /// — every joint turns about its own z axis, and the offsets θ, the rows' `d`, `a`, `α` and
+    /// the tilts β (error parameters applied) are folded into the fixed parts.
+    ///
+    /// Modified DH (`Rx(α) Tx(a) Ry(β) · Rz(θ+q) Tz(d)`):
+    /// `origin_i = Rx(α_i) Tx(a_i) Ry(β_i) Rz(θ_i) Tz(d_i)` (`Rz(q)` commutes with `Tz(d)`),
+    /// `flange_tail = I`. Standard DH (`Rz(θ+q) Tz(d) · Tx(a) Rx(α) Ry(β)`): `origin_1 = I`,
+    /// `origin_{i+1} = Rz(θ_i) Tz(d_i) Tx(a_i) Rx(α_i) Ry(β_i)`, and `flange_tail` the last row's.
+    /// Equal to [`Kinematics::base_from_flange`] to rounding (the unit test: 1e-9 mm).
+    ///
+    /// # Real-time
+    /// Allocation-free, but meant for export, not the loop.
+    pub fn chain_origins(&self) -> ([Pose; N], Pose) {
+        // The constant part of row i around its joint rotation: `Rz(θ_i) · Tz(d_i)`, then (standard
+        // DH) the row's fixed part.
+        let after_joint = |l: &Link| {
+            let mut t = Pose::identity();
+            post_rz_tz(&mut t, l.theta, l.d);
+            t
+        };
+        match self.convention {
+            Convention::ModifiedDh => {
+                (core::array::from_fn(|i| self.links[i].fixed * after_joint(&self.links[i])), Pose::identity())
+            }
+            Convention::StandardDh => {
+                let row = |l: &Link| after_joint(l) * l.fixed;
+                let origins = core::array::from_fn(|i| if i == 0 { Pose::identity() } else { row(&self.links[i - 1]) });
+                let tail = self.links.last().map_or_else(Pose::identity, row);
+                (origins, tail)
+            }
+        }
+    }
+
     /// `tracker_from_flange(q)`.
     ///
     /// # Real-time
@@ -467,6 +504,47 @@ impl NominalFrames {
             tracker_from_base: cell.tracker_from_base().unwrap_or(fallback_base),
             flange_from_marker: cell.flange_from_marker(),
             tool: cell.tool(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::builtin;
+    use rand::{RngExt, SeedableRng};
+
+    /// The joint-origin form against `base_from_flange`, both conventions, every error parameter
+    /// nonzero (tilts β included), random joints.
+    #[test]
+    fn chain_origins_rebuild_base_from_flange() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(17);
+        for robot in [builtin::ur10(), builtin::ur10_standard_dh()] {
+            let n = robot.dof();
+            let mut errors = ErrorParams::zeros(n);
+            for (i, v) in errors.as_mut_slice().iter_mut().enumerate() {
+                let id = ParamId::from_index(n, i).unwrap();
+                *v = match id.unit() {
+                    ParamUnit::Length => rng.random_range(-3.0..3.0),
+                    ParamUnit::Angle => rng.random_range(-0.5_f64..0.5).to_radians(),
+                };
+            }
+            let model = Kinematics::<6>::new(&robot, &NominalFrames::paper(), &errors).unwrap();
+            let (origins, tail) = model.chain_origins();
+            let mut worst = (0.0f64, 0.0f64);
+            for _ in 0..500 {
+                let q = SVector::<f64, 6>::from_fn(|_, _| rng.random_range(-6.3..6.3));
+                let mut t = Pose::identity();
+                for (o, qi) in origins.iter().zip(q.iter()) {
+                    t = t * o * from_rot(rot_z(*qi));
+                }
+                t *= tail;
+                let want = model.base_from_flange(&q);
+                worst.0 = worst.0.max((t.translation.vector - want.translation.vector).norm());
+                worst.1 = worst.1.max((t.rotation.matrix() - want.rotation.matrix()).norm());
+            }
+            println!("{:?}: joint-origin form within {:.1e} mm, {:.1e} (rotation)", robot.convention, worst.0, worst.1);
+            assert!(worst.0 < 1e-9 && worst.1 < 1e-12, "{:?}: {worst:?}", robot.convention);
         }
     }
 }

@@ -142,6 +142,12 @@ pub fn calibration_file(
         parameters,
         identifiability: serde_json::to_value(&id.analysis)?,
         fit: serde_json::to_value(&id.fit)?,
+        covariance: (id.covariance.len() == id.estimates.len() * id.estimates.len()
+            && id.covariance.iter().all(|v| v.is_finite()))
+        .then(|| {
+            let ids: Vec<_> = id.estimates.iter().map(|e| e.id).collect();
+            CalibrationFile::covariance_record(&ids, &id.covariance)
+        }),
         poor_fit: None,
     })
 }

@@ -8,7 +8,6 @@
 use crate::args::BusOptions;
 use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::{Quaternion, SVector, Vector3};
-use rand::RngExt;
 use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
@@ -28,7 +27,6 @@ fn refusals(counts: &[u64; 7]) -> String {
 }
 use truepose_controller::RobotLink;
 use truepose_controller::UrAddress;
-use truepose_model::{CellDescription, Kinematics, NominalFrames, RobotDescription};
 
 /// Automated data collection: drive the robot through planned poses, average the tracker at
 /// each, append every row to the measurement file (flushed and fsynced).
@@ -39,9 +37,20 @@ pub struct CollectArgs {
     /// The robot: a UR controller at ur://HOST[:RTDE_PORT].
     #[arg(long, value_parser = crate::args::ur_address)]
     pub robot: UrAddress,
-    /// Poses to collect (in total, with --resume).
-    #[arg(long)]
-    pub poses: usize,
+    /// Poses to collect (in total, with --resume), planned from a candidate pool as
+    /// `plan-poses` plans them; with --plan, the plan file's rows (and --poses, if given, must
+    /// match).
+    #[arg(long, required_unless_present = "plan")]
+    pub poses: Option<usize>,
+    /// A plan written by `plan-poses` (joints CSV): measure exactly these configurations.
+    #[arg(long, value_name = "FILE")]
+    pub plan: Option<PathBuf>,
+    /// Candidates the plan is chosen from (without --plan).
+    #[arg(long, default_value_t = crate::poses::DEFAULT_POOL, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1_000_000))]
+    pub pool: usize,
+    /// The observability index the plan maximises (without --plan): o1, o3, o4.
+    #[arg(long, default_value = "o1", value_parser = crate::cmd::plan_poses::criterion)]
+    pub index: truepose_identify::Criterion,
     /// Measurement file (CSV: q1_deg..q6_deg,x_mm,y_mm,z_mm,qw,qx,qy,qz).
     #[arg(long)]
     pub out: PathBuf,
@@ -75,76 +84,6 @@ fn speed_deg_s(s: &str) -> Result<f64, String> {
 
 /// The header of the measurement file.
 pub const HEADER: &str = "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,x_mm,y_mm,z_mm,qw,qx,qy,qz";
-
-/// Plans `n` configurations: within the joint limits (and a shoulder-up, elbow-up band that
-/// keeps the arm off the floor), the marker 2–5 m from the tracker and facing it (within 60°),
-/// the flange at least 100 mm above the base plane and 250 mm from the base axis; ordered by
-/// nearest neighbour from `start` so that moves stay short.
-pub fn plan(
-    robot: &RobotDescription,
-    cell: &CellDescription,
-    n: usize,
-    seed: u64,
-    start: &SVector<f64, 6>,
-) -> Result<Vec<SVector<f64, 6>>> {
-    if robot.dof() != 6 {
-        bail!("collect plans for 6-joint robots; the description has {} joints", robot.dof());
-    }
-    let Some(base) = cell.tracker_from_base() else {
-        bail!(
-            "cell `{}`: collect needs [tracker_from_base] (roughly, ±100 mm will do) to plan poses within the tracker's range and view",
-            cell.name
-        );
-    };
-    let frames = NominalFrames::from_cell(cell, base);
-    let model = Kinematics::<6>::new(robot, &frames, &truepose_model::ErrorParams::zeros(6))?;
-    let band_deg = [(-170.0, 170.0), (-150.0, -30.0), (30.0, 150.0), (-180.0, 0.0), (-150.0, 150.0), (-170.0, 170.0)];
-    let mut rng = truepose_sim::rng(seed);
-    let mut out = Vec::with_capacity(n);
-    let mut tries = 0usize;
-    while out.len() < n {
-        tries += 1;
-        if tries > 200_000 {
-            bail!(
-                "planned only {} of {n} poses: the cell's geometry leaves too few that the tracker can see",
-                out.len()
-            );
-        }
-        let q = SVector::<f64, 6>::from_fn(|i, _| {
-            let j = &robot.joints[i];
-            let (lo, hi) = (j.min_deg.max(band_deg[i].0), j.max_deg.min(band_deg[i].1));
-            if lo >= hi { j.min_deg.to_radians() } else { rng.random_range(lo..=hi).to_radians() }
-        });
-        let marker = model.tracker_from_marker(&q);
-        let p = marker.translation.vector;
-        let d = p.norm();
-        if !(2000.0..=5000.0).contains(&d) {
-            continue;
-        }
-        let facing = (marker.rotation * Vector3::z()).angle(&(-p));
-        if facing > 60f64.to_radians() {
-            continue;
-        }
-        let flange = model.base_from_flange(&q).translation.vector;
-        if flange.z < 100.0 || flange.xy().norm() < 250.0 {
-            continue;
-        }
-        out.push(q);
-    }
-    // Nearest-neighbour order from the start.
-    let mut ordered = Vec::with_capacity(n);
-    let mut at = *start;
-    while !out.is_empty() {
-        let (k, _) = out
-            .iter()
-            .enumerate()
-            .map(|(k, q)| (k, (q - at).amax()))
-            .fold((0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
-        at = out.swap_remove(k);
-        ordered.push(at);
-    }
-    Ok(ordered)
-}
 
 /// Rows already in a measurement file; an unterminated last line (a row cut by a crash) is
 /// removed. Returns the number of complete rows.
@@ -182,8 +121,11 @@ fn resume_file(path: &std::path::Path) -> Result<usize> {
 /// Runs the collection; returns a summary.
 pub fn run(args: &CollectArgs) -> Result<String> {
     // The measurement file is appended to (with --resume): it must be a regular file and no input.
-    let inputs: Vec<&std::path::Path> =
-        [args.description.as_ref(), args.cell.as_ref()].into_iter().flatten().map(|p| p.as_path()).collect();
+    let inputs: Vec<&std::path::Path> = [args.description.as_ref(), args.cell.as_ref(), args.plan.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
     truepose_io::check_output(&args.out, &inputs)?;
     let (robot_description, _) = crate::inputs::robot_or_default(args.description.as_deref())?;
     let (cell, _) = crate::inputs::cell_or_default(args.cell.as_deref())?;
@@ -191,7 +133,36 @@ pub fn run(args: &CollectArgs) -> Result<String> {
     let samples = args.samples as usize;
     let speed_rad_s = args.speed_deg_s.to_radians();
     let stop = crate::process::stop_flag()?;
-    if args.poses == 0 {
+    // The plan is a function of the inputs and the seed only (nearest-neighbour order from the
+    // zero position), so a resumed collection continues the same plan wherever the robot is now.
+    let plan = match &args.plan {
+        Some(file) => {
+            let qs = truepose_io::read_joints::<6>(file)?;
+            if let Some(n) = args.poses
+                && n != qs.len()
+            {
+                bail!("--poses {n}, but the plan {} holds {} poses", file.display(), qs.len());
+            }
+            let limits: [(f64, f64); 6] = std::array::from_fn(|j| {
+                let r = &robot_description.joints[j];
+                (r.min_deg.to_radians(), r.max_deg.to_radians())
+            });
+            for (row, q) in qs.iter().enumerate() {
+                crate::correct::check_joints(q, &limits)
+                    .map_err(|e| anyhow!("{}: data row {}: {e}; nothing moved", file.display(), row + 1))?;
+            }
+            qs
+        }
+        None => {
+            let n = args.poses.unwrap_or(0);
+            if n == 0 {
+                bail!("--poses must be at least 1");
+            }
+            crate::poses::plan(&robot_description, &cell, n, args.pool.max(n), args.index, args.seed)?.configs
+        }
+    };
+    let poses = plan.len();
+    if poses == 0 {
         bail!("--poses must be at least 1");
     }
     let done_before = if args.out.exists() {
@@ -205,8 +176,8 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         }
         0
     };
-    if done_before >= args.poses {
-        return Ok(format!("collect: {} already holds {done_before} of {} poses\n", args.out.display(), args.poses));
+    if done_before >= poses {
+        return Ok(format!("collect: {} already holds {done_before} of {} poses\n", args.out.display(), poses));
     }
     let bus = Bus::new(domain, "collect")?;
     // One controller per cell: collect drives the robot, so it holds the domain's command service.
@@ -250,9 +221,6 @@ pub fn run(args: &CollectArgs) -> Result<String> {
     }
     let start = q_now.unwrap_or_default();
     let mut refused = [0u64; 7];
-    // The plan is a function of the seed only (nearest-neighbour order from the zero position),
-    // so a resumed collection continues the same plan wherever the robot is now.
-    let plan = plan(&robot_description, &cell, args.poses, args.seed, &SVector::zeros())?;
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -263,7 +231,7 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         file.sync_all()?;
     }
     let bar = if !args.quiet {
-        let b = indicatif::ProgressBar::new(args.poses as u64);
+        let b = indicatif::ProgressBar::new(poses as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template(
                 "collect {bar:30} {pos}/{len} poses, {elapsed} elapsed, ~{eta} left",
@@ -375,9 +343,9 @@ pub fn run(args: &CollectArgs) -> Result<String> {
     bar.finish();
     Ok(format!(
         "collect: {} poses in {} ({} new, {:.1} s); tracker samples refused: {}\n",
-        args.poses,
+        poses,
         args.out.display(),
-        args.poses - done_before,
+        poses - done_before,
         t0.elapsed().as_secs_f64(),
         refusals(&refused)
     ))

@@ -1,7 +1,8 @@
 //! `truepose robot`: a UR controller's own kinematics (its factory calibration) in and out —
 //! imported from `calibration.conf` or read from a running controller's primary interface,
-//! exported as a `calibration.conf`-style file and as the kinematics YAML of UR's ROS drivers —
-//! and the check that a description matches the controller it drives.
+//! exported as a `calibration.conf`-style file and as the kinematics YAML of UR's ROS drivers, and
+//! the whole calibrated chain (the base in the tracker frame to marker and tool) as a URDF — and
+//! the check that a description matches the controller it drives.
 
 use anyhow::{Context, Result, anyhow, bail};
 use std::fmt::Write as _;
@@ -17,8 +18,8 @@ pub enum RobotCommand {
     FromUrCalibration(FromConfArgs),
     /// A robot description from a running controller's primary interface.
     FromUr(FromUrArgs),
-    /// The calibrated model as a `calibration.conf`-style file and the kinematics YAML of UR's
-    /// ROS drivers (for inspection and interchange).
+    /// The calibrated model as a `calibration.conf`-style file, the kinematics YAML of UR's
+    /// ROS drivers (for inspection and interchange) and a URDF of the whole calibrated chain.
     Export(ExportArgs),
 }
 
@@ -66,11 +67,15 @@ pub struct ExportArgs {
     #[arg(long, value_parser = model, default_value = "ur10")]
     pub model: String,
     /// Write a `calibration.conf`-style file.
-    #[arg(long, value_name = "FILE", required_unless_present = "ros_yaml")]
+    #[arg(long, value_name = "FILE", required_unless_present_any = ["ros_yaml", "urdf"])]
     pub calibration_conf: Option<PathBuf>,
     /// Write the kinematics YAML UR's ROS drivers read.
     #[arg(long, value_name = "FILE")]
     pub ros_yaml: Option<PathBuf>,
+    /// Write the whole calibrated chain as a URDF: tracker → base_link → link_1..6 → flange,
+    /// marker, tool (metres, radians; effort and velocity limits are placeholders).
+    #[arg(long, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
 }
 
 fn model(s: &str) -> Result<String, String> {
@@ -198,59 +203,91 @@ pub fn fk_difference(desc: &RobotDescription, dh: &StandardDh, n: usize) -> Resu
 }
 
 fn export(a: &ExportArgs) -> Result<String> {
-    let outs: Vec<&std::path::Path> =
-        [a.calibration_conf.as_ref(), a.ros_yaml.as_ref()].into_iter().flatten().map(|p| p.as_path()).collect();
+    let outs: Vec<&std::path::Path> = [a.calibration_conf.as_ref(), a.ros_yaml.as_ref(), a.urdf.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
     let resolved = truepose_io::check_outputs(&outs, &[&a.calibration])?;
     let cal = CalibrationFile::load(&a.calibration)?;
     let model: Kinematics<6> = cal.model().map_err(|e| anyhow!("{}: {e}", a.calibration.display()))?;
-    let cat = StandardDh::catalogue(&a.model)?;
-    let (dh, correction) =
-        StandardDh::from_model(&model, &cat).map_err(|e| anyhow!("{}: {e}", a.calibration.display()))?;
-    let deltas = dh.minus(&cat);
-    let mut notes = vec![
-        format!(
-            "From {} (calibrated {} from {} poses).",
-            a.calibration.display(),
-            cal.robot_description.name,
-            cal.dataset_poses
-        ),
-        "Not held here: where the robot stands in the tracker frame (tracker_from_base), the marker and".into(),
-        "the tool (flange_from_marker, the tool frame), and anything not geometric (compliance, thermal growth)."
-            .into(),
-        "Tilts of the parallel joints are held as UR holds them: by the long cancelling offsets d2..d4.".into(),
-        "Groups the tracker cannot separate are carried by one of their members (truepose calibrate lists them)."
-            .into(),
-    ];
-    let c = correction.translation.vector.norm();
-    let tilt = crate::correct::angle_between(&nalgebra::Rotation3::identity(), &correction.rotation);
-    if c > 0.0 || tilt > 0.0 {
-        notes.push(format!(
-            "Joint 1 does not turn about the calibrated base frame's z axis: these rows are relative to a base frame moved by {c:.4} mm / {:.5}° (not held here).",
-            tilt.to_degrees()
-        ));
-    }
+    let from = format!(
+        "From {} (calibrated {} from {} poses).",
+        a.calibration.display(),
+        cal.robot_description.name,
+        cal.dataset_poses
+    );
+    let groups =
+        "Groups the tracker cannot separate are carried by one of their members (truepose calibrate lists them).";
     let mut s = format!("truepose robot export: {} (catalogue {})\n", a.calibration.display(), a.model);
     let mut it = resolved.into_iter();
-    if a.calibration_conf.is_some()
+    // The notes printed: those of the UR formats when one is written, else the URDF's.
+    let mut printed: Vec<String> = Vec::new();
+    if a.calibration_conf.is_some() || a.ros_yaml.is_some() {
+        let cat = StandardDh::catalogue(&a.model)?;
+        let (dh, correction) =
+            StandardDh::from_model(&model, &cat).map_err(|e| anyhow!("{}: {e}", a.calibration.display()))?;
+        let deltas = dh.minus(&cat);
+        let mut notes = vec![
+            from.clone(),
+            "Not held here: where the robot stands in the tracker frame (tracker_from_base), the marker and".into(),
+            "the tool (flange_from_marker, the tool frame), and anything not geometric (compliance, thermal growth)."
+                .into(),
+            "Tilts of the parallel joints are held as UR holds them: by the long cancelling offsets d2..d4.".into(),
+            groups.into(),
+        ];
+        let c = correction.translation.vector.norm();
+        let tilt = crate::correct::angle_between(&nalgebra::Rotation3::identity(), &correction.rotation);
+        if c > 0.0 || tilt > 0.0 {
+            notes.push(format!(
+                "Joint 1 does not turn about the calibrated base frame's z axis: these rows are relative to a base frame moved by {c:.4} mm / {:.5}° (not held here).",
+                tilt.to_degrees()
+            ));
+        }
+        if a.calibration_conf.is_some()
+            && let Some(p) = it.next()
+        {
+            truepose_io::write_atomic(&p, truepose_io::urcal::write_calibration_conf(&deltas, &notes).as_bytes())
+                .with_context(|| format!("{}: cannot write", p.display()))?;
+            let _ = writeln!(s, "  calibration.conf-style deltas -> {}", p.display());
+        }
+        if a.ros_yaml.is_some()
+            && let Some(p) = it.next()
+        {
+            // The well-conditioned rows of the same chain.
+            let desc = dh.to_description(&cal.robot_description.name, &cat, LIMITS_DEG).map_err(|e| anyhow!("{e}"))?;
+            let hash =
+                format!("calib_truepose_{}", &truepose_io::hash::sha256_hex(toml::to_string(&desc)?.as_bytes())[..16]);
+            let yaml = truepose_io::urcal::write_kinematics_yaml(&desc, &hash, &notes)
+                .ok_or_else(|| anyhow!("not a six-joint arm"))?;
+            truepose_io::write_atomic(&p, yaml.as_bytes()).with_context(|| format!("{}: cannot write", p.display()))?;
+            let _ = writeln!(s, "  kinematics YAML (ur_description) -> {}", p.display());
+        }
+        printed = notes.split_off(1);
+    }
+    if a.urdf.is_some()
         && let Some(p) = it.next()
     {
-        truepose_io::write_atomic(&p, truepose_io::urcal::write_calibration_conf(&deltas, &notes).as_bytes())
-            .with_context(|| format!("{}: cannot write", p.display()))?;
-        let _ = writeln!(s, "  calibration.conf-style deltas -> {}", p.display());
+        // The model itself, joint by joint: base, tilts, marker and tool included.
+        let notes = vec![
+            from,
+            "Held here: the whole calibrated chain, the base in the tracker frame, every joint, the flange, the marker and the tool."
+                .into(),
+            "Not held here: anything not geometric (compliance, thermal growth), link geometry, inertia and real effort/velocity limits."
+                .into(),
+            groups.into(),
+        ];
+        let xml = truepose_io::urdf::write_urdf(&cal.robot_description.name, &model, &notes);
+        truepose_io::write_atomic(&p, xml.as_bytes()).with_context(|| format!("{}: cannot write", p.display()))?;
+        let _ =
+            writeln!(s, "  URDF (tracker → base_link → link_1..6 → flange, marker, tool; metres) -> {}", p.display());
+        if printed.is_empty() {
+            printed = notes[1..].to_vec();
+        } else {
+            printed.push("The URDF holds the whole chain (tracker_from_base, marker, tool); the notes above are about the UR formats.".into());
+        }
     }
-    if a.ros_yaml.is_some()
-        && let Some(p) = it.next()
-    {
-        // The well-conditioned rows of the same chain.
-        let desc = dh.to_description(&cal.robot_description.name, &cat, LIMITS_DEG).map_err(|e| anyhow!("{e}"))?;
-        let hash =
-            format!("calib_truepose_{}", &truepose_io::hash::sha256_hex(toml::to_string(&desc)?.as_bytes())[..16]);
-        let yaml = truepose_io::urcal::write_kinematics_yaml(&desc, &hash, &notes)
-            .ok_or_else(|| anyhow!("not a six-joint arm"))?;
-        truepose_io::write_atomic(&p, yaml.as_bytes()).with_context(|| format!("{}: cannot write", p.display()))?;
-        let _ = writeln!(s, "  kinematics YAML (ur_description) -> {}", p.display());
-    }
-    for n in &notes[1..] {
+    for n in &printed {
         let _ = writeln!(s, "  note: {n}");
     }
     Ok(s)
