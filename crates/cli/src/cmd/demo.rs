@@ -125,6 +125,25 @@ pub fn run(args: &DemoArgs) -> Result<String> {
         ));
     }
 
+    // 3b. The calibration report, with a validation set measured on held-out configurations.
+    let validation = dir.join("validation.csv");
+    let vdata: Vec<_> = held.iter().take(50).map(|q| cell.measure(q, &mut r)).collect();
+    write_atomic(&validation, truepose_io::write_measurements(&vdata).as_bytes())?;
+    let report_dir = dir.join("report");
+    let written = super::report::run(&super::report::ReportArgs {
+        calibration: cal.clone(),
+        validation: Some(validation.clone()),
+        iso9283: None,
+        out: report_dir.clone(),
+        map_z_mm: 0.0,
+    })?;
+    s.push_str(&format!(
+        "\n3b. report: {} ({} files: per-pose errors, residuals, parameters with 1σ, groups, predicted-accuracy map, 50 validation poses in {})\n",
+        report_dir.join("index.html").display(),
+        written.lines().count().saturating_sub(1),
+        validation.display()
+    ));
+
     // 4. Multi-hole insertion: the offline program as a targets file, compensated through the
     //    calibration file, executed on the virtual robot.
     let plate = crate::multihole::Plate::for_truth(&truth);
@@ -203,6 +222,7 @@ pub fn run(args: &DemoArgs) -> Result<String> {
     }
     s.push_str(&script_leg(dir, &cal, &calfile, &calibrated, &nominal, &holes, &plate, &truth, &cell.truth, seed)?);
     if !online {
+        s.push_str(&files_written(dir));
         return Ok(s);
     }
 
@@ -249,6 +269,19 @@ pub fn run(args: &DemoArgs) -> Result<String> {
             ok += usize::from(hole_ok);
         }
         rows.push((name, ok, sum / n.max(1) as f64, worst, worst_deg, cell_run.report.clone()));
+        s.push_str(&format!(
+            "\n   5{}. {name}{}\n",
+            if feedback { "b" } else { "a" },
+            if feedback {
+                let c = truepose_controller::Config::default();
+                format!(
+                    ": every target refined from the tracker until within {} mm / {}° (\"converged\")",
+                    c.converge_mm, c.converge_deg
+                )
+            } else {
+                ": no tracker feedback, so no target is refined (\"0 converged\" is expected here)".to_owned()
+            }
+        ));
         s.push_str(&format!("   {}", cell_run.summary));
     }
     s.push_str(&format!(
@@ -283,7 +316,36 @@ pub fn run(args: &DemoArgs) -> Result<String> {
             r.exposure_to_command.p99_us / 1e3
         ));
     }
+    s.push_str("   (online figures vary from run to run by a few µm: the processes run on the machine's real clock)\n");
+    s.push_str(&files_written(dir));
     Ok(s)
+}
+
+/// The files the demo wrote, one line each.
+fn files_written(dir: &std::path::Path) -> String {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .map(|rd| rd.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect())
+        .unwrap_or_default();
+    names.sort();
+    let mut s = format!("\nfiles written in {}:\n", dir.display());
+    for n in names {
+        let what = match n.as_str() {
+            "meas.csv" => "the simulated calibration measurements",
+            "cal.json" => "the calibration (parameters, 1σ, covariance, fit)",
+            "validation.csv" => "held-out measurements for the report",
+            "report" => "the calibration report (open report/index.html)",
+            "joints.csv" | "predicted.csv" => "held-out joints and their predicted marker poses",
+            "holes.csv" => "the multi-hole program (targets with the offline tool's joints)",
+            "hole-joints.csv" => "the program's calibrated joints",
+            n if n.ends_with(".script") => "the program as URScript, as written and compensated",
+            n if n.starts_with("run-") => "the online runs' reports (JSON)",
+            n if n.starts_with("truth-") => "the virtual robot's true tool path during the runs",
+            n if n.ends_with(".toml") || n.ends_with(".conf") => "the robot and cell descriptions used",
+            _ => "",
+        };
+        s.push_str(&format!("  {n:<22} {what}\n"));
+    }
+    s
 }
 
 /// Step 4b: the same program as URScript, compensated both ways and run on the virtual UR
