@@ -201,3 +201,44 @@ fn a_model_can_move_into_a_real_time_thread() {
     fn assert_send<T: Send + Sync + Clone>() {}
     assert_send::<Kinematics<6>>();
 }
+
+mod chain_origins {
+    use nalgebra::SVector;
+    use rand::{RngExt, SeedableRng};
+    use truepose_model::pose::{from_rot, rot_z};
+    use truepose_model::{ErrorParams, Kinematics, NominalFrames, ParamId, ParamUnit, Pose, builtin};
+
+    /// The joint-origin form against `base_from_flange`, both conventions, every error parameter
+    /// nonzero (tilts β included), random joints.
+    #[test]
+    fn chain_origins_rebuild_base_from_flange() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(17);
+        for robot in [builtin::ur10(), builtin::ur10_standard_dh()] {
+            let n = robot.dof();
+            let mut errors = ErrorParams::zeros(n);
+            for (i, v) in errors.as_mut_slice().iter_mut().enumerate() {
+                let id = ParamId::from_index(n, i).unwrap();
+                *v = match id.unit() {
+                    ParamUnit::Length => rng.random_range(-3.0..3.0),
+                    ParamUnit::Angle => rng.random_range(-0.5_f64..0.5).to_radians(),
+                };
+            }
+            let model = Kinematics::<6>::new(&robot, &NominalFrames::paper(), &errors).unwrap();
+            let (origins, tail) = model.chain_origins();
+            let mut worst = (0.0f64, 0.0f64);
+            for _ in 0..500 {
+                let q = SVector::<f64, 6>::from_fn(|_, _| rng.random_range(-6.3..6.3));
+                let mut t = Pose::identity();
+                for (o, qi) in origins.iter().zip(q.iter()) {
+                    t = t * o * from_rot(rot_z(*qi));
+                }
+                t *= tail;
+                let want = model.base_from_flange(&q);
+                worst.0 = worst.0.max((t.translation.vector - want.translation.vector).norm());
+                worst.1 = worst.1.max((t.rotation.matrix() - want.rotation.matrix()).norm());
+            }
+            println!("{:?}: joint-origin form within {:.1e} mm, {:.1e} (rotation)", robot.convention, worst.0, worst.1);
+            assert!(worst.0 < 1e-9 && worst.1 < 1e-12, "{:?}: {worst:?}", robot.convention);
+        }
+    }
+}
