@@ -86,12 +86,23 @@ fn read_truth(path: &Path) -> Vec<(u64, [f64; 7])> {
         .collect()
 }
 
+/// A whole cell of processes per test; on a two-core machine two of them at once starve each
+/// other's 500 Hz loops (a 100 ms gap trips the virtual UR's watchdog), so the tests take turns.
+static ONE_CELL_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_cell() -> std::sync::MutexGuard<'static, ()> {
+    ONE_CELL_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Below Linux's ephemeral range (32768–60999): a port there can be any outgoing connection's
+/// local port (a test's own, seconds earlier, in TIME_WAIT), and the server's bind then fails.
 fn port_base() -> u16 {
-    20000 + (std::process::id() % 400) as u16 * 100
+    20000 + (std::process::id() % 120) as u16 * 100
 }
 
 #[test]
 fn collect_calibrate_and_run_over_rtde_and_natnet() {
+    let _turn = one_cell();
     let dir = scratch("chain");
     let mut c = cell(&dir, "chain", port_base(), &[]);
     let meas = dir.join("meas.csv");
@@ -187,6 +198,7 @@ fn collect_calibrate_and_run_over_rtde_and_natnet() {
 
 #[test]
 fn a_dropped_rtde_connection_stops_the_program_and_a_reconnect_works() {
+    let _turn = one_cell();
     let dir = scratch("drop");
     let demo = dir.join("demo");
     let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
@@ -221,6 +233,7 @@ fn a_dropped_rtde_connection_stops_the_program_and_a_reconnect_works() {
 /// A CB3 (3.x) streams at 125 Hz: the loop follows the robot's rate and a short program converges.
 #[test]
 fn a_cb3_controller_at_125_hz_runs_a_program() {
+    let _turn = one_cell();
     let dir = scratch("cb3");
     let demo = dir.join("demo");
     let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
@@ -278,6 +291,7 @@ fn read_truth_tail(path: &Path) -> [f64; 3] {
 #[test]
 #[ignore = "needs python3 with ur-rtde (pip install ur-rtde); .ci/run runs it"]
 fn ur_rtde_the_standard_client_library_talks_to_the_virtual_controller() {
+    let _turn = one_cell();
     let have =
         Command::new("python3").args(["-c", "import rtde_receive, rtde_io"]).output().is_ok_and(|o| o.status.success());
     assert!(have, "python3 with ur-rtde is required (pip install ur-rtde)");
@@ -313,6 +327,7 @@ fn ur_rtde_the_standard_client_library_talks_to_the_virtual_controller() {
 /// within the tracker noise of the virtual robot's true marker pose.
 #[test]
 fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
+    let _turn = one_cell();
     use truepose_bus::{Bus, GroundTruth, Service, TrackerSample};
     let dir = scratch("multicast");
     let domain = format!("m{}", std::process::id());
@@ -417,4 +432,51 @@ fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
     }
     // Noise by distance is ≤ 0.21 mm (3-D, 1σ): 1 mm is far outside it, a frame error far beyond.
     assert!(worst < 1.0, "bridged samples {worst} mm from the truth");
+}
+
+/// ISO 9283 on a UR over RTDE with the tracker through NatNet and the bridge, as on a real cell:
+/// the robot's own model misses by millimetres, the calibrated one does not, and the robot comes
+/// back to every pose.
+#[test]
+fn iso9283_over_rtde_and_natnet() {
+    let _turn = one_cell();
+    let dir = scratch("iso");
+    let demo = dir.join("demo");
+    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    assert!(o.status.success());
+    let c = cell(&dir, "iso", port_base() + 90, &[]);
+    let out = dir.join("iso.json");
+    let o = truepose(&[
+        "iso9283",
+        "--robot",
+        &c.url,
+        "--domain",
+        &c.domain,
+        "--calibration",
+        s(&demo.join("cal.json")),
+        "--cycles",
+        "3",
+        "--samples",
+        "20",
+        "--speed-deg-s",
+        "85",
+        "--quiet",
+        "--out",
+        s(&out),
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{text}");
+    eprintln!("{text}");
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let modes = doc["modes"].as_array().unwrap();
+    assert_eq!(modes.len(), 2, "nominal and offline over RTDE");
+    for p in modes[0]["poses"].as_array().unwrap() {
+        assert!(p["ap_mm"].as_f64().unwrap() > 1.0, "nominal {p}");
+    }
+    for p in modes[1]["poses"].as_array().unwrap() {
+        assert!(p["ap_mm"].as_f64().unwrap() < 0.5, "offline {p}");
+        let rp = p["rp_mm"].as_f64().unwrap();
+        assert!(rp.is_finite() && rp < 0.3, "offline {p}");
+        assert!(p["ap_true_mm"].is_null(), "no ground truth on a real cell: {p}");
+    }
 }

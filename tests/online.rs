@@ -62,6 +62,16 @@ fn online_loop_brings_every_hole_within_five_hundredths() {
         holes_ok += usize::from(ok);
     }
     eprintln!("with feedback: worst true tool error {worst_pos:.4} mm {worst_deg:.4}°; holes {holes_ok}/20");
+    // `run` says so itself when the virtual robot's ground truth is on the bus: over all 80
+    // targets, so at least the worst of the holes, and from the same truth.
+    let line = closed
+        .log
+        .lines()
+        .find(|l| l.contains("accuracy against the virtual robot's ground truth"))
+        .unwrap_or_else(|| panic!("run prints no ground-truth accuracy:\n{}", closed.log));
+    let max_mm: f64 = line.split("max ").nth(1).and_then(|t| t.split(' ').next()).unwrap().parse().unwrap();
+    assert!(line.contains("80 targets"), "{line}");
+    assert!(max_mm >= worst_pos - 1e-4 && max_mm <= 0.1, "{line} (holes worst {worst_pos})");
     assert_eq!(holes_ok, 20);
     assert!(worst_pos <= 0.05, "{worst_pos} mm");
     assert!(worst_deg <= 0.02, "{worst_deg} deg");

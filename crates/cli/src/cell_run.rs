@@ -30,6 +30,21 @@ pub fn run_cell(
     run_extra: &[&str],
     sim_extra: &[&str],
 ) -> Result<CellRun> {
+    run_cell_with_progress(exe, dir, tag, calibration, program, run_extra, sim_extra, None)
+}
+
+/// [`run_cell`], printing `label: target k/n` on standard error every 5 s while the controller runs.
+#[allow(clippy::too_many_arguments)]
+pub fn run_cell_with_progress(
+    exe: &std::path::Path,
+    dir: &std::path::Path,
+    tag: &str,
+    calibration: &std::path::Path,
+    program: &std::path::Path,
+    run_extra: &[&str],
+    sim_extra: &[&str],
+    progress: Option<&str>,
+) -> Result<CellRun> {
     let domain = format!("c{}{tag}", std::process::id());
     let truth_path = dir.join(format!("truth-{tag}.csv"));
     let report_path = dir.join(format!("run-{tag}.json"));
@@ -56,7 +71,15 @@ pub fn run_cell(
         .arg("--report-json")
         .arg(&report_path);
     cmd.args(run_extra);
-    let out = cmd.output().context("running the controller")?;
+    let program_len = truepose_io::read_targets(program).map(|t| t.len()).unwrap_or(0);
+    let watch = progress.map(|label| {
+        crate::watch::ProgressWatch::start(&domain, label, program_len, std::time::Duration::from_secs(5))
+    });
+    let out = cmd.output().context("running the controller");
+    if let Some(w) = watch {
+        w.finish();
+    }
+    let out = out?;
     terminate(&mut tracker);
     terminate(&mut robot);
     let summary = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);

@@ -249,13 +249,88 @@ pub fn run(setup: &Setup<'_>, o: &IsoOptions, progress: &mut dyn FnMut(&str, usi
     })
 }
 
+/// The test on a real UR over RTDE, the tracker's samples from the bus (`tracker-bridge`):
+/// `nominal` and `offline` (the online mode is `truepose run` on the same program). The figures of
+/// the ground truth are NaN (there is none); the floor is the cell's stated tracker noise.
+pub fn run_real(
+    calibration: &truepose_io::calfile::CalibrationFile,
+    link: &mut crate::drive::Cell,
+    o: &IsoOptions,
+    speed_rad_s: f64,
+    stop: &std::sync::atomic::AtomicBool,
+    progress: &mut dyn FnMut(&str, usize, usize),
+) -> Result<IsoResult> {
+    if !(o.cycles >= 2 && o.samples >= 1) {
+        bail!("ISO 9283 needs at least 2 cycles and 1 sample");
+    }
+    let models = &crate::correct::Models::from_file(calibration)?;
+    let (robot, cell) = (&calibration.robot_description, &calibration.cell_description);
+    let cal = &models.calibrated;
+    let targets = poses(cal.tracker_from_base(), o);
+    let marker_from_tool = cal.flange_from_marker().inverse() * cal.flange_from_tool();
+    let solve = |k: &Kinematics<6>| -> Result<Vec<SVector<f64, 6>>> {
+        let mm = crate::correct::Models { calibrated: k.clone(), nominal: models.nominal.clone(), ur: models.ur };
+        let reqs: Vec<_> = targets.iter().map(|&pose| crate::correct::Request { pose, hint: None }).collect();
+        crate::correct::correct_targets(
+            &mm,
+            Point::Tool,
+            &reqs,
+            crate::correct::BranchChoice::Fixed(crate::multihole::BRANCH),
+        )
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| r.map(|c| c.q).map_err(|e| anyhow!("ISO pose P{}: {} (branch {})", i + 1, e.error, e.why_branch)))
+        .collect()
+    };
+    let plans = [("nominal", solve(&models.nominal)?), ("offline", solve(cal)?)];
+    // Every joint command is checked against the robot's limits before anything moves.
+    let limits: [(f64, f64); 6] =
+        std::array::from_fn(|j| (robot.joints[j].min_deg.to_radians(), robot.joints[j].max_deg.to_radians()));
+    for (name, qs) in &plans {
+        for (k, q) in qs.iter().enumerate() {
+            crate::correct::check_joints(q, &limits).map_err(|e| anyhow!("{name} P{}: {e}; nothing moved", k + 1))?;
+        }
+    }
+    let mut driver = crate::drive::Driver::new(link, robot, speed_rad_s)?;
+    let mut modes = Vec::new();
+    for (name, qs) in &plans {
+        let mut got = vec![(Vec::new(), Vec::new()); 5];
+        for cycle in 0..o.cycles {
+            progress(name, cycle, o.cycles);
+            for (k, q) in qs.iter().enumerate() {
+                driver.move_to(q, stop).map_err(|e| anyhow!("{name} cycle {} P{}: {e}", cycle + 1, k + 1))?;
+                driver.settle().map_err(|e| anyhow!("{name} cycle {} P{}: {e}", cycle + 1, k + 1))?;
+                let (marker, _) =
+                    driver.average(o.samples).map_err(|e| anyhow!("{name} cycle {} P{}: {e}", cycle + 1, k + 1))?;
+                got[k].0.push(marker * marker_from_tool);
+            }
+        }
+        let mut m = mode_figures(name, &got, &targets);
+        for p in &mut m.poses {
+            p.ap_true_mm = f64::NAN;
+            p.rp_true_mm = f64::NAN;
+        }
+        modes.push(m);
+    }
+    driver.stop();
+    let sigma = cell.tracker.position_sigma_mm;
+    Ok(IsoResult {
+        options: *o,
+        command_mm: targets.iter().map(|t| t.translation.vector.into()).collect(),
+        tracker_floor_mm: vec![3f64.sqrt() * sigma / (o.samples as f64).sqrt(); 5],
+        expected_rp_mm: Vec::new(),
+        modes,
+    })
+}
+
 fn mode_figures(name: &str, got: &[(Vec<Pose>, Vec<Pose>)], targets: &[Pose]) -> ModeFigures {
     let poses = got
         .iter()
         .zip(targets)
         .map(|((meas, truth), t)| {
             let (ap, ap_abc, rp, rp_abc) = figures(meas, t);
-            let (ap_true, _, rp_true, _) = figures(truth, t);
+            let (ap_true, _, rp_true, _) =
+                if truth.is_empty() { (f64::NAN, [0.0; 3], f64::NAN, [0.0; 3]) } else { figures(truth, t) };
             PoseFigures {
                 ap_mm: ap,
                 ap_abc_deg: ap_abc,

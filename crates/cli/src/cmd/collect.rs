@@ -7,25 +7,9 @@
 
 use crate::args::BusOptions;
 use anyhow::{Context, Result, anyhow, bail};
-use nalgebra::{Quaternion, SVector, Vector3};
 use std::io::Write as _;
 use std::path::PathBuf;
-use std::sync::atomic::Ordering;
-use truepose_bus::validate::{self, SampleReject};
-use truepose_bus::{Bus, Service, TrackerSample, now_ns};
 
-/// Samples older than this when read are refused (ns), as the controller's default.
-const MAX_SAMPLE_AGE_NS: u64 = 100_000_000;
-
-fn refusals(counts: &[u64; 7]) -> String {
-    let r: Vec<String> = SampleReject::ALL
-        .iter()
-        .filter(|w| counts[w.index()] > 0)
-        .map(|w| format!("{} {}", w.name(), counts[w.index()]))
-        .collect();
-    if r.is_empty() { "none".into() } else { r.join(", ") }
-}
-use truepose_controller::RobotLink;
 use truepose_controller::UrAddress;
 
 /// Automated data collection: drive the robot through planned poses, average the tracker at
@@ -77,7 +61,8 @@ pub struct CollectArgs {
     pub quiet: bool,
 }
 
-fn speed_deg_s(s: &str) -> Result<f64, String> {
+/// Parses a joint speed limit (deg/s, 0 < speed ≤ 180).
+pub fn speed_deg_s(s: &str) -> Result<f64, String> {
     let v: f64 = s.parse().map_err(|_| format!("`{s}`: a number"))?;
     if v > 0.0 && v <= 180.0 { Ok(v) } else { Err(format!("{v}: 0 < speed ≤ 180")) }
 }
@@ -179,48 +164,8 @@ pub fn run(args: &CollectArgs) -> Result<String> {
     if done_before >= poses {
         return Ok(format!("collect: {} already holds {done_before} of {} poses\n", args.out.display(), poses));
     }
-    let bus = Bus::new(domain, "collect")?;
-    // One controller per cell: collect drives the robot, so it holds the domain's command service.
-    let _claim = crate::cmd::run::claim_domain(&bus)?;
-    let tracker = bus.subscriber::<TrackerSample>(Service::Tracker)?;
-    let timeout = std::time::Duration::from_secs(10);
-    // The controller's own kinematics against the description, before anything moves.
-    if let Some(w) = super::robot::check_against(&args.robot, &robot_description)? {
-        eprintln!("truepose collect: warning: {w}");
-    }
-    let mut rtde = truepose_controller::RtdeLink::connect(&args.robot, timeout)
-        .map_err(|e| anyhow!("{}: {e}", args.robot.rtde()))?;
-    let version = rtde.controller_version();
-    let rate_hz = if version[0] <= 3 { 125.0 } else { 500.0 };
-    // Every command passes the same guard as `run`'s (the robot description's joint limits, the
-    // controller's speed and lead limits); every joint state the same validator.
-    let limits: [(f64, f64); 6] = std::array::from_fn(|j| {
-        let r = &robot_description.joints[j];
-        (r.min_deg.to_radians(), r.max_deg.to_radians())
-    });
-    let guard = truepose_controller::CommandGuard {
-        max_speed_rad_s: speed_rad_s,
-        ..truepose_controller::Config::default().guard(limits, rate_hz)
-    };
-    let mut link = truepose_controller::Guarded::new(&mut rtde, guard);
-    let mut q_now: Option<SVector<f64, 6>> = None;
-    let mut qd_now = SVector::<f64, 6>::zeros();
-    let poll =
-        |link: &mut truepose_controller::Guarded<'_>, q: &mut Option<SVector<f64, 6>>, qd: &mut SVector<f64, 6>| {
-            link.wait_state(10_000_000);
-            link.poll(&mut |_, a, b| {
-                if validate::joint_state(&a.into(), &b.into(), &limits).is_ok() {
-                    *q = Some(a);
-                    *qd = b;
-                }
-            })
-            .map_err(|e| anyhow!("{e}"))
-        };
-    while q_now.is_none() {
-        poll(&mut link, &mut q_now, &mut qd_now)?;
-    }
-    let start = q_now.unwrap_or_default();
-    let mut refused = [0u64; 7];
+    let mut cell = crate::drive::Cell::connect(domain, "collect", &args.robot, &robot_description)?;
+    let mut driver = crate::drive::Driver::new(&mut cell, &robot_description, speed_rad_s)?;
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -243,86 +188,15 @@ pub fn run(args: &CollectArgs) -> Result<String> {
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let period_s = 1.0 / rate_hz;
-    let mut cmd = start;
     let t0 = std::time::Instant::now();
     for (i, goal) in plan.iter().enumerate().skip(done_before) {
-        // Move: joint-space straight line at the speed limit, one step per robot cycle.
-        loop {
-            if stop.load(Ordering::Relaxed) {
-                let _ = link.stop(&cmd);
-                bar.abandon();
-                bail!("stopped; {} rows in {} (continue with --resume)", i, args.out.display());
-            }
-            let d = goal - cmd;
-            let step = speed_rad_s * period_s;
-            cmd += if d.amax() > step { d * (step / d.amax()) } else { d };
-            link.send(&cmd).map_err(|e| anyhow!("{e}"))?;
-            poll(&mut link, &mut q_now, &mut qd_now)?;
-            if cmd == *goal {
-                break;
-            }
+        if driver.move_to(goal, &stop).is_err() {
+            bar.abandon();
+            bail!("stopped; {} rows in {} (continue with --resume)", i, args.out.display());
         }
-        // Settle: near the goal and still for 200 ms.
-        let mut still_since = None;
-        let settle_deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
-        loop {
-            link.send(&cmd).map_err(|e| anyhow!("{e}"))?;
-            poll(&mut link, &mut q_now, &mut qd_now)?;
-            let q = q_now.unwrap_or(cmd);
-            let still = (q - cmd).amax() < 2e-5 && qd_now.amax() < 1e-3;
-            match (still, still_since) {
-                (true, None) => still_since = Some(std::time::Instant::now()),
-                (false, _) => still_since = None,
-                _ => {}
-            }
-            if still_since.is_some_and(|t| t.elapsed() > std::time::Duration::from_millis(200)) {
-                break;
-            }
-            if std::time::Instant::now() > settle_deadline {
-                bail!("pose {}: the robot did not settle within 10 s", i + 1);
-            }
-        }
-        // Average tracker samples exposed from now on, and the joints over the same time.
-        let from = now_ns();
-        while tracker.try_recv()?.is_some() {}
-        let mut mean = truepose_model::PoseMean::default();
-        let mut last_exposure = from;
-        let (mut sum_j, mut nj) = (SVector::<f64, 6>::zeros(), 0usize);
-        let sample_deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
-        while (mean.count() as usize) < samples {
-            link.send(&cmd).map_err(|e| anyhow!("{e}"))?;
-            poll(&mut link, &mut q_now, &mut qd_now)?;
-            if let Some(q) = q_now {
-                sum_j += q;
-                nj += 1;
-            }
-            while let Some(s) = tracker.try_recv()? {
-                // The same validator as the controller's; a sample exposed before the robot
-                // settled counts as out of order.
-                if let Err(why) = validate::tracker_sample(&s, now_ns(), last_exposure, MAX_SAMPLE_AGE_NS) {
-                    refused[why.index()] += 1;
-                    continue;
-                }
-                last_exposure = s.exposure_ns;
-                let [w, x, y, z] = s.quaternion;
-                mean.add(Vector3::from(s.position_mm), Quaternion::new(w, x, y, z));
-            }
-            if std::time::Instant::now() > sample_deadline {
-                bail!(
-                    "pose {}: {} of {} tracker samples in 5 s (is the tracker publishing on domain `{}`, and can it see the marker?); refused: {}",
-                    i + 1,
-                    mean.count(),
-                    samples,
-                    domain,
-                    refusals(&refused)
-                );
-            }
-        }
-        let (Some(p), Some(r)) = (mean.position(), mean.orientation()) else {
-            bail!("pose {}: no tracker sample", i + 1);
-        };
-        let j = sum_j / nj.max(1) as f64;
+        driver.settle().map_err(|e| anyhow!("pose {}: {e}", i + 1))?;
+        let (pose, j) = driver.average(samples).map_err(|e| anyhow!("pose {}: {e}", i + 1))?;
+        let (p, r) = (pose.translation.vector, nalgebra::UnitQuaternion::from_rotation_matrix(&pose.rotation));
         let row = format!(
             "{},{:.6},{:.6},{:.6},{:.9},{:.9},{:.9},{:.9}\n",
             j.iter().map(|v| format!("{:.9}", v.to_degrees())).collect::<Vec<_>>().join(","),
@@ -339,7 +213,7 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         file.sync_data().with_context(|| format!("{}: fsync", args.out.display()))?;
         bar.inc(1);
     }
-    let _ = link.stop(&cmd);
+    driver.stop();
     bar.finish();
     Ok(format!(
         "collect: {} poses in {} ({} new, {:.1} s); tracker samples refused: {}\n",
@@ -347,6 +221,6 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         args.out.display(),
         poses - done_before,
         t0.elapsed().as_secs_f64(),
-        refusals(&refused)
+        crate::drive::refusals(&driver.refused)
     ))
 }

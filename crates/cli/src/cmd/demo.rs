@@ -240,7 +240,8 @@ pub fn run(args: &DemoArgs) -> Result<String> {
         // The loop spins the last 1000 µs before each deadline, taking the inputs as they arrive
         // (no real-time priority or pinning: `bench/` measures those).
         let extra: &[&str] = if feedback { &["--spin-us", "1000"] } else { &["--spin-us", "1000", "--no-feedback"] };
-        let cell_run = crate::cell_run::run_cell(
+        let label = format!("demo step 5{}: {name}", if feedback { "b" } else { "a" });
+        let cell_run = crate::cell_run::run_cell_with_progress(
             &exe,
             dir,
             if feedback { "online" } else { "offline" },
@@ -248,6 +249,7 @@ pub fn run(args: &DemoArgs) -> Result<String> {
             &targets,
             extra,
             &sim_extra,
+            Some(&label),
         )?;
         let (mut worst, mut sum, mut worst_deg, mut ok, mut n) = (0.0f64, 0.0, 0.0f64, 0, 0);
         for h in 0..holes.len() {

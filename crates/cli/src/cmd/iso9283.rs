@@ -13,6 +13,16 @@ use truepose_io::calfile::CalibrationFile;
 pub struct Iso9283Args {
     #[command(flatten)]
     pub truth: TruthOptions,
+    #[command(flatten)]
+    pub bus: crate::args::BusOptions,
+    /// A real UR at ur://HOST[:RTDE_PORT] (needs --calibration and the tracker on the bus, e.g.
+    /// `tracker-bridge`): the nominal and offline modes measured by the tracker; without it, the
+    /// virtual cell.
+    #[arg(long, value_parser = crate::args::ur_address, requires = "calibration")]
+    pub robot: Option<truepose_controller::UrAddress>,
+    /// Largest joint speed while moving (deg/s, 0 < speed ≤ 180), with --robot.
+    #[arg(long, default_value_t = 60.0, value_parser = crate::cmd::collect::speed_deg_s)]
+    pub speed_deg_s: f64,
     /// Calibration file of the cell; without it the virtual cell is calibrated first (30 planned
     /// poses of simulated tracker data, the demo's way).
     #[arg(long)]
@@ -62,6 +72,10 @@ fn centre(s: &str) -> Result<[f64; 3], String> {
     }
 }
 
+fn f4(v: f64) -> String {
+    if v.is_finite() { format!("{v:.4}") } else { "—".into() }
+}
+
 /// The table of a result.
 pub fn table(r: &IsoResult) -> String {
     let mut s = String::new();
@@ -75,24 +89,26 @@ pub fn table(r: &IsoResult) -> String {
             let max = |a: &[f64; 3]| a.iter().map(|v| v.abs()).fold(0.0, f64::max);
             let _ = writeln!(
                 s,
-                "  {:<8} P{:<3} {:>9.4} {:>9.5} {:>9.4} {:>9.5} {:>10.4} {:>10.4} {:>9.4}",
+                "  {:<8} P{:<3} {:>9.4} {:>9.5} {:>9.4} {:>9.5} {:>10} {:>10} {:>9.4}",
                 m.mode,
                 k + 1,
                 p.ap_mm,
                 max(&p.ap_abc_deg),
                 p.rp_mm,
                 max(&p.rp_abc_deg),
-                p.ap_true_mm,
-                p.rp_true_mm,
+                f4(p.ap_true_mm),
+                f4(p.rp_true_mm),
                 r.tracker_floor_mm[k]
             );
         }
     }
-    let _ = writeln!(
-        s,
-        "  the virtual robot's repeatability gives RP {} mm at P1..P5",
-        r.expected_rp_mm.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(" / ")
-    );
+    if !r.expected_rp_mm.is_empty() {
+        let _ = writeln!(
+            s,
+            "  the virtual robot's repeatability gives RP {} mm at P1..P5",
+            r.expected_rp_mm.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>().join(" / ")
+        );
+    }
     s
 }
 
@@ -136,8 +152,19 @@ pub fn run(args: &Iso9283Args) -> Result<String> {
             eprintln!("iso9283: {mode}: cycle {}/{of}", cycle + 1);
         }
     };
-    let setup = iso9283::Setup { spec: &spec, models: &models };
-    let result = iso9283::run(&setup, &o, &mut progress)?;
+    let result = match &args.robot {
+        Some(addr) => {
+            let path = args.calibration.as_ref().ok_or_else(|| anyhow!("--robot needs --calibration"))?;
+            let cal = CalibrationFile::load(path)?;
+            let stop = crate::process::stop_flag()?;
+            let mut cell = crate::drive::Cell::connect(&args.bus.domain, "iso9283", addr, &cal.robot_description)?;
+            iso9283::run_real(&cal, &mut cell, &o, args.speed_deg_s.to_radians(), &stop, &mut progress)?
+        }
+        None => {
+            let setup = iso9283::Setup { spec: &spec, models: &models };
+            iso9283::run(&setup, &o, &mut progress)?
+        }
+    };
     let json = serde_json::to_string_pretty(&result)?;
     if let Some(p) = &out {
         truepose_io::write_atomic(p, format!("{json}\n").as_bytes())
@@ -147,7 +174,19 @@ pub fn run(args: &Iso9283Args) -> Result<String> {
         return Ok(format!("{json}\n"));
     }
     let mut s = String::new();
-    let _ = writeln!(s, "truepose iso9283: virtual cell {} ({})", spec.name, spec.origin);
+    match &args.robot {
+        Some(a) => {
+            let _ = writeln!(
+                s,
+                "truepose iso9283: the robot at {} (tracker on domain `{}`); online: `truepose run` on the same poses",
+                a.rtde(),
+                args.bus.domain
+            );
+        }
+        None => {
+            let _ = writeln!(s, "truepose iso9283: virtual cell {} ({})", spec.name, spec.origin);
+        }
+    }
     let _ = writeln!(s, "  calibration: {source}");
     let _ = writeln!(
         s,
@@ -162,7 +201,7 @@ pub fn run(args: &Iso9283Args) -> Result<String> {
     if let Some(p) = &out {
         let _ = writeln!(s, "  wrote {}", p.display());
     }
-    if result.modes.iter().any(|m| m.poses.iter().any(|p| !p.ap_mm.is_finite())) {
+    if result.modes.iter().any(|m| m.poses.iter().any(|p| !p.ap_mm.is_finite() || !p.rp_mm.is_finite())) {
         bail!("{s}\nsome figures are not finite");
     }
     Ok(s)

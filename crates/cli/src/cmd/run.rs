@@ -263,7 +263,22 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         status: &status_out,
         stop: &stop,
     };
+    // The virtual robot's ground truth, when one publishes it on this domain (a real cell has
+    // none): recorded beside the loop, in a thread and a bus node of its own.
+    let truth_watch = crate::watch::TruthWatch::start(domain).ok();
     let report = truepose_controller::run(&mut ctl, ports, &opts);
+    let truth_note = match (truth_watch.map(|w| w.finish()), &program, point) {
+        (Some(trace), Some(program), Point::Tool | Point::Marker) if !trace.is_empty() => {
+            match crate::watch::accuracy(&trace, &report, program, point == Point::Tool) {
+                Some((n, mean, max, max_deg)) => format!(
+                    "  accuracy against the virtual robot's ground truth (on the bus): {n} targets, true {} error mean {mean:.4} mm, max {max:.4} mm, max {max_deg:.4}°\n",
+                    if point == Point::Tool { "tool" } else { "marker" }
+                ),
+                None => String::new(),
+            }
+        }
+        _ => String::new(),
+    };
     if let Some(p) = &report_json {
         truepose_io::write_atomic(p, (serde_json::to_string_pretty(&report)? + "\n").as_bytes())
             .with_context(|| format!("{}: cannot write", p.display()))?;
@@ -272,7 +287,7 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         0 if !report.problems.is_empty() => 1,
         c => c,
     };
-    Ok((summary(&report, ctl.program_len(), hardening + &used + &kinematics_note), code))
+    Ok((summary(&report, ctl.program_len(), hardening + &used + &kinematics_note) + &truth_note, code))
 }
 
 fn summary(report: &truepose_controller::RunReport, program_len: usize, hardening: String) -> String {
