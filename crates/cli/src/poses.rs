@@ -28,6 +28,10 @@ pub const COLUMN_MM: f64 = 250.0;
 pub const ARM_CLEARANCE_MM: f64 = 150.0;
 /// Candidates drawn by default.
 pub const DEFAULT_POOL: usize = 5000;
+/// The index plans maximise by default (`plan-poses --index`, `collect --index`): the I-optimal
+/// one, which targets the held-out accuracy itself (bench/README.md: 37 % / 23 % lower held-out
+/// error than random at N = 15 / 30, against 36 % / 19 % for O1).
+pub const DEFAULT_INDEX: &str = "prediction";
 
 /// The candidate configurations and what was refused while drawing them.
 #[derive(Debug, Clone)]

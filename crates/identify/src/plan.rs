@@ -383,9 +383,11 @@ impl Planner {
     /// `trace((I + B A Bᵀ)⁻¹ B C Bᵀ)` with `A = M⁻¹`, `C = M⁻¹ W M⁻¹`; removing raises it by
     /// `trace((I − B A Bᵀ)⁻¹ B C Bᵀ)`.
     fn refine_prediction(&self, chosen: &mut [usize], in_set: &mut [bool]) -> Result<usize, PlanError> {
+        /// Additions whose best removal is tried in each exchange.
+        const SHORTLIST: usize = 16;
         let (p, rows) = (self.p, self.rows);
         let mut exchanges = 0;
-        for _ in 0..2 * chosen.len() {
+        for _ in 0..4 * chosen.len() {
             let m = self.information(chosen);
             let llt = m.llt(Side::Lower).map_err(|e| PlanError::Numerical(format!("{e:?}")))?;
             let mut a = Mat::<f64>::identity(p, p);
@@ -393,33 +395,38 @@ impl Planner {
             let c = &a * &self.w * &a;
             let (a, c) = (to_rows(&a), to_rows(&c));
             let gain = |b: &[f64], sign: f64| trace_update(&a, &c, b, rows, p, sign);
-            let Some((j, add)) = (0..self.pool)
+            let mut adds: Vec<(usize, f64)> = (0..self.pool)
                 .filter(|&i| !in_set[i])
                 .map(|i| (i, gain(self.block(i), 1.0)))
                 .filter(|(_, g)| g.is_finite())
-                .max_by(|x, y| x.1.total_cmp(&y.1))
-            else {
-                break;
-            };
-            // Removal after the addition: the loss against M + B_jᵀB_j.
-            let mut m2 = m;
-            add_outer(&mut m2, self.block(j), rows, p, 1.0);
-            let llt = m2.llt(Side::Lower).map_err(|e| PlanError::Numerical(format!("{e:?}")))?;
-            let mut a2 = Mat::<f64>::identity(p, p);
-            llt.solve_in_place(a2.as_mut());
-            let c2 = &a2 * &self.w * &a2;
-            let (a2, c2) = (to_rows(&a2), to_rows(&c2));
-            let Some((k, loss)) = chosen
-                .iter()
-                .enumerate()
-                .map(|(k, &i)| (k, trace_update(&a2, &c2, self.block(i), rows, p, -1.0)))
-                .min_by(|x, y| x.1.total_cmp(&y.1))
-            else {
-                break;
-            };
-            if !(add - loss > 1e-12 * add.abs().max(f64::MIN_POSITIVE)) || !(loss >= 0.0) {
-                break;
+                .collect();
+            adds.sort_by(|x, y| y.1.total_cmp(&x.1));
+            // For the best few additions, the best removal after each (the loss against
+            // M + B_jᵀB_j): the pair with the largest net decrease is made.
+            let mut best: Option<(usize, usize, f64)> = None;
+            for &(j, add) in adds.iter().take(SHORTLIST) {
+                let mut m2 = m.clone();
+                add_outer(&mut m2, self.block(j), rows, p, 1.0);
+                let llt = m2.llt(Side::Lower).map_err(|e| PlanError::Numerical(format!("{e:?}")))?;
+                let mut a2 = Mat::<f64>::identity(p, p);
+                llt.solve_in_place(a2.as_mut());
+                let c2 = &a2 * &self.w * &a2;
+                let (a2, c2) = (to_rows(&a2), to_rows(&c2));
+                let Some((k, loss)) = chosen
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &i)| (k, trace_update(&a2, &c2, self.block(i), rows, p, -1.0)))
+                    .filter(|(_, l)| *l >= 0.0)
+                    .min_by(|x, y| x.1.total_cmp(&y.1))
+                else {
+                    continue;
+                };
+                let net = add - loss;
+                if net > 1e-12 * add.abs().max(f64::MIN_POSITIVE) && best.is_none_or(|b| net > b.2) {
+                    best = Some((j, k, net));
+                }
             }
+            let Some((j, k, _)) = best else { break };
             in_set[chosen[k]] = false;
             in_set[j] = true;
             chosen[k] = j;

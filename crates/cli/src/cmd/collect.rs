@@ -1,7 +1,7 @@
-//! `truepose collect`: automated data collection, no human in the loop. Plans well-spread
-//! configurations (joint limits, the tracker's 2–5 m working range, the marker facing the
-//! cameras, above the floor), drives the robot to each over its link, waits until it has settled,
-//! averages tracker samples from the bus, and appends one row per pose to the measurement file
+//! `truepose collect`: automated data collection, no human in the loop. Plans the poses as
+//! `plan-poses` does (a candidate pool the cell allows, chosen by an observability index; see
+//! [`crate::poses`]) or reads a plan file, drives the robot to each over its link, waits until it
+//! has settled, averages tracker samples from the bus ([`crate::drive`]), and appends one row per pose to the measurement file
 //! with a flush and an fsync, so that a crash loses at most the pose in progress. `--resume`
 //! continues an interrupted collection on the same plan.
 
@@ -32,8 +32,8 @@ pub struct CollectArgs {
     /// Candidates the plan is chosen from (without --plan).
     #[arg(long, default_value_t = crate::poses::DEFAULT_POOL, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1_000_000))]
     pub pool: usize,
-    /// The observability index the plan maximises (without --plan): o1, o3, o4.
-    #[arg(long, default_value = "o1", value_parser = crate::cmd::plan_poses::criterion)]
+    /// The index the plan maximises (without --plan): prediction, o1, o3, o4 (as `plan-poses`).
+    #[arg(long, default_value = crate::poses::DEFAULT_INDEX, value_parser = crate::cmd::plan_poses::criterion)]
     pub index: truepose_identify::Criterion,
     /// Measurement file (CSV: q1_deg..q6_deg,x_mm,y_mm,z_mm,qw,qx,qy,qz).
     #[arg(long)]

@@ -26,8 +26,9 @@ pub struct PlanPosesArgs {
     /// self-collision checks).
     #[arg(long, default_value_t = DEFAULT_POOL, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1_000_000))]
     pub pool: usize,
-    /// The index to maximise: o1 (D-optimal), o3 (smallest singular value), o4 (noise amplification).
-    #[arg(long, default_value = "o1", value_parser = criterion)]
+    /// The index to maximise: prediction (I-optimal: the mean predicted position error over the
+    /// pool; the default), o1 (D-optimal), o3 (smallest singular value), o4 (noise amplification).
+    #[arg(long, default_value = crate::poses::DEFAULT_INDEX, value_parser = criterion)]
     pub index: Criterion,
     /// Seed of the candidate pool (the same seed gives the same plan).
     #[arg(long, default_value_t = 1)]
@@ -122,6 +123,7 @@ pub fn run(args: &PlanPosesArgs) -> Result<String> {
         ("O3 (smallest σ)", p.o3, r.o3),
         ("O4 (noise ampl.)", p.o4, r.o4),
         ("condition number", p.condition_number, r.condition_number),
+        ("mean 1σ position (mm)", p.mean_position_sigma_mm, r.mean_position_sigma_mm),
     ] {
         let _ = writeln!(s, "  {name:<22} {a:>12.4e} {b:>12.4e}");
     }
