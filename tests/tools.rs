@@ -7,6 +7,7 @@
 #[path = "support/programs.rs"]
 mod support;
 
+use std::process::Command;
 use support::{calibration, s, scratch, text, truepose};
 
 #[test]
@@ -132,4 +133,58 @@ fn report_renders_in_a_headless_browser_without_system_fonts() {
     let shot = dir.join("report.png");
     truepose_report::browser::screenshot(&out.join("index.html"), &shot).expect("screenshot");
     assert!(std::fs::metadata(&shot).unwrap().len() > 20_000);
+}
+
+#[test]
+fn report_refuses_bad_side_files_and_never_writes_over_an_input() {
+    let dir = scratch("report-bad");
+    let (cal, _) = calibration(&dir);
+    let iso = dir.join("iso.json");
+    let o = truepose(&[
+        "iso9283",
+        "--quiet",
+        "--cycles",
+        "2",
+        "--samples",
+        "5",
+        "--calibration",
+        s(&cal),
+        "--out",
+        s(&iso),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let good = std::fs::read_to_string(&iso).unwrap();
+    // An output that is an input (here the ISO file as the page's own name): refused before any
+    // file is written.
+    let out = dir.join("rin");
+    std::fs::create_dir_all(&out).unwrap();
+    let inside = out.join("index.html");
+    std::fs::write(&inside, &good).unwrap();
+    let o = truepose(&["report", "--calibration", s(&cal), "--iso9283", s(&inside), "--out", s(&out)]);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert_eq!(std::fs::read_to_string(&inside).unwrap(), good, "the input was overwritten");
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 1, "a file was written before the refusal");
+    // A corrupted ISO file: every field is checked.
+    let mut v: serde_json::Value = serde_json::from_str(&good).unwrap();
+    v["modes"][0]["poses"][0]["ap_mm"] = serde_json::json!("6.48");
+    let bad = dir.join("bad-iso.json");
+    std::fs::write(&bad, v.to_string()).unwrap();
+    let o = truepose(&["report", "--calibration", s(&cal), "--iso9283", s(&bad), "--out", s(&dir.join("r2"))]);
+    assert!(!o.status.success() && text(&o).contains("bad-iso.json"), "{}", text(&o));
+    assert!(!dir.join("r2").join("index.html").exists());
+    // Validation joints outside the limits: refused by row.
+    let meas = std::fs::read_to_string(dir.join("meas.csv")).unwrap();
+    let mut lines: Vec<String> = meas.lines().map(str::to_owned).collect();
+    let mut f: Vec<String> = lines[1].split(',').map(str::to_owned).collect();
+    f[0] = "9999".into();
+    lines[1] = f.join(",");
+    let val = dir.join("val.csv");
+    std::fs::write(&val, lines.join("\n") + "\n").unwrap();
+    let o = truepose(&["report", "--calibration", s(&cal), "--validation", s(&val), "--out", s(&dir.join("r3"))]);
+    assert!(!o.status.success() && text(&o).contains("data row 1"), "{}", text(&o));
+    // A FIFO is no file: refused at once instead of blocking.
+    let fifo = dir.join("fifo.csv");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let o = truepose(&["report", "--calibration", s(&cal), "--validation", s(&fifo), "--out", s(&dir.join("r4"))]);
+    assert!(!o.status.success() && text(&o).contains("not a regular file"), "{}", text(&o));
 }

@@ -32,7 +32,8 @@ use truepose_sim::VirtualCellSpec;
 use truepose_sim::robot::VirtualRobot;
 
 /// The test's settings.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct IsoOptions {
     /// Cycles (the standard's 30).
     pub cycles: usize,
@@ -212,7 +213,20 @@ pub fn run(setup: &Setup<'_>, o: &IsoOptions, progress: &mut dyn FnMut(&str, usi
         )
         .into_iter()
         .enumerate()
-        .map(|(i, r)| r.map(|c| c.q).map_err(|e| anyhow!("ISO pose P{}: {} (branch {})", i + 1, e.error, e.why_branch)))
+        .map(|(i, r)| {
+                r.map(|c| c.q).map_err(|e| {
+                    let p = targets[i].translation.vector;
+                    anyhow!(
+                        "ISO pose P{} at ({:.0}, {:.0}, {:.0}) mm of the tracker frame: {} on branch {}; choose --centre-mm and --cube-mm inside the robot's reach",
+                        i + 1,
+                        p.x,
+                        p.y,
+                        p.z,
+                        e.error,
+                        crate::multihole::BRANCH
+                    )
+                })
+            })
         .collect()
     };
     let spec = setup.spec;
@@ -279,7 +293,20 @@ pub fn run_real(
         )
         .into_iter()
         .enumerate()
-        .map(|(i, r)| r.map(|c| c.q).map_err(|e| anyhow!("ISO pose P{}: {} (branch {})", i + 1, e.error, e.why_branch)))
+        .map(|(i, r)| {
+                r.map(|c| c.q).map_err(|e| {
+                    let p = targets[i].translation.vector;
+                    anyhow!(
+                        "ISO pose P{} at ({:.0}, {:.0}, {:.0}) mm of the tracker frame: {} on branch {}; choose --centre-mm and --cube-mm inside the robot's reach",
+                        i + 1,
+                        p.x,
+                        p.y,
+                        p.z,
+                        e.error,
+                        crate::multihole::BRANCH
+                    )
+                })
+            })
         .collect()
     };
     let plans = [("nominal", solve(&models.nominal)?), ("offline", solve(cal)?)];

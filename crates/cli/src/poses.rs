@@ -28,6 +28,9 @@ pub const COLUMN_MM: f64 = 250.0;
 pub const ARM_CLEARANCE_MM: f64 = 150.0;
 /// Candidates drawn by default.
 pub const DEFAULT_POOL: usize = 5000;
+/// The largest pool (the planner keeps a 6 × p block of 8-byte numbers per candidate: about
+/// 150 MB at this size for 30 parameters).
+pub const MAX_POOL: usize = 100_000;
 /// The index plans maximise by default (`plan-poses --index`, `collect --index`): the I-optimal
 /// one, which targets the held-out accuracy itself (bench/README.md: 37 % / 23 % lower held-out
 /// error than random at N = 15 / 30, against 36 % / 19 % for O1).
@@ -178,6 +181,9 @@ pub fn plan(
     }
     if pool_size < count {
         bail!("the pool ({pool_size}) must be at least as large as the count ({count})");
+    }
+    if pool_size > MAX_POOL {
+        bail!("a pool of {pool_size}: at most {MAX_POOL} candidates");
     }
     let pool = pool(robot, cell, pool_size, seed)?;
     let model = nominal(robot, cell)?;

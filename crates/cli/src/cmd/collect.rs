@@ -30,7 +30,7 @@ pub struct CollectArgs {
     #[arg(long, value_name = "FILE")]
     pub plan: Option<PathBuf>,
     /// Candidates the plan is chosen from (without --plan).
-    #[arg(long, default_value_t = crate::poses::DEFAULT_POOL, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1_000_000))]
+    #[arg(long, default_value_t = crate::poses::DEFAULT_POOL, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=crate::poses::MAX_POOL as u64))]
     pub pool: usize,
     /// The index the plan maximises (without --plan): prediction, o1, o3, o4 (as `plan-poses`).
     #[arg(long, default_value = crate::poses::DEFAULT_INDEX, value_parser = crate::cmd::plan_poses::criterion)]

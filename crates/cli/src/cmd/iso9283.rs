@@ -55,8 +55,8 @@ pub struct Iso9283Args {
 
 fn edge_mm(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
-        Ok(v) if v > 0.0 && v <= 2000.0 => Ok(v),
-        _ => Err(format!("`{s}`: an edge in mm, 0 < edge ≤ 2000")),
+        Ok(v) if (10.0..=2000.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}`: an edge in mm, 10 ≤ edge ≤ 2000")),
     }
 }
 

@@ -24,7 +24,7 @@ pub struct PlanPosesArgs {
     pub out: PathBuf,
     /// Candidates to draw (joint limits, tracker range and view, marker facing, floor and
     /// self-collision checks).
-    #[arg(long, default_value_t = DEFAULT_POOL, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1_000_000))]
+    #[arg(long, default_value_t = DEFAULT_POOL, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=crate::poses::MAX_POOL as u64))]
     pub pool: usize,
     /// The index to maximise: prediction (I-optimal: the mean predicted position error over the
     /// pool; the default), o1 (D-optimal), o3 (smallest singular value), o4 (noise amplification).
@@ -40,10 +40,10 @@ pub struct PlanPosesArgs {
 
 /// Parses `o1`, `o3`, `o4`.
 pub fn criterion(s: &str) -> Result<Criterion, String> {
-    match s {
-        "o1" | "O1" => Ok(Criterion::O1),
-        "o3" | "O3" => Ok(Criterion::O3),
-        "o4" | "O4" => Ok(Criterion::O4),
+    match s.to_ascii_lowercase().as_str() {
+        "o1" => Ok(Criterion::O1),
+        "o3" => Ok(Criterion::O3),
+        "o4" => Ok(Criterion::O4),
         "prediction" => Ok(Criterion::Prediction),
         _ => Err(format!(
             "`{s}`: one of o1 (D-optimal), o3 (smallest singular value), o4 (noise amplification), prediction (I-optimal: mean predicted position error)"

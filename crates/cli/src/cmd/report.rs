@@ -84,6 +84,9 @@ pub fn accuracy_map(cal: &CalibrationFile, model: &Kinematics<DOF>, z_mm: f64) -
 /// Writes the report; returns what it wrote.
 pub fn run(args: &ReportArgs) -> Result<String> {
     let cal = CalibrationFile::load(&args.calibration)?;
+    if let Some(w) = cal.poor_fit_warning(&args.calibration) {
+        eprintln!("{w}");
+    }
     if !args.map_z_mm.is_finite() || args.map_z_mm.abs() > 3000.0 {
         bail!("--map-z-mm {}: a height within ±3000 mm", args.map_z_mm);
     }
@@ -243,6 +246,10 @@ pub fn run(args: &ReportArgs) -> Result<String> {
     // Predicted accuracy.
     let mut acc = Vec::new();
     match accuracy_map(&cal, &model, args.map_z_mm)? {
+        Some((_, _, values)) if !values.iter().flatten().any(|v| v.is_finite()) => acc.push(Block::Warning(format!(
+            "no point of the plane z = {} mm of the base frame is reachable with the tool pointing down: choose another --map-z-mm",
+            args.map_z_mm
+        ))),
         Some((x, y, values)) => {
             let finite: Vec<f64> = values.iter().flatten().copied().filter(|v| v.is_finite()).collect();
             let (lo, hi) = finite.iter().fold((f64::INFINITY, 0.0f64), |(l, h), v| (l.min(*v), h.max(*v)));
@@ -285,11 +292,27 @@ pub fn run(args: &ReportArgs) -> Result<String> {
         sections,
     };
     let files = truepose_report::render_page(&page)?;
-    write_dir(&args.out, &files, &[&args.calibration])
+    let inputs: Vec<&Path> = [Some(&args.calibration), args.validation.as_ref(), args.iso9283.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
+    write_dir(&args.out, &files, &inputs)
 }
 
 fn validation(cal: &CalibrationFile, model: &Kinematics<DOF>, path: &Path) -> Result<Section> {
     let data = truepose_io::read_measurements::<DOF>(path)?;
+    let limits = *model.limits();
+    for (row, m) in data.measurements.iter().enumerate() {
+        crate::correct::check_joints(&m.q, &limits)
+            .map_err(|e| anyhow!("{}: data row {}: {e}; no report written", path.display(), row + 1))?;
+    }
+    if data.sha256 == cal.dataset.sha256 {
+        eprintln!(
+            "truepose report: warning: {} is the calibration's own dataset: its errors are not a validation",
+            path.display()
+        );
+    }
     let nominal = Kinematics::<DOF>::new(
         &cal.robot_description,
         model.nominal_frames(),
@@ -329,52 +352,128 @@ fn validation(cal: &CalibrationFile, model: &Kinematics<DOF>, path: &Path) -> Re
     })
 }
 
-fn iso_section(path: &Path) -> Result<Section> {
+/// An `iso9283 --out` file as the report reads it: every field checked.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IsoFile {
+    options: crate::iso9283::IsoOptions,
+    command_mm: Vec<[f64; 3]>,
+    tracker_floor_mm: Vec<f64>,
+    expected_rp_mm: Vec<f64>,
+    modes: Vec<IsoMode>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IsoMode {
+    mode: String,
+    poses: Vec<IsoPose>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IsoPose {
+    ap_mm: f64,
+    ap_abc_deg: [f64; 3],
+    rp_mm: f64,
+    rp_abc_deg: [f64; 3],
+    ap_true_mm: Option<f64>,
+    rp_true_mm: Option<f64>,
+}
+
+fn read_iso(path: &Path) -> Result<IsoFile> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| anyhow!("{}: not JSON: {e}", path.display()))?;
-    let bad = |what: &str| anyhow!("{}: not an `iso9283 --out` file (field `{what}`)", path.display());
-    let modes = v.get("modes").and_then(|m| m.as_array()).ok_or_else(|| bad("modes"))?;
-    let floor: Vec<f64> = v
-        .get("tracker_floor_mm")
-        .and_then(|f| f.as_array())
-        .ok_or_else(|| bad("tracker_floor_mm"))?
-        .iter()
-        .map(|x| x.as_f64().unwrap_or(f64::NAN))
-        .collect();
+    let f: IsoFile =
+        serde_json::from_str(&text).map_err(|e| anyhow!("{}: not an `iso9283 --out` file: {e}", path.display()))?;
+    let bad = |what: String| anyhow!("{}: {what}", path.display());
+    let o = &f.options;
+    if !(o.cycles >= 2 && o.samples >= 1 && o.cube_mm >= 10.0 && o.cube_mm <= 2000.0) {
+        return Err(bad("`options`: cycles ≥ 2, samples ≥ 1, 10 ≤ cube_mm ≤ 2000".into()));
+    }
+    let length = |v: f64| v.is_finite() && (0.0..=1000.0).contains(&v);
+    let angle = |a: &[f64; 3]| a.iter().all(|v| v.is_finite() && v.abs() <= 180.0);
+    if f.command_mm.len() != 5 || f.command_mm.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(bad("`command_mm`: five finite positions".into()));
+    }
+    if f.tracker_floor_mm.len() != 5 || !f.tracker_floor_mm.iter().all(|v| length(*v)) {
+        return Err(bad("`tracker_floor_mm`: five lengths (mm)".into()));
+    }
+    if !(f.expected_rp_mm.is_empty() || f.expected_rp_mm.len() == 5 && f.expected_rp_mm.iter().all(|v| length(*v))) {
+        return Err(bad("`expected_rp_mm`: none or five lengths (mm)".into()));
+    }
+    if f.modes.is_empty() {
+        return Err(bad("`modes`: empty".into()));
+    }
+    for (i, m) in f.modes.iter().enumerate() {
+        if !["nominal", "offline", "online"].contains(&m.mode.as_str()) || f.modes[..i].iter().any(|n| n.mode == m.mode)
+        {
+            return Err(bad(format!("`modes[{i}].mode` `{}`: one of nominal, offline, online, once each", m.mode)));
+        }
+        if m.poses.len() != 5 {
+            return Err(bad(format!("`modes[{i}].poses`: five poses, not {}", m.poses.len())));
+        }
+        for (k, p) in m.poses.iter().enumerate() {
+            let truth_ok = |v: Option<f64>| v.is_none_or(length);
+            if !(length(p.ap_mm)
+                && length(p.rp_mm)
+                && angle(&p.ap_abc_deg)
+                && angle(&p.rp_abc_deg)
+                && truth_ok(p.ap_true_mm)
+                && truth_ok(p.rp_true_mm))
+            {
+                return Err(bad(format!("`modes[{i}].poses[{k}]`: lengths 0–1000 mm and angles within ±180°, finite")));
+            }
+        }
+    }
+    Ok(f)
+}
+
+fn iso_section(path: &Path) -> Result<Section> {
+    let f = read_iso(path)?;
     let mut rows = Vec::new();
     let mut series = Vec::new();
-    for m in modes {
-        let name = m.get("mode").and_then(|s| s.as_str()).ok_or_else(|| bad("modes[].mode"))?;
-        let poses = m.get("poses").and_then(|p| p.as_array()).ok_or_else(|| bad("modes[].poses"))?;
-        let mut ap = Vec::new();
-        for (k, p) in poses.iter().enumerate() {
-            let f = |key: &str| p.get(key).and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
-            ap.push(f("ap_mm"));
+    for m in &f.modes {
+        for (k, p) in m.poses.iter().enumerate() {
             rows.push(vec![
-                name.to_owned(),
+                m.mode.clone(),
                 format!("P{}", k + 1),
-                fmt(f("ap_mm"), 4),
-                fmt(f("rp_mm"), 4),
-                fmt(f("ap_true_mm"), 4),
-                fmt(f("rp_true_mm"), 4),
-                fmt(floor.get(k).copied().unwrap_or(f64::NAN), 4),
+                fmt(p.ap_mm, 4),
+                fmt(p.rp_mm, 4),
+                p.ap_true_mm.map_or("—".into(), |v| fmt(v, 4)),
+                p.rp_true_mm.map_or("—".into(), |v| fmt(v, 4)),
+                fmt(f.tracker_floor_mm[k], 4),
             ]);
         }
-        series.push(Series::new(name, ap));
+        series.push(Series::new(m.mode.clone(), m.poses.iter().map(|p| p.ap_mm).collect()));
     }
-    let categories = (1..=series.first().map_or(0, |s| s.values.len())).map(|k| format!("P{k}")).collect();
+    let categories = (1..=5).map(|k| format!("P{k}")).collect();
+    let o = &f.options;
     Ok(Section {
         title: "ISO 9283 pose accuracy and repeatability".into(),
         blocks: vec![
-            Block::Paragraph(format!("From {}. AP: barycentre of the attained poses to the command; RP = l̄ + 3·S_l; floor: the averaged tracker noise.", path.display())),
+            Block::Paragraph(format!(
+                "From {}: {} cycles over five poses in a {} mm cube, {} tracker samples per measurement. AP: barycentre of the attained poses to the command; RP = l̄ + 3·S_l; floor: the averaged tracker noise; 'true': the virtual cell's ground truth.",
+                path.display(),
+                o.cycles,
+                o.cube_mm,
+                o.samples
+            )),
             Block::Table {
-                header: vec!["mode".into(), "pose".into(), "AP (mm)".into(), "RP (mm)".into(), "AP true (mm)".into(), "RP true (mm)".into(), "floor (mm)".into()],
+                header: vec![
+                    "mode".into(),
+                    "pose".into(),
+                    "AP (mm)".into(),
+                    "RP (mm)".into(),
+                    "AP true (mm)".into(),
+                    "RP true (mm)".into(),
+                    "floor (mm)".into(),
+                ],
                 rows,
             },
             Block::Figure(Figure {
                 id: "iso9283-ap".into(),
                 title: "ISO 9283 position accuracy AP".into(),
-                caption: "Per pose and mode (log scale would hide nothing here: nominal errors are millimetres, compensated ones hundredths).".into(),
+                caption: "Per pose and mode, as the tracker measures it.".into(),
                 x_label: "pose".into(),
                 y_label: "AP (mm)".into(),
                 chart: Chart::Bars { categories, series },
@@ -383,18 +482,25 @@ fn iso_section(path: &Path) -> Result<Section> {
     })
 }
 
-/// Writes report files into `dir` (created if missing), each atomically; refuses to overwrite
-/// an input. Returns the list of files written.
+/// Writes report files into `dir` (created if missing), each atomically, after checking every
+/// one of them first: none may be (or link to) an input. Returns the list of files written.
 pub fn write_dir(dir: &Path, files: &[(String, Vec<u8>)], inputs: &[&Path]) -> Result<String> {
     if dir.exists() && !dir.is_dir() {
         bail!("{}: exists and is not a directory", dir.display());
     }
+    if dir.is_dir() {
+        let paths: Vec<PathBuf> = files.iter().map(|(name, _)| dir.join(name)).collect();
+        let refs: Vec<&Path> = paths.iter().map(|p| p.as_path()).collect();
+        truepose_io::check_outputs(&refs, inputs)?;
+    }
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create the directory", dir.display()))?;
+    let paths: Vec<PathBuf> = files.iter().map(|(name, _)| dir.join(name)).collect();
+    let refs: Vec<&Path> = paths.iter().map(|p| p.as_path()).collect();
+    let resolved = truepose_io::check_outputs(&refs, inputs)?;
     let mut s = String::new();
     let _ = writeln!(s, "truepose report: {} files in {}", files.len(), dir.display());
-    for (name, bytes) in files {
-        let p = truepose_io::check_output(&dir.join(name), inputs)?;
-        truepose_io::write_atomic(&p, bytes).with_context(|| format!("{}: cannot write", p.display()))?;
+    for (p, (_, bytes)) in resolved.iter().zip(files) {
+        truepose_io::write_atomic(p, bytes).with_context(|| format!("{}: cannot write", p.display()))?;
         let _ = writeln!(s, "  {}", p.display());
     }
     Ok(s)
