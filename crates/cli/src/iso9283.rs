@@ -19,6 +19,8 @@
 //! The virtual robot runs with its non-geometric effects (compliance, thermal growth after a
 //! warm-up of 10 thermal time constants, repeatability, servo lag).
 
+pub mod results;
+
 use anyhow::{Result, anyhow, bail};
 use nalgebra::{SVector, UnitQuaternion, Vector3};
 use rand::RngExt;
@@ -202,33 +204,7 @@ pub fn run(setup: &Setup<'_>, o: &IsoOptions, progress: &mut dyn FnMut(&str, usi
     let cal = &m.calibrated;
     let targets = poses(cal.tracker_from_base(), o);
     let marker_from_tool = cal.flange_from_marker().inverse() * cal.flange_from_tool();
-    let solve = |k: &Kinematics<6>| -> Result<Vec<SVector<f64, 6>>> {
-        let mm = crate::correct::Models { calibrated: k.clone(), nominal: m.nominal.clone(), ur: m.ur };
-        let reqs: Vec<_> = targets.iter().map(|&pose| crate::correct::Request { pose, hint: None }).collect();
-        crate::correct::correct_targets(
-            &mm,
-            Point::Tool,
-            &reqs,
-            crate::correct::BranchChoice::Fixed(crate::multihole::BRANCH),
-        )
-        .into_iter()
-        .enumerate()
-        .map(|(i, r)| {
-                r.map(|c| c.q).map_err(|e| {
-                    let p = targets[i].translation.vector;
-                    anyhow!(
-                        "ISO pose P{} at ({:.0}, {:.0}, {:.0}) mm of the tracker frame: {} on branch {}; choose --centre-mm and --cube-mm inside the robot's reach",
-                        i + 1,
-                        p.x,
-                        p.y,
-                        p.z,
-                        e.error,
-                        crate::multihole::BRANCH
-                    )
-                })
-            })
-        .collect()
-    };
+    let solve = |k: &Kinematics<6>| solve_poses(m, k, &targets);
     let spec = setup.spec;
     let mut modes = Vec::new();
     for (name, model) in [("nominal", &m.nominal), ("offline", cal)] {
@@ -282,33 +258,7 @@ pub fn run_real(
     let cal = &models.calibrated;
     let targets = poses(cal.tracker_from_base(), o);
     let marker_from_tool = cal.flange_from_marker().inverse() * cal.flange_from_tool();
-    let solve = |k: &Kinematics<6>| -> Result<Vec<SVector<f64, 6>>> {
-        let mm = crate::correct::Models { calibrated: k.clone(), nominal: models.nominal.clone(), ur: models.ur };
-        let reqs: Vec<_> = targets.iter().map(|&pose| crate::correct::Request { pose, hint: None }).collect();
-        crate::correct::correct_targets(
-            &mm,
-            Point::Tool,
-            &reqs,
-            crate::correct::BranchChoice::Fixed(crate::multihole::BRANCH),
-        )
-        .into_iter()
-        .enumerate()
-        .map(|(i, r)| {
-                r.map(|c| c.q).map_err(|e| {
-                    let p = targets[i].translation.vector;
-                    anyhow!(
-                        "ISO pose P{} at ({:.0}, {:.0}, {:.0}) mm of the tracker frame: {} on branch {}; choose --centre-mm and --cube-mm inside the robot's reach",
-                        i + 1,
-                        p.x,
-                        p.y,
-                        p.z,
-                        e.error,
-                        crate::multihole::BRANCH
-                    )
-                })
-            })
-        .collect()
-    };
+    let solve = |k: &Kinematics<6>| solve_poses(models, k, &targets);
     let plans = [("nominal", solve(&models.nominal)?), ("offline", solve(cal)?)];
     // Every joint command is checked against the robot's limits before anything moves.
     let limits: [(f64, f64); 6] =
@@ -348,6 +298,31 @@ pub fn run_real(
         expected_rp_mm: Vec::new(),
         modes,
     })
+}
+
+/// Joints for the five poses from model `k` (the robot's own or the calibrated one) on the
+/// plate's branch; an unreachable pose is named with its position and the flags that move it.
+fn solve_poses(m: &crate::correct::Models, k: &Kinematics<6>, targets: &[Pose]) -> Result<Vec<SVector<f64, 6>>> {
+    let mm = crate::correct::Models { calibrated: k.clone(), nominal: m.nominal.clone(), ur: m.ur };
+    let reqs: Vec<_> = targets.iter().map(|&pose| crate::correct::Request { pose, hint: None }).collect();
+    crate::correct::correct_targets(&mm, Point::Tool, &reqs, crate::correct::BranchChoice::Fixed(crate::multihole::BRANCH))
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| {
+            r.map(|c| c.q).map_err(|e| {
+                let p = targets[i].translation.vector;
+                anyhow!(
+                    "ISO pose P{} at ({:.0}, {:.0}, {:.0}) mm of the tracker frame: {} on branch {}; choose --centre-mm and --cube-mm inside the robot's reach",
+                    i + 1,
+                    p.x,
+                    p.y,
+                    p.z,
+                    e.error,
+                    crate::multihole::BRANCH
+                )
+            })
+        })
+        .collect()
 }
 
 fn mode_figures(name: &str, got: &[(Vec<Pose>, Vec<Pose>)], targets: &[Pose]) -> ModeFigures {

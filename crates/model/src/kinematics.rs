@@ -274,22 +274,12 @@ impl<const N: usize> Kinematics<N> {
         self.chain(Pose::identity(), q)
     }
 
-    /// The chain in joint-origin form (URDF's): fixed transforms `origin_i` and `flange_tail`
-    /// (mm) such that, for every `q`,
-    ///
-    /// `base_from_flange(q) = origin_1 · Rz(q_1) · origin_2 · Rz(q_2) · … · origin_N · Rz(q_N) · flange_tail`
-    ///
-    /// — every joint turns about its own z axis, and the offsets θ, the rows' `d`, `a`, `α` and
-    /// the tilts β (error parameters applied) are folded into the fixed parts.
-    ///
-    /// Modified DH (`Rx(α) Tx(a) Ry(β) · Rz(θ+q) Tz(d)`):
-    /// `origin_i = Rx(α_i) Tx(a_i) Ry(β_i) Rz(θ_i) Tz(d_i)` (`Rz(q)` commutes with `Tz(d)`),
-    /// `flange_tail = I`. Standard DH (`Rz(θ+q) Tz(d) · Tx(a) Rx(α) Ry(β)`): `origin_1 = I`,
-    /// `origin_{i+1} = Rz(θ_i) Tz(d_i) Tx(a_i) Rx(α_i) Ry(β_i)`, and `flange_tail` the last row's.
-    /// Equal to [`Kinematics::base_from_flange`] to rounding (the unit test: 1e-9 mm).
-    ///
-    /// # Real-time
-    /// Allocation-free, but meant for export, not the loop.
+    /// The chain in joint-origin form (URDF's): fixed `origin_i` and `flange_tail` (mm) with
+    /// `base_from_flange(q) = origin_1 · Rz(q_1) · … · origin_N · Rz(q_N) · flange_tail` for every
+    /// `q` — each joint turns about its own z; offsets θ, `d`, `a`, `α`, tilts β and the error
+    /// parameters are folded into the fixed parts (modified DH: `origin_i = Rx(α) Tx(a) Ry(β) Rz(θ)
+    /// Tz(d)`, tail I; standard DH: `origin_1 = I`, `origin_{i+1} = Rz(θ_i) Tz(d_i) Tx(a_i) Rx(α_i)
+    /// Ry(β_i)`, tail the last row's). Meant for export, not the loop.
     pub fn chain_origins(&self) -> ([Pose; N], Pose) {
         // The constant part of row i around its joint rotation: `Rz(θ_i) · Tz(d_i)`, then (standard
         // DH) the row's fixed part.
