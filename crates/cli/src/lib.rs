@@ -16,6 +16,7 @@ pub mod drive;
 pub mod exec_script;
 pub mod inputs;
 pub mod iso9283;
+pub mod latency;
 pub mod multihole;
 pub mod multihole_script;
 pub mod poses;

@@ -40,6 +40,10 @@ enum Command {
     PlanPoses(cmd::plan_poses::PlanPosesArgs),
     /// ISO 9283 pose accuracy and repeatability on the virtual cell (five poses, 30 cycles).
     Iso9283(cmd::iso9283::Iso9283Args),
+    /// Latency of the online loop on this machine and cell: per stage, per configuration (HDR
+    /// interval logs, plots, a page), the machine's floor and the mechanical loop delay; or
+    /// `latency compare A/ B/`.
+    Latency(cmd::latency::LatencyArgs),
     /// A calibration as a self-contained HTML page with figures (PNG and SVG beside it).
     Report(cmd::report::ReportArgs),
     /// Stream a program (targets CSV) to a controller started with `run --program-service`.
@@ -71,6 +75,7 @@ fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<(String, u8)> {
         Command::PlanPoses(a) => ok(cmd::plan_poses::run(&a)),
         Command::Iso9283(a) => ok(cmd::iso9283::run(&a)),
         Command::Report(a) => ok(cmd::report::run(&a)),
+        Command::Latency(a) => ok(cmd::latency::run(&a)),
         Command::SendProgram(a) => ok(cmd::send_program::run(&a)),
         Command::Run(a) => cmd::run::run(&a, matches.subcommand_matches("run")),
         Command::Simulate { scenario } => ok(cmd::simulate::run(&scenario)),

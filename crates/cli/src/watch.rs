@@ -145,3 +145,20 @@ impl ProgressWatch {
         let _ = self.handle.join();
     }
 }
+
+/// Waits until a tracker sample arrives on `domain` (a virtual cell's tracker only publishes once
+/// its robot does: both are up), at most `timeout`.
+pub fn wait_for_tracker(domain: &str, timeout: std::time::Duration) -> Result<()> {
+    let bus = Bus::new(domain, "cell-watch")?;
+    let sub = bus.subscriber::<truepose_bus::TrackerSample>(Service::Tracker)?;
+    let t0 = std::time::Instant::now();
+    loop {
+        if sub.try_recv()?.is_some() {
+            return Ok(());
+        }
+        if t0.elapsed() > timeout {
+            anyhow::bail!("no tracker sample on domain `{domain}` within {:.0} s", timeout.as_secs_f64());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}

@@ -37,6 +37,7 @@ pub mod report;
 pub mod rt_alloc;
 pub mod rt_thread;
 pub mod runner;
+pub mod stages;
 pub mod telemetry;
 
 pub use config::{Config, Mode};
@@ -49,4 +50,5 @@ pub use report::{LoopAllocations, Outcome, OutcomeRecord, Rejections, RunReport,
 pub use rt_alloc::RtPool;
 pub use rt_thread::{harden, pin_to_cpu};
 pub use runner::{Inject, InjectKind, Ports, RunOptions, run};
-pub use telemetry::Percentiles;
+pub use stages::{IntervalLog, Stage, read_interval_log};
+pub use telemetry::{Percentiles, percentiles};

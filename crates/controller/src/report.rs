@@ -21,6 +21,11 @@ pub enum Outcome {
     },
     /// Stopped by a signal (SIGINT, SIGTERM).
     Stopped,
+    /// Ran for the duration asked for (`run --duration-s`); the robot holds.
+    DurationReached {
+        /// The duration (ms).
+        ms: u64,
+    },
     /// The controller faulted (IK, settling, the tracker).
     Fault(Fault),
     /// A command failed the command guard and was not sent.
@@ -79,6 +84,7 @@ impl Outcome {
             Outcome::Done => "done",
             Outcome::DoneUnrefined { .. } => "done_unrefined",
             Outcome::Stopped => "stopped",
+            Outcome::DurationReached { .. } => "duration_reached",
             Outcome::Fault(Fault::Ik { .. }) => "ik_failed",
             Outcome::Fault(Fault::NotSettling { .. }) => "not_settling",
             Outcome::Fault(Fault::TrackerAbsent { .. }) => "tracker_absent",
@@ -91,12 +97,13 @@ impl Outcome {
         }
     }
 
-    /// `truepose run`'s exit status: 0 done (every target refined, or feedback off), 1 a fault of
+    /// `truepose run`'s exit status: 0 done (every target refined, or feedback off) or ran for
+    /// the duration asked for, 1 a fault of
     /// any kind (the robot holds), 3 done but some targets unrefined (only with feedback
     /// optional), 130 stopped by a signal.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Outcome::Done => 0,
+            Outcome::Done | Outcome::DurationReached { .. } => 0,
             Outcome::DoneUnrefined { .. } => 3,
             Outcome::Stopped => 130,
             _ => 1,
@@ -131,6 +138,7 @@ impl std::fmt::Display for Outcome {
                 write!(f, "done, {unrefined} targets unrefined (feedback was optional and the tracker was lost)")
             }
             Outcome::Stopped => write!(f, "stopped"),
+            Outcome::DurationReached { ms } => write!(f, "ran for the {:.1} s asked for", *ms as f64 / 1e3),
             Outcome::Fault(x) => write!(f, "fault: {x}"),
             Outcome::CommandRefused { target, reason } => {
                 write!(f, "fault: {reason} (at target {target}); not sent, the robot holds")
@@ -145,7 +153,7 @@ impl std::fmt::Display for Outcome {
 /// [`Outcome`] as the report writes it: a stable name, the message, the target, the exit status.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct OutcomeRecord {
-    /// `done`, `done_unrefined`, `stopped`, `ik_failed`, `not_settling`, `tracker_absent`,
+    /// `done`, `done_unrefined`, `stopped`, `duration_reached`, `ik_failed`, `not_settling`, `tracker_absent`,
     /// `tracker_lost`, `measure_timeout`, `command_refused`, `robot_lost`, `robot_link`,
     /// `targets_stream`.
     pub kind: String,
@@ -217,6 +225,19 @@ pub struct RunReport {
     pub telemetry_dropped: u64,
     /// Compute time per cycle: wake-up to joint command sent (inputs, controller, command).
     pub compute: Percentiles,
+    /// The cycle's intended start (its deadline; the robot state when the robot paces the loop)
+    /// to the command sent, corrected for coordinated omission.
+    #[serde(default)]
+    pub deadline_to_command: Percentiles,
+    /// Tracker exposure → sample published on the bus, per sample.
+    #[serde(default)]
+    pub exposure_to_bus: Percentiles,
+    /// Sample published → taken by the controller, per sample.
+    #[serde(default)]
+    pub bus_to_input: Percentiles,
+    /// Tracker exposure → taken by the controller, per sample.
+    #[serde(default)]
+    pub exposure_to_input: Percentiles,
     /// Of which: the controller's own tick (feedback law, IK), without any IPC.
     pub tick: Percentiles,
     /// Of which: reading the joint states and tracker samples (IPC receive).

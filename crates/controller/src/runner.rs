@@ -7,8 +7,9 @@ use crate::control::{Controller, Event};
 use crate::link::{CommandGuard, Guarded, LinkError, RobotLink};
 use crate::report::{LoopAllocations, Outcome, Rejections, RunReport, StreamError};
 use crate::rt_thread::{self, Wait};
-use crate::telemetry::{Record, Telemetry, consume, percentiles, write_interval_log};
-use crossbeam::channel::{TrySendError, bounded};
+use crate::stages::Stage;
+use crate::telemetry::{LogRequest, Record, Telemetry, consume, percentiles};
+use crossbeam::channel::{Sender, TrySendError, bounded};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use truepose_bus::{Bus, ControllerStatus, Publisher, Service, Subscriber, Target, TrackerSample, now_ns, status};
@@ -24,8 +25,13 @@ pub struct RunOptions<'a> {
     /// `spin_us` window (so the kernel's real-time throttling never sees a busy SCHED_FIFO thread)
     /// and at the thread's real-time priority inside it.
     pub busy: bool,
-    /// Write an HdrHistogram interval log here.
+    /// Write an HdrHistogram interval log here (tagged: compute, exposure_to_command).
     pub hdr_log: Option<&'a std::path::Path>,
+    /// Write one HdrHistogram interval log per [`Stage`] in this (existing) directory:
+    /// `<stage>.hlog`.
+    pub hdr_dir: Option<&'a std::path::Path>,
+    /// End the run after this long (ns) with [`Outcome::DurationReached`] (the robot holds).
+    pub duration_ns: Option<u64>,
     /// Print one line per finished target on standard error (from the telemetry thread).
     pub progress: bool,
     /// The CPU the loop is pinned to ([`harden`]): the helper threads keep off it.
@@ -76,6 +82,8 @@ impl Default for RunOptions<'_> {
             spin_us: 0,
             busy: false,
             hdr_log: None,
+            hdr_dir: None,
+            duration_ns: None,
             progress: false,
             rt_cpu: None,
             guard: None,
@@ -136,7 +144,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     let total = targets.is_none().then(|| ctl.program_len());
     let progress = opts.progress.then_some(total);
     let rt_cpu = opts.rt_cpu;
-    let consumer = std::thread::spawn(move || consume(rx, period_ns, progress, rt_cpu));
+    let logs = LogRequest { start: wall_start, tagged: opts.hdr_log.is_some(), per_stage: opts.hdr_dir.is_some() };
+    let consumer = std::thread::spawn(move || consume(rx, period_ns, progress, rt_cpu, logs));
     let watching = Arc::new(AtomicBool::new(false));
     let tracker_dead = Arc::new(AtomicBool::new(false));
     let watcher = {
@@ -163,6 +172,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     let mut last_start = 0u64;
     let mut last_state_ns = now_ns();
     let mut inputs = Inputs {
+        tx: &tx,
+        dropped: 0,
         tracker,
         targets,
         next_target: 0,
@@ -176,6 +187,7 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     link.warm();
     status_out.warm();
     inputs.connect();
+    let end_ns = opts.duration_ns.map(|d| now_ns().saturating_add(d));
     let allocations_before = crate::rt_alloc::counts();
     crate::rt_alloc::enter();
     let outcome: Outcome = loop {
@@ -208,6 +220,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
             break e;
         }
         let start = now_ns();
+        // The cycle's intended start: its deadline (the robot's state when the robot paces).
+        let intended = if link.paces() { start } else { deadline.min(start) };
         if start > deadline + period_ns {
             overruns += 1;
             deadline = start; // do not try to catch up with a burst of cycles
@@ -215,6 +229,9 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         deadline += period_ns;
         if stop.load(Ordering::Relaxed) {
             break Outcome::Stopped;
+        }
+        if end_ns.is_some_and(|e| start >= e) {
+            break Outcome::DurationReached { ms: opts.duration_ns.unwrap_or(0) / 1_000_000 };
         }
         if let Err(e) = inputs.read(ctl, link, start) {
             break e;
@@ -290,8 +307,10 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         });
         let latency = if tick.used_exposure_ns > 0 { sent.saturating_sub(tick.used_exposure_ns) } else { 0 };
         let end = now_ns();
+        let intended = if link.paces() && newest_state > 0 { newest_state.min(start) } else { intended };
         let rec = Record::Cycle {
             compute_ns: sent - start,
+            deadline_ns: sent - intended,
             tick_ns: tick_done - inputs_done,
             inputs_ns: inputs_done - start,
             send_ns: sent - tick_done,
@@ -315,23 +334,32 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         }
     };
     let ended_ns = now_ns();
+    dropped += inputs.dropped;
     crate::rt_alloc::leave();
     let allocations = crate::rt_alloc::counts();
     // The robot holds at the last command that passed the guard (a UR's servo program stops).
     let _ = link.hold();
     drop(tx);
     watching.store(true, Ordering::Relaxed);
-    let t = consumer.join().unwrap_or_else(|_| Telemetry::empty());
+    let mut t = consumer.join().unwrap_or_else(|_| Telemetry::empty());
     let mut problems = Vec::new();
     match watcher.join() {
         Ok(Ok(())) => {}
         Ok(Err(e)) => problems.push(format!("tracker watch: {e}")),
         Err(_) => problems.push("tracker watch panicked".to_owned()),
     }
-    if let Some(p) = opts.hdr_log
-        && let Err(e) = write_interval_log(p, wall_start, &t)
-    {
-        problems.push(format!("{}: cannot write the HDR log: {e}", p.display()));
+    if let Some(e) = &t.log_error {
+        problems.push(format!("HDR interval logs: {e}"));
+    }
+    for (stage, text) in &t.logs {
+        let path = match (stage, opts.hdr_log, opts.hdr_dir) {
+            (None, Some(p), _) => p.to_owned(),
+            (Some(s), _, Some(d)) => d.join(format!("{}.hlog", s.name())),
+            _ => continue,
+        };
+        if let Err(e) = truepose_io::write_atomic(&path, text) {
+            problems.push(format!("{}: cannot write the HDR log: {e}", path.display()));
+        }
     }
     // Feedback optional: the targets finished without a measurement make the run "unrefined".
     let outcome = match outcome {
@@ -349,21 +377,25 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         ended_ns,
         last_sample_ns: ctl.last_sample_ns(),
         problems,
-        targets: t.targets,
+        targets: std::mem::take(&mut t.targets),
         cycles,
         overruns,
         telemetry_dropped: dropped,
-        compute: percentiles(&t.compute),
+        compute: percentiles(t.stage(Stage::Compute)),
+        deadline_to_command: percentiles(t.stage(Stage::DeadlineToCommand)),
+        exposure_to_bus: percentiles(t.stage(Stage::ExposureToBus)),
+        bus_to_input: percentiles(t.stage(Stage::BusToInput)),
+        exposure_to_input: percentiles(t.stage(Stage::ExposureToInput)),
         tick: percentiles(&t.tick),
         inputs: percentiles(&t.inputs),
         send: percentiles(&t.send),
         inputs_before_deadline: percentiles(&t.early),
         prepare: percentiles(&t.prepare),
         work: percentiles(&t.work),
-        period_jitter: percentiles(&t.jitter),
+        period_jitter: percentiles(t.stage(Stage::PeriodJitter)),
         sample_age: percentiles(&t.age),
-        exposure_to_command: percentiles(&t.latency),
-        state_to_command: percentiles(&t.state),
+        exposure_to_command: percentiles(t.stage(Stage::ExposureToCommand)),
+        state_to_command: percentiles(t.stage(Stage::StateToCommand)),
         link: link.stats(),
         loop_allocations: LoopAllocations {
             pool: allocations.0 - allocations_before.0,
@@ -376,6 +408,10 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
 /// The loop's inputs: joint states, tracker samples and (streamed programs) targets, with what
 /// arrived since the cycle's last [`Inputs::take_cycle`].
 struct Inputs<'s> {
+    /// Telemetry: one record per tracker sample taken.
+    tx: &'s Sender<Record>,
+    /// Records the channel refused.
+    dropped: u64,
     tracker: &'s Subscriber<TrackerSample>,
     targets: Option<&'s Subscriber<Target>>,
     next_target: u64,
@@ -412,6 +448,15 @@ impl Inputs<'_> {
         while let Ok(Some(s)) = self.tracker.try_recv() {
             ctl.on_tracker(&s, now);
             self.newest_age_ns = now.saturating_sub(s.exposure_ns);
+            // Stamps out of order (a forged or foreign clock) record nothing for that stage.
+            let ordered = |a: u64, b: u64| if a > 0 && b >= a { b - a } else { 0 };
+            let rec = Record::Sample {
+                to_bus_ns: ordered(s.exposure_ns, s.publish_ns),
+                to_input_ns: ordered(s.publish_ns, now),
+            };
+            if let Err(TrySendError::Full(_)) = self.tx.try_send(rec) {
+                self.dropped += 1;
+            }
             got = true;
         }
         Ok(got)

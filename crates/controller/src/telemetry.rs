@@ -1,11 +1,14 @@
-//! Telemetry of the loop: every cycle's timings and every finished target leave the real-time
-//! thread as a `Copy` [`Record`] over a bounded crossbeam channel (`try_send`, drops counted); a
-//! normal thread ([`consume`]) records them into HDR histograms (fixed bounds: recording never
-//! allocates), prints progress lines, and keeps per-second interval histograms for the
-//! HdrHistogram interval log, which is written atomically at the end.
+//! Telemetry of the loop: every cycle's timings, every tracker sample's path and every finished
+//! target leave the real-time thread as a `Copy` [`Record`] over a bounded crossbeam channel
+//! (`try_send`, drops counted); a normal thread ([`consume`]) records them into HDR histograms
+//! (fixed bounds: recording never allocates), prints progress lines, and writes the per-second
+//! HdrHistogram interval logs as it goes (one per [`Stage`] with `run --hdr-dir`, the tagged
+//! compute / exposure→command log with `run --hdr-log`), which are written atomically at the end.
 
 use crate::control::TargetReport;
 use crate::rt_thread::unharden;
+pub use crate::stages::histogram;
+use crate::stages::{IntervalLog, Stage};
 use crossbeam::channel::Receiver;
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
@@ -25,7 +28,8 @@ pub struct Percentiles {
     pub max_us: f64,
 }
 
-pub(crate) fn percentiles(h: &Histogram<u64>) -> Percentiles {
+/// The percentiles of a histogram of ns values.
+pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
     let q = |x: f64| h.value_at_quantile(x) as f64 / 1e3;
     Percentiles { count: h.len(), p50_us: q(0.5), p99_us: q(0.99), p999_us: q(0.999), max_us: h.max() as f64 / 1e3 }
 }
@@ -34,6 +38,7 @@ pub(crate) fn percentiles(h: &Histogram<u64>) -> Percentiles {
 pub(crate) enum Record {
     Cycle {
         compute_ns: u64,
+        deadline_ns: u64,
         tick_ns: u64,
         inputs_ns: u64,
         send_ns: u64,
@@ -45,81 +50,131 @@ pub(crate) enum Record {
         latency_ns: u64,
         state_ns: u64,
     },
+    /// One tracker sample taken: exposure → published, published → taken (ns; 0: unknown).
+    Sample {
+        to_bus_ns: u64,
+        to_input_ns: u64,
+    },
     Target(TargetReport),
 }
 
-/// A histogram for 1 ns … 60 s at 3 significant digits (fixed bounds: recording never allocates).
-pub(crate) fn histogram() -> Histogram<u64> {
-    Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)
-        .unwrap_or_else(|_| Histogram::new(3).unwrap_or_else(|_| unreachable!("3 significant digits are valid")))
-}
-
 pub(crate) struct Telemetry {
-    pub(crate) compute: Histogram<u64>,
+    /// Per [`Stage`], indexed by [`Stage::index`].
+    pub(crate) stages: Vec<Histogram<u64>>,
     pub(crate) tick: Histogram<u64>,
     pub(crate) inputs: Histogram<u64>,
     pub(crate) send: Histogram<u64>,
     pub(crate) early: Histogram<u64>,
     pub(crate) prepare: Histogram<u64>,
     pub(crate) work: Histogram<u64>,
-    pub(crate) jitter: Histogram<u64>,
     pub(crate) age: Histogram<u64>,
-    pub(crate) latency: Histogram<u64>,
-    pub(crate) state: Histogram<u64>,
     pub(crate) targets: Vec<TargetReport>,
-    /// Per-second interval histograms (offset from the start, compute, exposure→command).
-    pub(crate) intervals: Vec<(std::time::Duration, Histogram<u64>, Histogram<u64>)>,
+    /// The interval logs asked for: (stage name or `None` for the tagged log, text).
+    pub(crate) logs: Vec<(Option<Stage>, Vec<u8>)>,
+    /// A log that could not be encoded.
+    pub(crate) log_error: Option<String>,
 }
 
 impl Telemetry {
     pub(crate) fn empty() -> Self {
         let h = histogram;
         Telemetry {
-            compute: h(),
+            stages: Stage::ALL.iter().map(|_| h()).collect(),
             tick: h(),
             inputs: h(),
             send: h(),
             early: h(),
             prepare: h(),
             work: h(),
-            jitter: h(),
             age: h(),
-            latency: h(),
-            state: h(),
             targets: Vec::new(),
-            intervals: Vec::new(),
+            logs: Vec::new(),
+            log_error: None,
         }
+    }
+
+    /// The histogram of `stage`.
+    pub(crate) fn stage(&self, stage: Stage) -> &Histogram<u64> {
+        &self.stages[stage.index()]
     }
 }
 
-/// Length of one interval of the HdrHistogram interval log.
+/// Length of one interval of the HdrHistogram interval logs.
 const INTERVAL: std::time::Duration = std::time::Duration::from_secs(1);
 
-/// Writes the interval log (one compute and one exposure→command histogram per interval, tagged).
-pub(crate) fn write_interval_log(
-    path: &std::path::Path,
-    start: std::time::SystemTime,
-    t: &Telemetry,
-) -> std::io::Result<()> {
-    use hdrhistogram::serialization::V2DeflateSerializer;
-    use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
-    let mut buf = Vec::new();
-    let mut ser = V2DeflateSerializer::new();
-    {
-        let mut w = IntervalLogWriterBuilder::new()
-            .add_comment("truepose run: controller loop, values in ns")
-            .with_start_time(start)
-            .with_max_value_divisor(1000.0)
-            .begin_log_with(&mut buf, &mut ser)
-            .map_err(std::io::Error::other)?;
-        for (offset, compute, latency) in &t.intervals {
-            for (h, tag) in [(compute, "compute"), (latency, "exposure_to_command")] {
-                let tag = Tag::new(tag);
-                w.write_histogram(h, *offset, INTERVAL, tag).map_err(|e| std::io::Error::other(format!("{e:?}")))?;
-            }
+/// Which interval logs [`consume`] writes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LogRequest {
+    /// The run's start (the logs' `StartTime`).
+    pub(crate) start: std::time::SystemTime,
+    /// The tagged compute / exposure→command log (`run --hdr-log`).
+    pub(crate) tagged: bool,
+    /// One log per stage (`run --hdr-dir`).
+    pub(crate) per_stage: bool,
+}
+
+/// The interval logs being written, and the histograms of the current interval.
+struct Logs {
+    tagged: Option<IntervalLog>,
+    per_stage: Vec<IntervalLog>,
+    current: Vec<Histogram<u64>>,
+    interval_start: std::time::Duration,
+    error: Option<String>,
+}
+
+impl Logs {
+    fn new(req: LogRequest) -> Option<Self> {
+        if !req.tagged && !req.per_stage {
+            return None;
         }
+        let tagged =
+            req.tagged.then(|| IntervalLog::new(req.start, "truepose run: controller loop, values in ns", 1000.0));
+        let per_stage = if req.per_stage {
+            Stage::ALL
+                .iter()
+                .map(|s| {
+                    IntervalLog::new(
+                        req.start,
+                        &format!("truepose run: {} — {}; values in ns", s.name(), s.describe()),
+                        1000.0,
+                    )
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Some(Logs {
+            tagged,
+            per_stage,
+            current: Stage::ALL.iter().map(|_| histogram()).collect(),
+            interval_start: std::time::Duration::ZERO,
+            error: None,
+        })
     }
-    truepose_io::write_atomic(path, &buf)
+
+    /// Closes the interval if `now` is past it.
+    fn roll(&mut self, now: std::time::Duration, last: bool) {
+        if !last && now - self.interval_start < INTERVAL {
+            return;
+        }
+        let length = if last { (now - self.interval_start).max(std::time::Duration::from_millis(1)) } else { INTERVAL };
+        let mut push = |log: &mut IntervalLog, h: &Histogram<u64>, tag| {
+            if let Err(e) = log.push(h, self.interval_start, length, tag) {
+                self.error.get_or_insert(e.to_string());
+            }
+        };
+        if let Some(t) = self.tagged.as_mut() {
+            push(t, &self.current[Stage::Compute.index()], Some("compute"));
+            push(t, &self.current[Stage::ExposureToCommand.index()], Some("exposure_to_command"));
+        }
+        for (log, h) in self.per_stage.iter_mut().zip(&self.current) {
+            push(log, h, None);
+        }
+        for h in &mut self.current {
+            h.reset();
+        }
+        self.interval_start = now;
+    }
 }
 
 fn progress_line(r: &TargetReport, total: Option<usize>) -> String {
@@ -151,12 +206,30 @@ pub(crate) fn consume(
     nominal_period_ns: u64,
     progress: Option<Option<usize>>,
     rt_cpu: Option<usize>,
+    logs: LogRequest,
 ) -> Telemetry {
     unharden(rt_cpu);
-    let h = histogram;
     let mut t = Telemetry::empty();
+    let mut logs = Logs::new(logs);
     let started = std::time::Instant::now();
-    let (mut ic, mut il, mut interval_start) = (h(), h(), std::time::Duration::ZERO);
+    // Records a stage in the run's histogram and the current interval's; `correct`: the expected
+    // interval for coordinated-omission correction.
+    let record = |t: &mut Telemetry, logs: &mut Option<Logs>, stage: Stage, v: u64, correct: u64| {
+        let v = v.max(1);
+        let i = stage.index();
+        if correct > 0 {
+            let _ = t.stages[i].record_correct(v, correct);
+        } else {
+            t.stages[i].saturating_record(v);
+        }
+        if let Some(l) = logs.as_mut() {
+            if correct > 0 {
+                let _ = l.current[i].record_correct(v, correct);
+            } else {
+                l.current[i].saturating_record(v);
+            }
+        }
+    };
     // Poll rather than block: a blocked receiver makes every `try_send` of the real-time thread
     // a futex wake-up (a syscall in the loop); polling every 5 ms keeps the sender syscall-free.
     loop {
@@ -168,9 +241,13 @@ pub(crate) fn consume(
             }
             Err(crossbeam::channel::TryRecvError::Disconnected) => break,
         };
+        if let Some(l) = logs.as_mut() {
+            l.roll(started.elapsed(), false);
+        }
         match r {
             Record::Cycle {
                 compute_ns,
+                deadline_ns,
                 tick_ns,
                 inputs_ns,
                 send_ns,
@@ -182,23 +259,17 @@ pub(crate) fn consume(
                 latency_ns,
                 state_ns,
             } => {
+                record(&mut t, &mut logs, Stage::Compute, compute_ns, 0);
+                record(&mut t, &mut logs, Stage::DeadlineToCommand, deadline_ns, nominal_period_ns);
                 if state_ns > 0 {
-                    t.state.saturating_record(state_ns);
+                    record(&mut t, &mut logs, Stage::StateToCommand, state_ns, 0);
                 }
-                let now = started.elapsed();
-                if now - interval_start >= INTERVAL {
-                    t.intervals.push((
-                        interval_start,
-                        std::mem::replace(&mut ic, h()),
-                        std::mem::replace(&mut il, h()),
-                    ));
-                    interval_start = now;
-                }
-                ic.saturating_record(compute_ns.max(1));
                 if latency_ns > 0 {
-                    il.saturating_record(latency_ns);
+                    record(&mut t, &mut logs, Stage::ExposureToCommand, latency_ns, 0);
                 }
-                t.compute.saturating_record(compute_ns.max(1));
+                if period_ns > 0 {
+                    record(&mut t, &mut logs, Stage::PeriodJitter, period_ns.abs_diff(nominal_period_ns), 0);
+                }
                 t.tick.saturating_record(tick_ns.max(1));
                 t.inputs.saturating_record(inputs_ns.max(1));
                 t.send.saturating_record(send_ns.max(1));
@@ -207,14 +278,19 @@ pub(crate) fn consume(
                 }
                 t.prepare.saturating_record(prepare_ns.max(1));
                 t.work.saturating_record(work_ns.max(1));
-                if period_ns > 0 {
-                    t.jitter.saturating_record(period_ns.abs_diff(nominal_period_ns).max(1));
-                }
                 if age_ns > 0 {
                     t.age.saturating_record(age_ns);
                 }
-                if latency_ns > 0 {
-                    t.latency.saturating_record(latency_ns);
+            }
+            Record::Sample { to_bus_ns, to_input_ns } => {
+                if to_bus_ns > 0 {
+                    record(&mut t, &mut logs, Stage::ExposureToBus, to_bus_ns, 0);
+                }
+                if to_input_ns > 0 {
+                    record(&mut t, &mut logs, Stage::BusToInput, to_input_ns, 0);
+                }
+                if to_bus_ns > 0 && to_input_ns > 0 {
+                    record(&mut t, &mut logs, Stage::ExposureToInput, to_bus_ns + to_input_ns, 0);
                 }
             }
             Record::Target(r) => {
@@ -225,6 +301,15 @@ pub(crate) fn consume(
             }
         }
     }
-    t.intervals.push((interval_start, ic, il));
+    if let Some(mut l) = logs {
+        l.roll(started.elapsed(), true);
+        t.log_error = l.error.take();
+        if let Some(tagged) = l.tagged {
+            t.logs.push((None, tagged.into_bytes()));
+        }
+        for (s, log) in Stage::ALL.iter().zip(l.per_stage) {
+            t.logs.push((Some(*s), log.into_bytes()));
+        }
+    }
     t
 }

@@ -1,6 +1,7 @@
 //! The virtual robot's non-geometric behaviour, which no geometric calibration removes:
 //! gravity-dependent compliance of joints 2 and 3, slow thermal growth of the two long links,
-//! repeatability noise, and a first-order servo with a velocity limit.
+//! repeatability noise, and a servo with a dead time, a first-order response and a velocity
+//! limit.
 //!
 //! Joint readings (what the encoders report) are the servo's positions; the links additionally
 //! deflect under gravity, so the true pose is the geometric truth evaluated at the deflected
@@ -12,6 +13,9 @@ use rand::prelude::*;
 use serde::{Deserialize, Serialize};
 use truepose_model::params::{ParamId, ParamKind};
 use truepose_model::{ErrorParams, Kinematics, KinematicsError, NominalFrames, Pose, RobotDescription};
+
+/// Commands queued within the dead time at most (more apply the oldest at once).
+const PENDING_MAX: usize = 8192;
 
 /// A move this large (rad, largest joint) re-draws the whole repeatability offset.
 pub const REPEATABILITY_MOVE_RAD: f64 = 0.01;
@@ -33,6 +37,9 @@ pub struct NonGeometric {
     pub repeatability_rad: f64,
     /// Servo time constant (s).
     pub servo_tau_s: f64,
+    /// Servo dead time (s): a command starts moving the joints this long after it was sent.
+    #[serde(default)]
+    pub servo_delay_s: f64,
     /// Joint velocity limit (rad/s).
     pub max_velocity_rad_s: f64,
 }
@@ -56,6 +63,8 @@ pub struct VirtualRobot {
     q: SVector<f64, 6>,
     qd: SVector<f64, 6>,
     command: SVector<f64, 6>,
+    /// Commands not yet in effect: (sim time they take effect, joints), in order.
+    pending: std::collections::VecDeque<(f64, SVector<f64, 6>)>,
     offset: SVector<f64, 6>,
     time_s: f64,
     rebuilt_at_s: f64,
@@ -81,6 +90,7 @@ impl VirtualRobot {
             q: q0,
             qd: SVector::zeros(),
             command: q0,
+            pending: std::collections::VecDeque::new(),
             offset: SVector::zeros(),
             time_s: 0.0,
             rebuilt_at_s: 0.0,
@@ -92,7 +102,29 @@ impl VirtualRobot {
     /// a move of [`REPEATABILITY_MOVE_RAD`] or more lands anywhere in the repeatability band, a
     /// small corrective move of a few µrad barely disturbs where the robot sits (friction and
     /// backlash are taken up by the approach, not by the touch-up).
+    /// The command takes effect after the servo's dead time.
     pub fn command(&mut self, q: SVector<f64, 6>) {
+        self.command_at(q, self.time_s + self.effects.servo_delay_s);
+    }
+
+    /// Sets the joint command sent at `sent_s` (simulated time): it takes effect the servo's dead
+    /// time later (now, if that is already past), after every command before it.
+    pub fn command_sent_at(&mut self, q: SVector<f64, 6>, sent_s: f64) {
+        self.command_at(q, sent_s + self.effects.servo_delay_s);
+    }
+
+    fn command_at(&mut self, q: SVector<f64, 6>, at_s: f64) {
+        let after = self.pending.back().map_or(self.time_s, |p| p.0);
+        let at = if at_s >= after { at_s } else { after }; // NaN-safe: a NaN time is "now"
+        if self.pending.len() >= PENDING_MAX
+            && let Some((_, q)) = self.pending.pop_front()
+        {
+            self.apply(q);
+        }
+        self.pending.push_back((at, q));
+    }
+
+    fn apply(&mut self, q: SVector<f64, 6>) {
         let moved = (q - self.command).amax();
         let r = self.effects.repeatability_rad;
         if moved > 0.0 && r > 0.0 {
@@ -103,23 +135,31 @@ impl VirtualRobot {
         self.command = q;
     }
 
-    /// The current joint command (rad).
+    /// The newest joint command, in effect or not yet (rad).
     pub fn target(&self) -> SVector<f64, 6> {
-        self.command
+        self.pending.back().map_or(self.command, |p| p.1)
     }
 
-    /// Advances by `dt` seconds.
+    /// Advances by `dt` seconds; a command taking effect within the step does so at its time.
     pub fn step(&mut self, dt: f64) {
-        let e = &self.effects;
-        let alpha = if e.servo_tau_s > 0.0 { (dt / e.servo_tau_s).min(1.0) } else { 1.0 };
-        let mut v = (self.command - self.q) * (alpha / dt);
-        let m = v.amax();
-        if m > e.max_velocity_rad_s {
-            v *= e.max_velocity_rad_s / m;
+        let end = self.time_s + dt;
+        let mut t = self.time_s;
+        while let Some(&(at, q)) = self.pending.front() {
+            if at > end {
+                break;
+            }
+            if at > t {
+                self.integrate(at - t);
+                t = at;
+            }
+            self.pending.pop_front();
+            self.apply(q);
         }
-        self.q += v * dt;
-        self.qd = v;
-        self.time_s += dt;
+        if end > t {
+            self.integrate(end - t);
+        }
+        self.time_s = end;
+        let e = &self.effects;
         // Thermal growth changes the geometry slowly; rebuild it every 0.1 s.
         if self.time_s - self.rebuilt_at_s >= 0.1 && e.thermal_rise_k > 0.0 {
             self.rebuilt_at_s = self.time_s;
@@ -134,6 +174,20 @@ impl VirtualRobot {
                 self.truth = k;
             }
         }
+    }
+
+    /// The servo over `h` seconds: first order towards the command, velocity-limited.
+    fn integrate(&mut self, h: f64) {
+        let e = &self.effects;
+        // Exact for a first-order lag over the interval, whatever its length.
+        let alpha = if e.servo_tau_s > 0.0 { -(-h / e.servo_tau_s).exp_m1() } else { 1.0 };
+        let mut v = (self.command - self.q) * (alpha / h);
+        let m = v.amax();
+        if m > e.max_velocity_rad_s {
+            v *= e.max_velocity_rad_s / m;
+        }
+        self.q += v * h;
+        self.qd = v;
     }
 
     /// The joints the links really sit at: servo position, gravity deflection, repeatability.

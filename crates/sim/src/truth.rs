@@ -88,6 +88,8 @@ struct Effects {
     repeatability_urad: f64,
     offline_repeatability_mm: f64,
     servo_tau_ms: f64,
+    #[serde(default)]
+    servo_delay_ms: f64,
     max_velocity_deg_s: f64,
 }
 
@@ -218,6 +220,7 @@ impl VirtualCellSpec {
             expansion_per_k: non_negative("robot_effects.expansion_per_k", e.expansion_per_k, 1e-3)?,
             repeatability_rad: non_negative("robot_effects.repeatability_urad", e.repeatability_urad, 1e4)? / 1e6,
             servo_tau_s: non_negative("robot_effects.servo_tau_ms", e.servo_tau_ms, 1e4)? / 1e3,
+            servo_delay_s: non_negative("robot_effects.servo_delay_ms", e.servo_delay_ms, 1e3)? / 1e3,
             max_velocity_rad_s: positive("robot_effects.max_velocity_deg_s", e.max_velocity_deg_s, 3600.0)?
                 .to_radians(),
         };

@@ -7,6 +7,7 @@ pub mod compensate;
 pub mod demo;
 pub mod execute_script;
 pub mod iso9283;
+pub mod latency;
 pub mod plan_poses;
 pub mod predict;
 pub mod report;

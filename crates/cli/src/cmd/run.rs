@@ -61,6 +61,14 @@ pub struct RunArgs {
     /// Write an HdrHistogram interval log (1 s intervals: compute, exposure→command; ns).
     #[arg(long)]
     pub hdr_log: Option<PathBuf>,
+    /// Write one HdrHistogram interval log per latency stage in this directory (created if
+    /// missing): `<stage>.hlog`, 1 s intervals, ns (the stages `truepose latency` reports).
+    #[arg(long, value_name = "DIR")]
+    pub hdr_dir: Option<PathBuf>,
+    /// Stop after this many seconds (the robot holds; exit status 0 if the program was still
+    /// running) instead of at the program's end.
+    #[arg(long, value_parser = duration_s)]
+    pub duration_s: Option<f64>,
     /// Controller parameters from a TOML file (config/controller.toml lists every key); flags
     /// given on the command line win.
     #[arg(long, value_name = "FILE")]
@@ -74,6 +82,12 @@ pub struct RunArgs {
     pub inject_command: Option<truepose_controller::Inject>,
     #[command(flatten)]
     pub params: RunParams,
+}
+
+/// A run duration: finite, 0.1 s … 7 days.
+fn duration_s(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}`: a number of seconds"))?;
+    if (0.1..=604_800.0).contains(&v) { Ok(v) } else { Err(format!("{v}: 0.1 … 604800 s")) }
 }
 
 fn inject(s: &str) -> Result<truepose_controller::Inject, String> {
@@ -121,8 +135,19 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         .flatten()
         .map(|p| p.as_path())
         .collect();
-    let outs: Vec<&std::path::Path> =
-        [args.report_json.as_ref(), args.hdr_log.as_ref()].into_iter().flatten().map(|p| p.as_path()).collect();
+    let stage_logs: Vec<PathBuf> = match &args.hdr_dir {
+        Some(d) => {
+            std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create the directory", d.display()))?;
+            truepose_controller::Stage::ALL.iter().map(|s| d.join(format!("{}.hlog", s.name()))).collect()
+        }
+        None => Vec::new(),
+    };
+    let outs: Vec<&std::path::Path> = [args.report_json.as_ref(), args.hdr_log.as_ref()]
+        .into_iter()
+        .flatten()
+        .chain(&stage_logs)
+        .map(|p| p.as_path())
+        .collect();
     let mut resolved = truepose_io::check_outputs(&outs, &inputs)?.into_iter();
     let report_json = args.report_json.as_ref().and_then(|_| resolved.next());
     let hdr_log = args.hdr_log.as_ref().and_then(|_| resolved.next());
@@ -250,6 +275,8 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         spin_us: params.spin_us,
         busy: params.busy_poll,
         hdr_log: hdr_log.as_deref(),
+        hdr_dir: args.hdr_dir.as_deref(),
+        duration_ns: args.duration_s.map(|s| (s * 1e9) as u64),
         progress: !args.quiet,
         rt_cpu: params.rt_priority.and(params.rt_cpu),
         guard: None,

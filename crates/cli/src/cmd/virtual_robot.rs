@@ -152,7 +152,10 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
                 let q = robot.joints();
                 robot.command(q);
             } else if c.q_rad.iter().all(|v| v.is_finite()) {
-                robot.command(SVector::from(c.q_rad));
+                // In effect the servo's dead time after it was sent (a stamp from the future
+                // counts as now): simulated time runs with CLOCK_MONOTONIC from `t0`.
+                let sent = c.sent_ns.min(now_ns()).saturating_sub(t0);
+                robot.command_sent_at(SVector::from(c.q_rad), sent as f64 * 1e-9);
             }
         }
         robot.step(dt);
