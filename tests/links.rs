@@ -480,3 +480,62 @@ fn iso9283_over_rtde_and_natnet() {
         assert!(p["ap_true_mm"].is_null(), "no ground truth on a real cell: {p}");
     }
 }
+
+/// `truepose latency --robot ur://…` against the virtual UR (RTDE) with the tracker through NatNet
+/// and the bridge: the robot paces the loop, state → command and the cycles lost on the wire are
+/// reported as the `rtde` bench reports them, and the step test times the robot's servo and the
+/// tracker over the real links.
+#[test]
+fn latency_over_rtde_reports_state_to_command_and_lost_cycles() {
+    let _turn = one_cell();
+    let dir = scratch("latency");
+    let demo = dir.join("demo");
+    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    assert!(o.status.success());
+    let c = cell(&dir, "lat", port_base() + 60, &[]);
+    let out = dir.join("lat");
+    let o = truepose(&[
+        "latency",
+        "--robot",
+        &c.url,
+        "--domain",
+        &c.domain,
+        "--calibration",
+        s(&demo.join("cal.json")),
+        "--program",
+        s(&demo.join("holes.csv")),
+        "--branch",
+        "right,up,noflip",
+        "--configs",
+        "plain",
+        "--duration-s",
+        "3",
+        "--floor-s",
+        "0",
+        "--step-test",
+        "--out",
+        s(&out),
+        "--json",
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{text}");
+    let sum: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(sum["cell"].as_str().unwrap().starts_with("UR at ur://127.0.0.1:"), "{}", sum["cell"]);
+    let cfg = &sum["configurations"][0];
+    assert_eq!(cfg["outcome"], "duration_reached");
+    assert_eq!(cfg["states_lost"], 0, "{cfg}");
+    let states = cfg["states_received"].as_f64().unwrap();
+    assert!((states - 1500.0).abs() < 200.0, "{states} states in 3 s at 500 Hz");
+    let st = &cfg["stages"]["state_to_command"];
+    assert!(st["count"].as_f64().unwrap() > 0.9 * states, "{st}");
+    // The robot paces the loop: the state's arrival is the cycle's start.
+    assert!(st["p50_us"].as_f64().unwrap() < 1000.0, "{st}");
+    let step = &sum["step_test"]["measured"];
+    assert!(sum["step_test"]["configured_servo_delay_ms"].is_null(), "nothing is configured on a real cell");
+    // The servo moves within one robot cycle of the command (the virtual UR has no dead time),
+    // and the tracker shows it its 3 ms later (plus NatNet and the bridge).
+    let servo = step["servo_delay"]["mean_ms"].as_f64().unwrap();
+    assert!((0.0..3.0).contains(&servo), "{step}");
+    let tracker = step["tracker_delay_ms"].as_f64().unwrap();
+    assert!((2.5..4.5).contains(&tracker), "{step}");
+}

@@ -1,10 +1,11 @@
-//! The RTDE link on loopback for 60 s at 500 Hz: `truepose virtual-robot --ur` (e-Series 5.11,
-//! its own process) and `truepose run --robot ur://127.0.0.1:…` in path mode (a line between two
-//! hole approaches, there and back in 60 s, tracker feedback from `tracker-sim`). Prints the states received and the
-//! cycles lost on the wire, and the round trip on the controller's side: state received → command
-//! sent (HDR p50 / p99 / p99.9 / max).
+//! The RTDE link on loopback at 500 Hz, measured by `truepose latency --robot`: `truepose
+//! virtual-robot --ur` (e-Series 5.11, its own process) and the controller in path mode (a line
+//! between two hole approaches, there and back every 60 s, tracker feedback from `tracker-sim`),
+//! plain configuration, 60 s. Prints the command's summary: states received, cycles lost on the
+//! wire, state received → command sent and the other stages (HDR percentiles), the step test over
+//! RTDE.
 //! Needs the release `truepose` binary: `cargo build --release -p truepose-cli` first.
-//! Run: `cargo run --release -p truepose-bench --bin rtde`
+//! Run: `cargo run --release -p truepose-bench --bin rtde [-- LATENCY FLAGS]`
 
 #![allow(clippy::expect_used)]
 
@@ -47,35 +48,27 @@ fn main() {
         .spawn()
         .expect("tracker");
     std::thread::sleep(std::time::Duration::from_millis(500));
-    let report = dir.join("run.json");
-    let out = Command::new(&exe)
-        .args(["run", "--quiet", "--domain", &domain, "--robot", "ur://127.0.0.1:30104", "--mode", "path"])
-        .args(["--path-speed-mm-s", &speed, "--branch", "right,up,noflip", "--calibration"])
+    println!("truepose bench rtde — {} — truepose latency --robot on the virtual e-Series controller", machine());
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    if !args.iter().any(|a| a == "--duration-s") {
+        args.extend(["--duration-s".into(), "60".into()]);
+    }
+    let status = Command::new(&exe)
+        .args(["latency", "--robot", "ur://127.0.0.1:30104", "--domain", &domain, "--configs", "plain"])
+        .args(["--branch", "right,up,noflip", "--floor-s", "0", "--step-test", "--calibration"])
         .arg(dir.join("cal.json"))
         .arg("--program")
         .arg(&path)
-        .arg("--report-json")
-        .arg(&report)
-        .output()
-        .expect("run");
+        .arg("--out")
+        .arg(dir.join("latency"))
+        .args(&args)
+        .args(["--", "--mode", "path", "--path-speed-mm-s", &speed])
+        .status()
+        .expect("truepose latency");
     for c in [&mut tracker, &mut robot] {
         let _ = c.kill();
         let _ = c.wait();
     }
-    let Ok(text) = std::fs::read_to_string(&report) else {
-        panic!("no report: {}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    };
-    let r: truepose_controller::RunReport = serde_json::from_str(&text).expect("json");
-    println!("truepose bench rtde — {} — virtual e-Series controller on loopback, 500 Hz", machine());
-    println!("  run: {} ({})", r.outcome.message, String::from_utf8_lossy(&out.stdout).lines().next().unwrap_or(""));
-    let secs = r.link.states_received as f64 * r.link.period_ns as f64 * 1e-9;
-    println!(
-        "  states received {} ({secs:.1} s of controller time), cycles lost on the wire {}",
-        r.link.states_received, r.link.states_lost
-    );
-    let p = |x| truepose_bench::report_percentiles(x, 1);
-    println!("  state received → command sent  {}", p(&r.state_to_command));
-    println!("  loop compute per cycle          {}", p(&r.compute));
-    println!("  tracker exposure → command      {}", p(&r.exposure_to_command));
-    let _ = std::fs::remove_dir_all(&dir);
+    assert!(status.success(), "truepose latency failed");
+    println!("  results in {}", dir.join("latency").display());
 }

@@ -159,8 +159,9 @@ fn run_latency(a: &LatencyRunArgs) -> Result<String> {
     let program = if a.program.is_some() {
         let targets = truepose_io::read_targets(&program)?;
         let once: Vec<truepose_model::Pose> = targets.iter().map(|t| t.pose).collect();
-        let repeats = 3600 * 500 / once.len().max(1) / 100 + 2;
-        let all: Vec<truepose_model::Pose> = (0..repeats.min(1000)).flat_map(|_| once.iter().copied()).collect();
+        // Enough for ten targets a second; a program that still ends early fails the run, saying so.
+        let repeats = ((10.0 * a.duration_s) as usize).div_ceil(once.len().max(1)) + 1;
+        let all: Vec<truepose_model::Pose> = (0..repeats).flat_map(|_| once.iter().copied()).collect();
         let p = out.join("program-repeated.csv");
         truepose_io::check_output(&p, &inputs)?;
         truepose_io::write_atomic(&p, truepose_io::write_poses(&all).as_bytes())?;
