@@ -1,7 +1,7 @@
 //! `truepose latency` on the virtual cell, end to end through real processes: the per-stage
 //! interval logs (read back here, and by the Python HdrHistogram implementation when installed),
 //! the summary, the step test finding the configured servo dead time and tracker latency (and a
-//! change of both), `latency compare`, the page in a headless browser, and bad input.
+//! change of both), `latency compare`, and bad input (the page in a headless browser: `tools.rs`).
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -228,18 +228,4 @@ print(json.dumps(out))
         // The summary's percentiles are ours.
         assert_eq!(r["p50_us"].as_f64().unwrap(), h.value_at_quantile(0.5) as f64 / 1e3, "{stage}");
     }
-}
-
-/// The page opens in a real headless browser with no system fonts: every figure drawn.
-#[test]
-#[ignore = "needs chromium (.ci/run installs it)"]
-fn the_latency_page_renders_in_a_headless_browser() {
-    let _turn = turn();
-    let dir = proc::scratch("latency", "browser");
-    let out = dir.join("a");
-    latency(&out, &["--configs", "plain", "--duration-s", "2", "--floor-s", "1"]);
-    let check = truepose_report::browser::check(&out.join("index.html")).expect("the browser ran");
-    assert!(check.font_loaded, "{check:?}");
-    assert!(check.figures >= 9 && check.figures_rendered == check.figures, "{check:?}");
-    assert!(check.title.starts_with("truepose latency"), "{check:?}");
 }

@@ -133,6 +133,20 @@ fn report_renders_in_a_headless_browser_without_system_fonts() {
     let shot = dir.join("report.png");
     truepose_report::browser::screenshot(&out.join("index.html"), &shot).expect("screenshot");
     assert!(std::fs::metadata(&shot).unwrap().len() > 20_000);
+    // The page of `truepose latency`, in the same browser: every stage's plot, the floor and the
+    // step response drawn.
+    let lat = dir.join("latency");
+    let o = truepose(&["latency", "--configs", "plain", "--duration-s", "2", "--floor-s", "1", "--out", s(&lat)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum: serde_json::Value = serde_json::from_slice(&std::fs::read(lat.join("latency.json")).unwrap()).unwrap();
+    let stages = sum["configurations"][0]["stages"].as_object().unwrap();
+    let with_values = stages.values().filter(|v| v["count"].as_u64() > Some(0)).count();
+    assert!(with_values >= 7, "{stages:?}");
+    let check = truepose_report::browser::check(&lat.join("index.html")).expect("the browser ran");
+    assert_eq!(check.figures, with_values + 2, "each stage with values, the floor, the step response: {check:?}");
+    assert_eq!(check.figures_rendered, check.figures, "{check:?}");
+    assert!(check.font_loaded, "{check:?}");
+    assert!(check.title.starts_with("truepose latency"), "{check:?}");
 }
 
 #[test]

@@ -218,9 +218,12 @@ pub fn virtual_cell_files(
     dir: &Path,
     truth: &truepose_sim::VirtualCellSpec,
     repeats: usize,
+    inputs: &[&Path],
 ) -> Result<(PathBuf, PathBuf, truepose_ik::Branch)> {
     use truepose_io::write_atomic;
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let names = ["ur10.toml", "paper.toml", "meas.csv", "cal.json", "program.csv"].map(|n| dir.join(n));
+    truepose_io::check_outputs(&names.iter().map(|p| p.as_path()).collect::<Vec<_>>(), inputs)?;
     let robot = dir.join("ur10.toml");
     let cell = dir.join("paper.toml");
     write_atomic(&robot, truepose_model::builtin::UR10_TOML.as_bytes())?;

@@ -5,14 +5,17 @@
 
 use crate::control::{Controller, Event};
 use crate::link::{CommandGuard, Guarded, LinkError, RobotLink};
-use crate::report::{LoopAllocations, Outcome, Rejections, RunReport, StreamError};
+use crate::report::{LoopAllocations, Outcome, Rejections, RunReport};
 use crate::rt_thread::{self, Wait};
 use crate::stages::Stage;
 use crate::telemetry::{LogRequest, Record, Telemetry, consume, percentiles};
-use crossbeam::channel::{Sender, TrySendError, bounded};
+use crossbeam::channel::{TrySendError, bounded};
+use inputs::Inputs;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use truepose_bus::{Bus, ControllerStatus, Publisher, Service, Subscriber, Target, TrackerSample, now_ns, status};
+
+mod inputs;
 
 /// How [`run`] runs the loop.
 #[derive(Debug, Clone, Copy)]
@@ -174,6 +177,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     let mut inputs = Inputs {
         tx: &tx,
         dropped: 0,
+        sample_records: [(0, 0); 32],
+        pending_samples: 0,
         tracker,
         targets,
         next_target: 0,
@@ -326,6 +331,7 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         if let Err(TrySendError::Full(_)) = tx.try_send(rec) {
             dropped += 1;
         }
+        inputs.flush_samples();
         cycles += 1;
         match tick.event {
             Some(Event::TargetDone(_)) | None => {}
@@ -334,6 +340,7 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         }
     };
     let ended_ns = now_ns();
+    inputs.flush_samples();
     dropped += inputs.dropped;
     crate::rt_alloc::leave();
     let allocations = crate::rt_alloc::counts();
@@ -403,109 +410,4 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         },
         flags_seen,
     }
-}
-
-/// The loop's inputs: joint states, tracker samples and (streamed programs) targets, with what
-/// arrived since the cycle's last [`Inputs::take_cycle`].
-struct Inputs<'s> {
-    /// Telemetry: one record per tracker sample taken.
-    tx: &'s Sender<Record>,
-    /// Records the channel refused.
-    dropped: u64,
-    tracker: &'s Subscriber<TrackerSample>,
-    targets: Option<&'s Subscriber<Target>>,
-    next_target: u64,
-    program_id: u64,
-    started_ns: u64,
-    got_state: bool,
-    newest_state_ns: u64,
-    newest_age_ns: u64,
-}
-
-impl Inputs<'_> {
-    /// Hands everything that arrived to the controller; returns whether anything did.
-    ///
-    /// # Real-time
-    /// Non-blocking, allocation-free.
-    fn read(&mut self, ctl: &mut Controller<'_>, link: &mut dyn RobotLink, now: u64) -> Result<bool, Outcome> {
-        let mut got = false;
-        let (got_state, newest) = (&mut self.got_state, &mut self.newest_state_ns);
-        link.poll(&mut |t, q, qd| {
-            // Only a state the validator accepts keeps the robot alive (a stream of NaN states
-            // times out like silence).
-            if ctl.on_joint_state(t, q, qd) {
-                *got_state = true;
-                *newest = t;
-            }
-            got = true;
-        })
-        .map_err(Outcome::RobotLink)?;
-        if let Some(sub) = self.targets {
-            got |= take_targets(ctl, sub, &mut self.next_target, &mut self.program_id, self.started_ns)
-                .map_err(Outcome::TargetsStream)?;
-        }
-        // Every sample goes to the controller, which validates and counts it.
-        while let Ok(Some(s)) = self.tracker.try_recv() {
-            ctl.on_tracker(&s, now);
-            self.newest_age_ns = now.saturating_sub(s.exposure_ns);
-            // Stamps out of order (a forged or foreign clock) record nothing for that stage.
-            let ordered = |a: u64, b: u64| if a > 0 && b >= a { b - a } else { 0 };
-            let rec = Record::Sample {
-                to_bus_ns: ordered(s.exposure_ns, s.publish_ns),
-                to_input_ns: ordered(s.publish_ns, now),
-            };
-            if let Err(TrySendError::Full(_)) = self.tx.try_send(rec) {
-                self.dropped += 1;
-            }
-            got = true;
-        }
-        Ok(got)
-    }
-
-    /// Connects the subscribers to publishers that joined.
-    fn connect(&self) {
-        self.tracker.connect();
-        if let Some(t) = self.targets {
-            t.connect();
-        }
-    }
-
-    /// (a joint state arrived, the newest state's stamp, the newest tracker sample's age) since
-    /// the last call.
-    fn take_cycle(&mut self) -> (bool, u64, u64) {
-        let r = (self.got_state, self.newest_state_ns, self.newest_age_ns);
-        (self.got_state, self.newest_state_ns, self.newest_age_ns) = (false, 0, 0);
-        r
-    }
-}
-
-/// Moves every streamed target that has arrived into the controller's program; returns whether any did.
-fn take_targets(
-    ctl: &mut Controller<'_>,
-    sub: &Subscriber<Target>,
-    next: &mut u64,
-    program_id: &mut u64,
-    started_ns: u64,
-) -> Result<bool, StreamError> {
-    let mut got = false;
-    while let Some(t) = sub.try_recv().map_err(StreamError::Bus)? {
-        if *next == 0 {
-            if t.program_id < started_ns || t.index != 0 {
-                continue; // the history of a program sent before this run
-            }
-            *program_id = t.program_id;
-        } else if t.program_id != *program_id {
-            return Err(StreamError::Foreign(t.index));
-        }
-        if t.index != *next {
-            return Err(StreamError::Lost { got: t.index, after: *next - 1 });
-        }
-        truepose_bus::validate::target(&t).map_err(|_| StreamError::NotAPose(t.index))?;
-        let pose = truepose_model::pose::pose_from_wxyz(t.position_mm, t.quaternion);
-        ctl.push_target(pose, t.flags & Target::LAST != 0)
-            .map_err(|error| StreamError::Push { target: t.index, error })?;
-        *next += 1;
-        got = true;
-    }
-    Ok(got)
 }

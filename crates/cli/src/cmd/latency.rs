@@ -146,7 +146,7 @@ fn run_latency(a: &LatencyRunArgs) -> Result<String> {
         (Some(c), Some(p)) => (c.clone(), p.clone(), a.branch),
         _ => {
             let repeats = (a.duration_s / 10.0).ceil() as usize + 1;
-            let (c, p, b) = latency::virtual_cell_files(&out.join("cell"), &truth, repeats)?;
+            let (c, p, b) = latency::virtual_cell_files(&out.join("cell"), &truth, repeats, &inputs)?;
             (a.calibration.clone().unwrap_or(c), a.program.clone().unwrap_or(p), a.branch.or(Some(b)))
         }
     };
