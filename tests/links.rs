@@ -469,7 +469,16 @@ fn iso9283_over_rtde_and_natnet() {
     eprintln!("{text}");
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let modes = doc["modes"].as_array().unwrap();
-    assert_eq!(modes.len(), 2, "nominal and offline over RTDE");
+    assert_eq!(modes.len(), 3, "nominal, offline and online over RTDE");
+    assert_eq!(modes[2]["mode"], "online");
+    // Online, as the tracker sees it: the controller's correction brings every pose within a
+    // tenth of a millimetre of its command, cycle after cycle.
+    for p in modes[2]["poses"].as_array().unwrap() {
+        assert!(p["ap_mm"].as_f64().unwrap() < 0.1, "online {p}");
+        let rp = p["rp_mm"].as_f64().unwrap();
+        assert!(rp.is_finite() && rp < 0.2, "online {p}");
+        assert!(p["ap_true_mm"].is_null(), "{p}");
+    }
     for p in modes[0]["poses"].as_array().unwrap() {
         assert!(p["ap_mm"].as_f64().unwrap() > 1.0, "nominal {p}");
     }

@@ -198,6 +198,92 @@ impl<'a> Driver<'a> {
         Ok((Pose::from_parts(p.into(), r.to_rotation_matrix()), sum_j / nj.max(1) as f64))
     }
 
+    /// Runs `ctl` (the online controller in static mode) over the cell's link and tracker, one
+    /// cycle per robot state; after each target it finishes, holds the robot there and averages
+    /// `samples` tracker samples exposed from then on, calling `on_target(index, marker)`. The
+    /// controller sees every state and sample throughout. Ends when the program is done and its
+    /// last target measured; a fault or a stop holds the robot and is an error.
+    pub fn online(
+        &mut self,
+        ctl: &mut truepose_controller::Controller<'_>,
+        samples: usize,
+        stop: &AtomicBool,
+        on_target: &mut dyn FnMut(usize, Pose),
+    ) -> Result<()> {
+        use truepose_controller::Event;
+        // (target, exposures from, the mean so far, since when)
+        let mut measuring: Option<(usize, u64, truepose_model::PoseMean, std::time::Instant)> = None;
+        let (mut done, mut program_done) = (0usize, false);
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                let _ = self.link.stop(&self.cmd);
+                bail!("stopped");
+            }
+            self.link.wait_state(10_000_000);
+            let (limits, q_now, qd_now) = (&self.limits, &mut self.q_now, &mut self.qd_now);
+            self.link
+                .poll(&mut |t, q, qd| {
+                    if ctl.on_joint_state(t, q, qd) && validate::joint_state(&q.into(), &qd.into(), limits).is_ok() {
+                        *q_now = Some(q);
+                        *qd_now = qd;
+                    }
+                })
+                .map_err(|e| anyhow!("{e}"))?;
+            let now = now_ns();
+            while let Some(s) = self.tracker.try_recv()? {
+                ctl.on_tracker(&s, now);
+                if let Some((_, from, mean, _)) = measuring.as_mut()
+                    && validate::tracker_sample(&s, now, *from, MAX_SAMPLE_AGE_NS).is_ok()
+                {
+                    *from = s.exposure_ns + 1;
+                    let [w, x, y, z] = s.quaternion;
+                    mean.add(Vector3::from(s.position_mm), Quaternion::new(w, x, y, z));
+                }
+            }
+            if let Some((index, _, mean, started)) = &measuring {
+                // Held at the converged pose until the average is complete.
+                self.link.send(&self.cmd).map_err(|e| anyhow!("{e}"))?;
+                if mean.count() as usize >= samples {
+                    let (Some(p), Some(r)) = (mean.position(), mean.orientation()) else { bail!("no tracker sample") };
+                    on_target(*index, Pose::from_parts(p.into(), r.to_rotation_matrix()));
+                    measuring = None;
+                } else if started.elapsed() > std::time::Duration::from_secs(5) {
+                    let _ = self.link.stop(&self.cmd);
+                    bail!(
+                        "target {}: {} of {samples} tracker samples in 5 s (is the tracker publishing on domain `{}`?)",
+                        index + 1,
+                        mean.count(),
+                        self.domain
+                    );
+                }
+                continue;
+            }
+            if program_done {
+                return Ok(());
+            }
+            let tick = ctl.tick(now);
+            if let Some(q) = tick.command {
+                self.link.send(&q).map_err(|e| anyhow!("{e}"))?;
+                self.cmd = q;
+            } else {
+                self.link.keep_alive().map_err(|e| anyhow!("{e}"))?;
+            }
+            ctl.prepare();
+            if let Some(r) = tick.finished {
+                measuring = Some((r.index, now, truepose_model::PoseMean::default(), std::time::Instant::now()));
+                done += 1;
+            }
+            match tick.event {
+                Some(Event::Done) => program_done = true,
+                Some(Event::Faulted(f)) => {
+                    let _ = self.link.stop(&self.cmd);
+                    bail!("the controller faulted after {done} targets: {f}");
+                }
+                _ => {}
+            }
+        }
+    }
+
     /// Holds the robot at the last command.
     pub fn stop(&mut self) {
         let _ = self.link.stop(&self.cmd);

@@ -240,7 +240,8 @@ pub fn run(setup: &Setup<'_>, o: &IsoOptions, progress: &mut dyn FnMut(&str, usi
 }
 
 /// The test on a real UR over RTDE, the tracker's samples from the bus (`tracker-bridge`):
-/// `nominal` and `offline` (the online mode is `truepose run` on the same program). The figures of
+/// `nominal`, `offline`, and `online` (the controller's static correction on the same link, each
+/// pose measured once the controller has converged on it, the robot held there). The figures of
 /// the ground truth are NaN (there is none); the floor is the cell's stated tracker noise.
 pub fn run_real(
     calibration: &truepose_io::calfile::CalibrationFile,
@@ -268,6 +269,7 @@ pub fn run_real(
             crate::correct::check_joints(q, &limits).map_err(|e| anyhow!("{name} P{}: {e}; nothing moved", k + 1))?;
         }
     }
+    let rate_hz = link.rate_hz;
     let mut driver = crate::drive::Driver::new(link, robot, speed_rad_s)?;
     let mut modes = Vec::new();
     for (name, qs) in &plans {
@@ -289,7 +291,26 @@ pub fn run_real(
         }
         modes.push(m);
     }
+    // Online: the controller's static correction, its steps within the same speed limit.
+    let program: Vec<Pose> = (0..o.cycles).flat_map(|_| targets.iter().copied()).collect();
+    let cfg = Config { max_joint_speed_rad_s: speed_rad_s, ..Config::default() }.for_rate(rate_hz);
+    let solver = Solver::new(cal, Point::Tool, models.ur);
+    let mut ctl = Controller::new(cfg, solver, Some(crate::multihole::BRANCH), &program, marker_from_tool);
+    let mut got = vec![(Vec::new(), Vec::new()); 5];
+    let online = driver.online(&mut ctl, o.samples, stop, &mut |i, marker| {
+        if i % 5 == 0 {
+            progress("online", i / 5, o.cycles);
+        }
+        got[i % 5].0.push(marker * marker_from_tool);
+    });
     driver.stop();
+    online.map_err(|e| anyhow!("online: {e}"))?;
+    let mut m = mode_figures("online", &got, &targets);
+    for p in &mut m.poses {
+        p.ap_true_mm = f64::NAN;
+        p.rp_true_mm = f64::NAN;
+    }
+    modes.push(m);
     let sigma = cell.tracker.position_sigma_mm;
     Ok(IsoResult {
         options: *o,

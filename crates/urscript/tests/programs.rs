@@ -204,14 +204,16 @@ proptest! {
             s[i] = c;
         }
         let s: String = s.into_iter().collect();
+        // Lines as the lexer counts them (and an editor shows them): a lone CR ends a line too.
+        let lines = s.replace("\r\n", "\n").replace('\r', "\n").split('\n').count();
         match parse(&s) {
             Ok(p) => {
                 let a = analyse(&p);
                 for i in &a.issues {
-                    prop_assert!(i.line >= 1 && i.line <= s.lines().count().max(1) + 1);
+                    prop_assert!(i.line >= 1 && i.line <= lines.max(1) + 1);
                 }
             }
-            Err(e) => prop_assert!(e.line >= 1 && e.line <= s.split('\n').count() && e.column >= 1, "{e}"),
+            Err(e) => prop_assert!(e.line >= 1 && e.line <= lines && e.column >= 1, "{e}"),
         }
     }
 
@@ -252,4 +254,12 @@ fn old_mac_line_endings_are_lines() {
     let a = analyse(&parse(src).expect("parses"));
     assert_eq!(a.motions.iter().map(|m| m.line).collect::<Vec<_>>(), vec![2, 3]);
     assert_eq!(truepose_urscript::line_ending(src), "\r");
+}
+
+/// Found by `mutated_programs_never_panic`: a lone carriage return ends a line, in the lexer's
+/// error positions as in an editor (the property counted `\n` only).
+#[test]
+fn a_lone_carriage_return_counts_as_a_line_end_in_errors() {
+    let e = parse("\ref prog():\nend[").unwrap_err();
+    assert_eq!((e.line, e.column), (3, 4), "{e}");
 }

@@ -16,8 +16,8 @@ pub struct Iso9283Args {
     #[command(flatten)]
     pub bus: crate::args::BusOptions,
     /// A real UR at ur://HOST[:RTDE_PORT] (needs --calibration and the tracker on the bus, e.g.
-    /// `tracker-bridge`): the nominal and offline modes measured by the tracker; without it, the
-    /// virtual cell.
+    /// `tracker-bridge`): the nominal, offline and online modes measured by the tracker; without
+    /// it, the virtual cell.
     #[arg(long, value_parser = crate::args::ur_address, requires = "calibration")]
     pub robot: Option<truepose_controller::UrAddress>,
     /// Largest joint speed while moving (deg/s, 0 < speed ≤ 180), with --robot.
@@ -178,7 +178,7 @@ pub fn run(args: &Iso9283Args) -> Result<String> {
         Some(a) => {
             let _ = writeln!(
                 s,
-                "truepose iso9283: the robot at {} (tracker on domain `{}`); online: `truepose run` on the same poses",
+                "truepose iso9283: the robot at {} (tracker on domain `{}`); online: the controller's static correction on the same link, each pose measured once converged",
                 a.rtde(),
                 args.bus.domain
             );
