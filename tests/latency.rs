@@ -158,12 +158,30 @@ fn bad_input_is_refused_before_anything_runs() {
         (vec!["latency", "--out", s(&file), "--duration-s", "1"], "not a directory"),
         (vec!["latency", "--rt-cpu", "64", "--duration-s", "1"], "--rt-cpu 64"),
         (vec!["latency", "--robot", "ur://127.0.0.1:30004"], "--calibration"),
+        (vec!["latency", "--configs", "plain,busy,plain"], "`plain` twice"),
+        (vec!["latency", "--steps", "3"], "even"),
+        (vec!["latency", "--floor-s", "0.5"], "0 (none) or 1 … 600"),
+        (vec!["latency", "--", "--hdr-log", s(&file)], "sets --hdr-log itself"),
+        (vec!["latency", "--", "--report-json=x.json"], "sets --report-json=x.json itself"),
     ] {
         let o = truepose(&args);
         assert!(!o.status.success(), "{args:?} succeeded");
         assert!(text(&o).contains(says), "{args:?}: {}", text(&o));
     }
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
+    // An output in --out that links to an input (here the program) is refused before anything
+    // runs; the input is untouched.
+    let program = dir.join("program.csv");
+    std::fs::write(&program, "x_mm,y_mm,z_mm,qw,qx,qy,qz\n1000,0,0,1,0,0,0\n").unwrap();
+    let out = dir.join("out");
+    std::fs::create_dir_all(out.join("plain")).unwrap();
+    std::os::unix::fs::symlink(&program, out.join("plain").join("run.json")).unwrap();
+    let o =
+        truepose(&["latency", "--configs", "plain", "--duration-s", "1", "--program", s(&program), "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("run.json"), "{}", text(&o));
+    assert!(std::fs::read_to_string(&program).unwrap().ends_with("1000,0,0,1,0,0,0\n"));
+    assert!(!out.join("cell").exists(), "nothing written");
 }
 
 /// The interval logs read by a third-party implementation: HdrHistogram_py's log reader gives the

@@ -23,19 +23,6 @@ pub fn percentiles(h: &Histogram<u64>, scale: f64, unit: &str) -> String {
     )
 }
 
-/// `p50 / p99 / p99.9 / max` of a controller report's percentiles (µs), `digits` after the point.
-pub fn report_percentiles(x: &truepose_controller::Percentiles, digits: usize) -> String {
-    format!(
-        "p50 {:>8.d$} µs  p99 {:>8.d$} µs  p99.9 {:>8.d$} µs  max {:>8.d$} µs  (n = {})",
-        x.p50_us,
-        x.p99_us,
-        x.p999_us,
-        x.max_us,
-        x.count,
-        d = digits
-    )
-}
-
 /// One line about the machine: CPU model and core count, from /proc/cpuinfo.
 pub fn machine() -> String {
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();

@@ -36,6 +36,9 @@ pub enum LoopConfig {
 }
 
 impl LoopConfig {
+    /// Every configuration.
+    pub const ALL: [LoopConfig; 4] = [LoopConfig::Plain, LoopConfig::Hardened, LoopConfig::Dedicated, LoopConfig::Busy];
+
     /// Its name.
     pub fn name(self) -> &'static str {
         match self {
@@ -178,6 +181,10 @@ pub struct Summary {
     pub floor: Option<FloorSummary>,
     /// The step test, when run.
     pub step_test: Option<StepSummary>,
+    /// What failed after the configurations were measured (the floor, the step test): the run
+    /// then exits 1, its results written.
+    #[serde(default)]
+    pub error: Option<String>,
     /// Files written, relative to the directory.
     pub files: Vec<String>,
 }
@@ -274,78 +281,147 @@ pub enum Target {
     },
 }
 
-/// Runs the controller once in `config` for `duration_s`, logs in `dir`; returns the report and
-/// its summary lines.
-#[allow(clippy::too_many_arguments)]
+/// Child processes stopped (SIGTERM, then reaped) when dropped: an error or a stop never leaves
+/// a simulator running.
+#[derive(Debug, Default)]
+pub struct Children(pub Vec<std::process::Child>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            terminate(c);
+        }
+    }
+}
+
+/// Starts the virtual cell's robot and tracker (1 kHz) on `domain`, pinned to `cpu` when given,
+/// and waits until the tracker publishes.
+pub fn start_virtual_cell(exe: &Path, domain: &str, cpu: Option<usize>, sim_extra: &[String]) -> Result<Children> {
+    let mut sims = Children::default();
+    let pinned: Vec<String> = cpu.map_or(Vec::new(), |c| vec!["--cpu".into(), c.to_string()]);
+    for what in [&["virtual-robot"][..], &["tracker-sim", "--rate-hz", "1000"][..]] {
+        let child = std::process::Command::new(exe)
+            .args(what)
+            .args(["--domain", domain])
+            .args(&pinned)
+            .args(sim_extra)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .with_context(|| format!("starting {}", what[0]))?;
+        sims.0.push(child);
+    }
+    crate::watch::wait_for_tracker(domain, std::time::Duration::from_secs(10))?;
+    Ok(sims)
+}
+
+/// What [`run_config`] needs besides the configuration.
+#[derive(Debug)]
+pub struct RunSpec<'a> {
+    /// The `truepose` binary.
+    pub exe: &'a Path,
+    /// Where the controller runs.
+    pub target: &'a Target,
+    /// The loop's CPU in the hardened configurations.
+    pub rt_cpu: usize,
+    /// The simulators' CPU in the hardened configurations (virtual cell).
+    pub sim_cpu: Option<usize>,
+    /// Calibration file.
+    pub calibration: &'a Path,
+    /// Program.
+    pub program: &'a Path,
+    /// IK branch.
+    pub branch: Option<truepose_ik::Branch>,
+    /// Seconds.
+    pub duration_s: f64,
+    /// More `run` flags.
+    pub run_extra: &'a [String],
+    /// Set by SIGINT / SIGTERM: the run is stopped and this is an error.
+    pub stop: &'a std::sync::atomic::AtomicBool,
+}
+
+/// Runs the controller once in `config` for `duration_s`, logs in `dir` (its report and logs of
+/// an earlier run removed first: nothing stale is read back); returns the report and its
+/// summary lines. A run that did not run its time is an error.
 pub fn run_config(
-    exe: &Path,
-    target: &Target,
+    spec: &RunSpec<'_>,
     config: LoopConfig,
-    rt_cpu: usize,
     dir: &Path,
-    calibration: &Path,
-    program: &Path,
-    branch: Option<truepose_ik::Branch>,
-    duration_s: f64,
-    run_extra: &[String],
 ) -> Result<(truepose_controller::RunReport, String)> {
+    use std::sync::atomic::Ordering;
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let report_path = dir.join("run.json");
-    let quiet = std::process::Stdio::null;
-    let mut sims = Vec::new();
-    let domain = match target {
+    let stale =
+        std::iter::once(report_path.clone()).chain(Stage::ALL.iter().map(|s| dir.join(format!("{}.hlog", s.name()))));
+    for p in stale {
+        if p.is_file() {
+            std::fs::remove_file(&p)
+                .with_context(|| format!("{}: cannot remove the earlier run's file", p.display()))?;
+        }
+    }
+    let (_sims, domain) = match spec.target {
         Target::Virtual { sim_extra } => {
             let domain = format!("lat{}{}", std::process::id(), config.name());
-            let pinned: Vec<&str> = if config == LoopConfig::Plain { Vec::new() } else { vec!["--cpu", "0"] };
-            for what in [&["virtual-robot"][..], &["tracker-sim", "--rate-hz", "1000"][..]] {
-                let child = std::process::Command::new(exe)
-                    .args(what)
-                    .args(["--domain", &domain])
-                    .args(&pinned)
-                    .args(sim_extra)
-                    .stdout(quiet())
-                    .stderr(quiet())
-                    .spawn()
-                    .with_context(|| format!("starting {}", what[0]))?;
-                sims.push(child);
-            }
-            crate::watch::wait_for_tracker(&domain, std::time::Duration::from_secs(10))?;
-            domain
+            let cpu = if config == LoopConfig::Plain { None } else { spec.sim_cpu };
+            (start_virtual_cell(spec.exe, &domain, cpu, sim_extra)?, domain)
         }
-        Target::Robot { domain, .. } => domain.clone(),
+        Target::Robot { domain, .. } => (Children::default(), domain.clone()),
     };
-    let mut cmd = std::process::Command::new(exe);
+    let mut cmd = std::process::Command::new(spec.exe);
     cmd.args(["run", "--quiet", "--domain", &domain, "--calibration"])
-        .arg(calibration)
+        .arg(spec.calibration)
         .arg("--program")
-        .arg(program)
+        .arg(spec.program)
         .arg("--report-json")
         .arg(&report_path)
         .arg("--hdr-dir")
         .arg(dir)
-        .args(["--duration-s", &format!("{duration_s}")])
-        .args(config.flags(rt_cpu))
-        .args(run_extra);
-    if let Some(b) = branch {
+        .args(["--duration-s", &format!("{}", spec.duration_s)])
+        .args(config.flags(spec.rt_cpu))
+        .args(spec.run_extra)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    if let Some(b) = spec.branch {
         cmd.args(["--branch", &b.to_string()]);
     }
-    if let Target::Robot { address, .. } = target {
+    if let Target::Robot { address, .. } = spec.target {
         cmd.args(["--robot", address]);
     }
-    let out = cmd.output().context("running the controller (truepose run)");
-    for c in &mut sims {
-        terminate(c);
-    }
-    let out = out?;
-    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    let spawned_ns = truepose_bus::now_ns();
+    let mut run = Children(vec![cmd.spawn().context("running the controller (truepose run)")?]);
+    // Its output is read by threads (a full pipe would block it); the stop flag is watched here.
+    let pipe = |r: Option<Box<dyn std::io::Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut s = String::new();
+            if let Some(mut r) = r {
+                let _ = r.read_to_string(&mut s);
+            }
+            s
+        })
+    };
+    let child = &mut run.0[0];
+    let out = pipe(child.stdout.take().map(|x| Box::new(x) as _));
+    let err = pipe(child.stderr.take().map(|x| Box::new(x) as _));
+    let status = loop {
+        if let Some(st) = child.try_wait()? {
+            break st;
+        }
+        if spec.stop.load(Ordering::Relaxed) {
+            drop(run);
+            bail!("{}: stopped", config.name());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let text = out.join().unwrap_or_default() + &err.join().unwrap_or_default();
     let report: truepose_controller::RunReport = match std::fs::read_to_string(&report_path) {
         Ok(t) => serde_json::from_str(&t).with_context(|| format!("{}: not a run report", report_path.display()))?,
-        Err(_) => bail!("{}: the controller wrote no report:\n{text}", config.name()),
+        Err(_) => bail!("{}: the controller wrote no report (exit status {status}):\n{text}", config.name()),
     };
-    if report.outcome.kind != "duration_reached" {
+    if !status.success() || report.outcome.kind != "duration_reached" || report.started_ns < spawned_ns {
         bail!(
-            "{}: the controller stopped before --duration-s {duration_s}: {} ({} cycles)\n{text}",
+            "{}: the controller did not run for --duration-s {}: {} ({} cycles, exit status {status})\n{text}",
             config.name(),
+            spec.duration_s,
             report.outcome.message,
             report.cycles
         );
@@ -369,7 +445,12 @@ pub fn grants(config: LoopConfig, run_text: &str, rt_cpu: usize) -> RtGrants {
 /// The machine's floor: a thread pinned to `cpu` at SCHED_FIFO 80 that wakes every 2 ms (sleep,
 /// then spin the last 200 µs) and times a fixed piece of arithmetic (about the controller's
 /// compute, no IPC, no allocation) for `seconds`. Returns the histogram (ns) and what was granted.
-pub fn floor(seconds: f64, cpu: usize) -> Result<(hdrhistogram::Histogram<u64>, Vec<String>)> {
+pub fn floor(
+    seconds: f64,
+    cpu: usize,
+    stop: &std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> Result<(hdrhistogram::Histogram<u64>, Vec<String>)> {
+    let stop = stop.clone();
     let h = std::thread::spawn(move || {
         let report = truepose_controller::harden(80, Some(cpu));
         let mut hist = truepose_controller::stages::histogram();
@@ -377,7 +458,7 @@ pub fn floor(seconds: f64, cpu: usize) -> Result<(hdrhistogram::Histogram<u64>, 
         let mut x = 1.0f64;
         let mut k = 0u32;
         let period = std::time::Duration::from_micros(2000);
-        while t0.elapsed().as_secs_f64() < seconds {
+        while t0.elapsed().as_secs_f64() < seconds && !stop.load(std::sync::atomic::Ordering::Relaxed) {
             k += 1;
             let deadline = t0 + period * k;
             if let Some(d) =
@@ -396,5 +477,9 @@ pub fn floor(seconds: f64, cpu: usize) -> Result<(hdrhistogram::Histogram<u64>, 
         }
         (hist, report)
     });
-    h.join().map_err(|_| anyhow!("the floor thread panicked"))
+    let r = h.join().map_err(|_| anyhow!("the floor thread panicked"))?;
+    if r.0.is_empty() {
+        bail!("the machine floor recorded nothing");
+    }
+    Ok(r)
 }

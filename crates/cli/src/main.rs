@@ -75,7 +75,7 @@ fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<(String, u8)> {
         Command::PlanPoses(a) => ok(cmd::plan_poses::run(&a)),
         Command::Iso9283(a) => ok(cmd::iso9283::run(&a)),
         Command::Report(a) => ok(cmd::report::run(&a)),
-        Command::Latency(a) => ok(cmd::latency::run(&a)),
+        Command::Latency(a) => cmd::latency::run(&a),
         Command::SendProgram(a) => ok(cmd::send_program::run(&a)),
         Command::Run(a) => cmd::run::run(&a, matches.subcommand_matches("run")),
         Command::Simulate { scenario } => ok(cmd::simulate::run(&scenario)),

@@ -208,6 +208,9 @@ pub struct RunReport {
     pub branch: Option<String>,
     /// Inputs refused by the validators, by reason.
     pub rejections: Rejections,
+    /// When the loop started (CLOCK_MONOTONIC ns).
+    #[serde(default)]
+    pub started_ns: u64,
     /// When the loop ended (CLOCK_MONOTONIC ns): a fault's time.
     pub ended_ns: u64,
     /// When the last valid tracker sample arrived (CLOCK_MONOTONIC ns; 0: none).

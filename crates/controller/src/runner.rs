@@ -192,7 +192,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     link.warm();
     status_out.warm();
     inputs.connect();
-    let end_ns = opts.duration_ns.map(|d| now_ns().saturating_add(d));
+    let loop_started_ns = now_ns();
+    let end_ns = opts.duration_ns.map(|d| loop_started_ns.saturating_add(d));
     let allocations_before = crate::rt_alloc::counts();
     crate::rt_alloc::enter();
     let outcome: Outcome = loop {
@@ -381,6 +382,7 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         result: Some(outcome),
         branch: ctl.branch().map(|b| b.to_string()),
         rejections: Rejections::from_counts(&rs, &rj),
+        started_ns: loop_started_ns,
         ended_ns,
         last_sample_ns: ctl.last_sample_ns(),
         problems,

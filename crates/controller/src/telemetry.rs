@@ -157,7 +157,8 @@ impl Logs {
         if !last && now - self.interval_start < INTERVAL {
             return;
         }
-        let length = if last { (now - self.interval_start).max(std::time::Duration::from_millis(1)) } else { INTERVAL };
+        // The interval's real length (a stall of the telemetry thread makes it longer than 1 s).
+        let length = (now - self.interval_start).max(std::time::Duration::from_millis(1));
         let mut push = |log: &mut IntervalLog, h: &Histogram<u64>, tag| {
             if let Err(e) = log.push(h, self.interval_start, length, tag) {
                 self.error.get_or_insert(e.to_string());

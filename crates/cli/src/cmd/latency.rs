@@ -67,9 +67,13 @@ pub struct LatencyRunArgs {
     /// Marker displacement of a step (mm, 0.1 … 0.5).
     #[arg(long, default_value_t = 0.5, value_parser = step_mm)]
     pub step_mm: f64,
-    /// Steps (out and back alternately, 2 … 100).
+    /// Steps (out and back alternately: an even number, 2 … 100).
     #[arg(long, default_value_t = 10, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(2..=100))]
     pub steps: usize,
+    /// Time held after each step (ms, 100 … 5000): longer than the servo's dead time and the
+    /// tracker's latency together.
+    #[arg(long, default_value_t = 400, value_parser = clap::builder::RangedU64ValueParser::<u64>::new().range(100..=5000))]
+    pub step_hold_ms: u64,
     /// Output directory (created; its files are replaced).
     #[arg(long, default_value = "latency")]
     pub out: PathBuf,
@@ -91,8 +95,8 @@ fn duration_s(s: &str) -> Result<f64, String> {
 
 fn floor_s(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
-        Ok(v) if (0.0..=600.0).contains(&v) => Ok(v),
-        _ => Err(format!("`{s}`: seconds, 0 … 600")),
+        Ok(v) if v == 0.0 || (1.0..=600.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}`: seconds, 0 (none) or 1 … 600")),
     }
 }
 
@@ -103,33 +107,130 @@ fn step_mm(s: &str) -> Result<f64, String> {
     }
 }
 
-/// `truepose latency` (or `latency compare`).
-pub fn run(args: &LatencyArgs) -> Result<String> {
+/// `truepose latency` (or `latency compare`): the text and the exit status (130 when stopped by a
+/// signal).
+pub fn run(args: &LatencyArgs) -> Result<(String, u8)> {
     match &args.compare {
-        Some(LatencyCommand::Compare(c)) => latency::compare::run(c),
+        Some(LatencyCommand::Compare(c)) => Ok((latency::compare::run(c)?, 0)),
         None => run_latency(&args.run),
     }
 }
 
-fn run_latency(a: &LatencyRunArgs) -> Result<String> {
-    if a.configs.is_empty() {
+/// `run` flags that `latency` sets itself (a second one would be refused by `run`, or would
+/// write where latency's checks do not look).
+const OWN_RUN_FLAGS: [&str; 9] = [
+    "--hdr-log",
+    "--hdr-dir",
+    "--report-json",
+    "--duration-s",
+    "--program",
+    "--program-service",
+    "--calibration",
+    "--robot",
+    "--domain",
+];
+
+/// Every file `latency` writes in `out`, known before anything runs.
+fn outputs(out: &std::path::Path, configs: &[LoopConfig], virtual_cell: bool) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> =
+        ["latency.json", "index.html", "floor.hlog", "program-repeated.csv"].iter().map(|n| out.join(n)).collect();
+    let figures = truepose_controller::Stage::ALL
+        .iter()
+        .map(|s| s.name().replace('_', "-"))
+        .chain(["floor".to_owned(), "step-response".to_owned()]);
+    for f in figures {
+        v.push(out.join(format!("{f}.png")));
+        v.push(out.join(format!("{f}.svg")));
+    }
+    if virtual_cell {
+        for n in ["ur10.toml", "paper.toml", "meas.csv", "cal.json", "program.csv"] {
+            v.push(out.join("cell").join(n));
+        }
+    }
+    for c in configs {
+        v.push(out.join(c.name()).join("run.json"));
+        for s in truepose_controller::Stage::ALL {
+            v.push(out.join(c.name()).join(format!("{}.hlog", s.name())));
+        }
+    }
+    v
+}
+
+/// A targets file with its joints when every row has them (so that `run` keeps their branch).
+fn write_targets(rows: &[truepose_io::TargetRow]) -> String {
+    let with_joints = rows.iter().all(|r| r.hint.is_some());
+    let poses: Vec<truepose_model::Pose> = rows.iter().map(|r| r.pose).collect();
+    let text = truepose_io::write_poses(&poses);
+    if !with_joints {
+        return text;
+    }
+    let mut out = String::new();
+    for (k, (line, r)) in text.lines().zip(std::iter::once(None).chain(rows.iter().map(Some))).enumerate() {
+        match (k, r.and_then(|r| r.hint)) {
+            (0, _) => out.push_str(&format!("{line},q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n")),
+            (_, Some(q)) => {
+                let q: Vec<String> = q.iter().map(|v| format!("{:.9}", v.to_degrees())).collect();
+                out.push_str(&format!("{line},{}\n", q.join(",")));
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+fn run_latency(a: &LatencyRunArgs) -> Result<(String, u8)> {
+    let stop = crate::process::stop_flag()?;
+    let mut seen = Vec::new();
+    for c in &a.configs {
+        if seen.contains(c) {
+            bail!("--configs: `{}` twice", c.name());
+        }
+        seen.push(*c);
+    }
+    let configs = seen;
+    if configs.is_empty() {
         bail!("--configs: at least one of plain, hardened, dedicated, busy");
     }
-    let mut configs = a.configs.clone();
-    configs.dedup();
+    if let Some(f) = a.run_args.iter().find(|x| OWN_RUN_FLAGS.iter().any(|o| x.split('=').next() == Some(*o))) {
+        bail!(
+            "`-- {f}`: truepose latency sets {f} itself (see --out, --program, --calibration, --robot, --domain, --duration-s)"
+        );
+    }
+    if !a.steps.is_multiple_of(2) {
+        bail!("--steps {}: an even number (out and back: the robot ends where it started)", a.steps);
+    }
     let exe = std::env::current_exe().context("the truepose binary")?;
     let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
     let rt_cpu = a.rt_cpu.unwrap_or(cpus - 1);
     if rt_cpu >= cpus {
         bail!("--rt-cpu {rt_cpu}: this machine has CPUs 0 … {}", cpus - 1);
     }
+    // The simulators keep off the loop's CPU.
+    let sim_cpu = (cpus > 1).then_some(if rt_cpu == 0 { 1 } else { 0 });
     let out = &a.out;
     if out.exists() && !out.is_dir() {
         bail!("{}: exists and is not a directory", out.display());
     }
     let inputs: Vec<&std::path::Path> =
         [a.calibration.as_deref(), a.program.as_deref(), a.truth.truth.as_deref()].into_iter().flatten().collect();
+    // Every output checked against every input before anything is written or run (one whose
+    // directory does not exist yet cannot be, or link to, anything).
+    let all_outputs = outputs(out, &configs, a.robot.is_none());
+    let check_all = || -> Result<()> {
+        let present: Vec<&std::path::Path> =
+            all_outputs.iter().filter(|p| p.parent().is_some_and(|d| d.is_dir())).map(|p| p.as_path()).collect();
+        truepose_io::check_outputs(&present, &inputs)?;
+        Ok(())
+    };
+    check_all()?;
     let truth = a.truth.load()?;
+    if let Some(c) = &a.calibration {
+        truepose_io::calfile::CalibrationFile::load(c)?;
+    }
+    let user_program = match &a.program {
+        Some(p) => Some(truepose_io::read_targets(p)?),
+        None => None,
+    };
     let (target, cell) = match &a.robot {
         Some(addr) => (
             Target::Robot { address: format!("ur://{}", addr.rtde()), domain: a.bus.domain.clone() },
@@ -137,55 +238,65 @@ fn run_latency(a: &LatencyRunArgs) -> Result<String> {
         ),
         None => {
             let sim_extra = a.truth.truth.iter().flat_map(|p| ["--truth".into(), p.display().to_string()]).collect();
-            (Target::Virtual { sim_extra }, format!("virtual cell ({})", truth.origin))
+            (Target::Virtual { sim_extra }, format!("virtual cell ({}; fresh domains)", truth.origin))
         }
     };
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    check_all()?;
+    let mut files: Vec<String> = Vec::new();
     // The virtual cell's calibration and program unless given: ~3.4 targets/s, never short.
-    let (calibration, program, branch) = match (&a.calibration, &a.program) {
-        (Some(c), Some(p)) => (c.clone(), p.clone(), a.branch),
+    let (calibration, program, branch) = match (&a.calibration, &user_program) {
+        (Some(c), Some(_)) => (c.clone(), PathBuf::new(), a.branch),
         _ => {
             let repeats = (a.duration_s / 10.0).ceil() as usize + 1;
             let (c, p, b) = latency::virtual_cell_files(&out.join("cell"), &truth, repeats, &inputs)?;
-            (a.calibration.clone().unwrap_or(c), a.program.clone().unwrap_or(p), a.branch.or(Some(b)))
+            files.extend(
+                ["cell/ur10.toml", "cell/paper.toml", "cell/meas.csv", "cell/cal.json", "cell/program.csv"]
+                    .map(String::from),
+            );
+            (a.calibration.clone().unwrap_or(c), p, a.branch.or(Some(b)))
         }
     };
-    for p in [&calibration, &program] {
-        if !p.is_file() {
-            bail!("{}: not a file", p.display());
+    // A user's program is run from its start again until the duration is over (enough for ten
+    // targets a second; a program that still ends early fails the run, saying so).
+    let program = match &user_program {
+        Some(rows) => {
+            let repeats = ((10.0 * a.duration_s) as usize).div_ceil(rows.len().max(1)) + 1;
+            let all: Vec<truepose_io::TargetRow> = (0..repeats).flat_map(|_| rows.iter().cloned()).collect();
+            let p = out.join("program-repeated.csv");
+            truepose_io::write_atomic(&p, write_targets(&all).as_bytes())?;
+            files.push("program-repeated.csv".into());
+            p
         }
-    }
-    // A user's program is run from its start again until the duration is over.
-    let program = if a.program.is_some() {
-        let targets = truepose_io::read_targets(&program)?;
-        let once: Vec<truepose_model::Pose> = targets.iter().map(|t| t.pose).collect();
-        // Enough for ten targets a second; a program that still ends early fails the run, saying so.
-        let repeats = ((10.0 * a.duration_s) as usize).div_ceil(once.len().max(1)) + 1;
-        let all: Vec<truepose_model::Pose> = (0..repeats).flat_map(|_| once.iter().copied()).collect();
-        let p = out.join("program-repeated.csv");
-        truepose_io::check_output(&p, &inputs)?;
-        truepose_io::write_atomic(&p, truepose_io::write_poses(&all).as_bytes())?;
-        p
-    } else {
-        program
+        None => program,
+    };
+    let spec = latency::RunSpec {
+        exe: &exe,
+        target: &target,
+        rt_cpu,
+        sim_cpu,
+        calibration: &calibration,
+        program: &program,
+        branch,
+        duration_s: a.duration_s,
+        run_extra: &a.run_args,
+        stop: &stop,
+    };
+    let stopped = |e: anyhow::Error| -> Result<(String, u8)> {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            Ok((format!("truepose latency: stopped by a signal ({e}); nothing more written\n"), 130))
+        } else {
+            Err(e)
+        }
     };
     let mut summaries = Vec::new();
-    let mut files = Vec::new();
     for c in &configs {
         eprintln!("truepose latency: {} for {} s …", c.name(), a.duration_s);
         let dir = out.join(c.name());
-        let (report, text) = latency::run_config(
-            &exe,
-            &target,
-            *c,
-            rt_cpu,
-            &dir,
-            &calibration,
-            &program,
-            branch,
-            a.duration_s,
-            &a.run_args,
-        )?;
+        let (report, text) = match latency::run_config(&spec, *c, &dir) {
+            Ok(r) => r,
+            Err(e) => return stopped(e),
+        };
         let logs = latency::read_stage_logs(&dir)?;
         for s in truepose_controller::Stage::ALL {
             files.push(format!("{}/{}.hlog", c.name(), s.name()));
@@ -196,11 +307,7 @@ fn run_latency(a: &LatencyRunArgs) -> Result<String> {
             flags: c.flags(rt_cpu),
             real_time: latency::grants(*c, &text, rt_cpu),
             outcome: report.outcome.kind.clone(),
-            ran_s: report.cycles as f64
-                * match report.link.period_ns {
-                    0 => 1.0 / truepose_controller::config::DEFAULT_RATE_HZ,
-                    p => p as f64 * 1e-9,
-                },
+            ran_s: report.ended_ns.saturating_sub(report.started_ns) as f64 * 1e-9,
             cycles: report.cycles,
             overruns: report.overruns,
             states_received: report.link.states_received,
@@ -211,51 +318,41 @@ fn run_latency(a: &LatencyRunArgs) -> Result<String> {
         });
     }
     // The floor, and the step test, on a cell of their own (the virtual one: simulators running,
-    // pinned to CPU 0 as in the hardened runs).
-    let stop = crate::process::stop_flag()?;
+    // off the loop's CPU as in the hardened runs). A failure of either is reported after every
+    // configuration's results are written.
     let mut floor_hist = None;
     let mut step = None;
+    let mut late_error: Option<String> = None;
     let step_wanted = match a.robot {
         Some(_) => a.step_test,
         None => !a.no_step_test,
     };
     if a.floor_s > 0.0 || step_wanted {
-        let mut cell_procs = Vec::new();
-        let domain = match &target {
+        let (_cell, domain) = match &target {
             Target::Virtual { sim_extra } => {
                 let domain = format!("lat{}step", std::process::id());
-                for what in [&["virtual-robot"][..], &["tracker-sim", "--rate-hz", "1000"][..]] {
-                    cell_procs.push(
-                        std::process::Command::new(&exe)
-                            .args(what)
-                            .args(["--domain", &domain, "--cpu", "0"])
-                            .args(sim_extra)
-                            .stdout(std::process::Stdio::null())
-                            .stderr(std::process::Stdio::null())
-                            .spawn()
-                            .with_context(|| format!("starting {}", what[0]))?,
-                    );
-                }
-                crate::watch::wait_for_tracker(&domain, std::time::Duration::from_secs(10))?;
-                domain
+                (latency::start_virtual_cell(&exe, &domain, sim_cpu, sim_extra)?, domain)
             }
-            Target::Robot { domain, .. } => domain.clone(),
+            Target::Robot { domain, .. } => (latency::Children::default(), domain.clone()),
         };
-        let result = (|| -> Result<()> {
-            if a.floor_s > 0.0 {
-                eprintln!("truepose latency: machine floor for {} s …", a.floor_s);
-                floor_hist = Some(latency::floor(a.floor_s, rt_cpu)?);
+        if a.floor_s > 0.0 {
+            eprintln!("truepose latency: machine floor for {} s …", a.floor_s);
+            match latency::floor(a.floor_s, rt_cpu, &stop) {
+                Ok(f) => floor_hist = Some(f),
+                Err(e) => late_error = Some(format!("machine floor: {e}")),
             }
-            if step_wanted {
-                eprintln!("truepose latency: step test ({} steps of {} mm) …", a.steps, a.step_mm);
-                step = Some(step_test(a, &domain, &calibration, &stop)?);
-            }
-            Ok(())
-        })();
-        for c in &mut cell_procs {
-            crate::process::terminate(c);
         }
-        result?;
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Ok(("truepose latency: stopped by a signal; nothing more written\n".into(), 130));
+        }
+        if step_wanted {
+            eprintln!("truepose latency: step test ({} steps of {} mm) …", a.steps, a.step_mm);
+            match step_test(a, &domain, &calibration, &stop) {
+                Ok(r) => step = Some(r),
+                Err(e) if stop.load(std::sync::atomic::Ordering::Relaxed) => return stopped(e),
+                Err(e) => late_error = Some(format!("{e:#}")),
+            }
+        }
     }
     let (measured, response) = match &step {
         Some(r) => (Some(serde_json::to_value(r)?), r.response.clone()),
@@ -282,12 +379,14 @@ fn run_latency(a: &LatencyRunArgs) -> Result<String> {
             configured_servo_tau_ms: virtual_cell.then_some(truth.effects.servo_tau_s * 1e3),
             configured_tracker_latency_ms: virtual_cell.then_some(truth.tracker.latency_ms),
         }),
+        error: late_error.clone(),
         files: Vec::new(),
     };
     let mut written = latency::output::page_files(&summary, out, floor_hist.as_ref().map(|f| &f.0), &response)?;
     if let Some((h, _)) = &floor_hist {
+        let start = std::time::SystemTime::now() - std::time::Duration::from_secs_f64(a.floor_s);
         let mut log = truepose_controller::IntervalLog::new(
-            std::time::SystemTime::now(),
+            start,
             "truepose latency: machine floor — fixed arithmetic every 2 ms; values in ns",
             1000.0,
         );
@@ -300,10 +399,13 @@ fn run_latency(a: &LatencyRunArgs) -> Result<String> {
     let json = serde_json::to_string_pretty(&summary)? + "\n";
     written.push(("latency.json".into(), json.clone().into_bytes()));
     super::report::write_dir(out, &written, &inputs)?;
-    if a.json {
-        return Ok(json);
+    if let Some(e) = late_error {
+        bail!("{e} (every configuration's results are written in {})", out.display());
     }
-    Ok(latency::output::text(&summary, out))
+    if a.json {
+        return Ok((json, 0));
+    }
+    Ok((latency::output::text(&summary, out), 0))
 }
 
 /// The step test on `domain`'s robot (the bus) or the UR of --robot.
@@ -319,7 +421,7 @@ fn step_test(
     let bus = truepose_bus::Bus::new(domain, "latency-step")?;
     let tracker = bus.subscriber::<truepose_bus::TrackerSample>(truepose_bus::Service::Tracker)?;
     let limits = *model.limits();
-    let opts = latency::step::StepOptions { step_mm: a.step_mm, steps: a.steps, hold_s: 0.4 };
+    let opts = latency::step::StepOptions { step_mm: a.step_mm, steps: a.steps, hold_s: a.step_hold_ms as f64 / 1e3 };
     // Over RTDE the domain is claimed as `run` claims it (one controller per cell).
     let _claim = if a.robot.is_some() { Some(crate::cmd::run::claim_domain(&bus)?) } else { None };
     let mut raw: Box<dyn RobotLink> = match &a.robot {

@@ -359,7 +359,7 @@ fn summary(report: &truepose_controller::RunReport, program_len: usize, hardenin
     ));
     let (c, w, j, a) = (&report.compute, &report.work, &report.period_jitter, &report.loop_allocations);
     s.push_str(&format!(
-        "  cycle compute (deadline → command) p50 {:.2} µs p99.9 {:.2} µs; all work p50 {:.2} µs p99.9 {:.2} µs\n",
+        "  cycle compute (wake-up → command) p50 {:.2} µs p99.9 {:.2} µs; all work p50 {:.2} µs p99.9 {:.2} µs\n",
         c.p50_us, c.p999_us, w.p50_us, w.p999_us
     ));
     s.push_str(&format!(

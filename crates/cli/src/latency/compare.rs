@@ -66,12 +66,24 @@ pub fn run(args: &CompareArgs) -> Result<String> {
     let mut ratios = Vec::new();
     let mut blocks = Vec::new();
     let mut any = false;
-    let common: Vec<&str> = sa
-        .configurations
-        .iter()
-        .map(|c| c.name.as_str())
-        .filter(|n| sb.configurations.iter().any(|c| c.name == *n))
-        .collect();
+    // Only the configuration names `truepose latency` writes (a name is a directory), each once.
+    for (s, d) in [(&sa, &args.a), (&sb, &args.b)] {
+        for c in &s.configurations {
+            if !super::LoopConfig::ALL.iter().any(|x| x.name() == c.name) {
+                bail!(
+                    "{}: configuration `{}` is not one truepose latency writes",
+                    d.join("latency.json").display(),
+                    c.name
+                );
+            }
+        }
+    }
+    let mut common: Vec<&str> = Vec::new();
+    for c in &sa.configurations {
+        if sb.configurations.iter().any(|x| x.name == c.name) && !common.contains(&c.name.as_str()) {
+            common.push(c.name.as_str());
+        }
+    }
     if common.is_empty() {
         bail!("{} and {}: no configuration in common", args.a.display(), args.b.display());
     }
@@ -188,9 +200,12 @@ pub fn run(args: &CompareArgs) -> Result<String> {
         .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten().map(|e| e.path()))
         .collect();
     let input_refs: Vec<&Path> = inputs.iter().map(|p| p.as_path()).collect();
+    // The output is neither compared directory nor inside one.
+    let out_abs = std::path::absolute(&args.out).unwrap_or_else(|_| args.out.clone());
+    let out_real = std::fs::canonicalize(&args.out).unwrap_or(out_abs);
     for d in [&args.a, &args.b] {
-        if std::fs::canonicalize(d).ok().is_some_and(|c| std::fs::canonicalize(&args.out).ok() == Some(c)) {
-            bail!("--out {}: is one of the directories compared", args.out.display());
+        if std::fs::canonicalize(d).is_ok_and(|c| out_real.starts_with(&c)) {
+            bail!("--out {}: is, or is inside, {} (a directory compared)", args.out.display(), d.display());
         }
     }
     crate::cmd::report::write_dir(&args.out, &files, &input_refs)?;
@@ -201,13 +216,13 @@ pub fn run(args: &CompareArgs) -> Result<String> {
     let _ = writeln!(t, "truepose latency compare: A = {}\n                          B = {}", cmp.a, cmp.b);
     let _ = writeln!(
         t,
-        "  {:<10} {:<22} {:>17} {:>19} {:>8} {:>8} {:>9} {:>8}",
+        "  {:<10} {:<22} {:>19} {:>21} {:>8} {:>8} {:>9} {:>8}",
         "config", "stage", "p50 A → B µs", "p99.9 A → B µs", "p50 B/A", "p99 B/A", "p99.9 B/A", "max B/A"
     );
     for r in &rows {
         let _ = writeln!(
             t,
-            "  {:<10} {:<22} {:>17} {:>19} {:>8} {:>8} {:>9} {:>8}",
+            "  {:<10} {:<22} {:>19} {:>21} {:>8} {:>8} {:>9} {:>8}",
             r[0], r[1], r[2], r[3], r[5], r[6], r[7], r[8]
         );
     }

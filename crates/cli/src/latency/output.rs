@@ -132,6 +132,17 @@ pub fn text(s: &Summary, dir: &Path) -> String {
             }
         }
     }
+    for c in &s.configurations {
+        let empty: Vec<&str> = c.stages.iter().filter(|(_, x)| x.count == 0).map(|(k, _)| k.as_str()).collect();
+        if !empty.is_empty() {
+            let _ = writeln!(
+                t,
+                "  {}: no values for {} (nothing of the kind happened in the run)",
+                c.name,
+                empty.join(", ")
+            );
+        }
+    }
     if let Some(fl) = &s.floor {
         let _ = writeln!(
             t,
@@ -160,24 +171,36 @@ fn step_text(st: &super::StepSummary) -> String {
     let g = |k: &str, sub: &str| m.get(k).and_then(|v| v.get(sub)).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
     let v = |k: &str| m.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
     let conf = |c: Option<f64>| c.map_or(String::new(), |c| format!(" (configured {c} ms)"));
+    let below = v("servo_delay_below_resolution");
+    let resolution = if below > 0.0 {
+        format!(
+            "; in {below} of {} steps the joints moved at the first state after the command: 0 within its {} ms period",
+            v("steps"),
+            f(v("state_period_ms"))
+        )
+    } else {
+        String::new()
+    };
+    let stamps = v("exposure_stamp_offset_ms");
     format!(
-        "  step test: {} steps of {} mm (joint 1 by {:.4}°)\n    servo delay (command → joints moving) {:.2} ms ± {:.2}{}\n    servo time constant (to 63 %) {:.2} ms ± {:.2}{}\n    tracker delay (motion → sample on the bus) {:.2} ms{}; exposure stamps vs motion {:+.2} ms\n    command → tracker shows the motion (threshold {:.3} mm, noise {:.3} mm 1σ) {:.2} ms ± {:.2}\n",
+        "  step test: {} steps of {} mm (joint 1 by {:.4}°)\n    servo delay (command → joints moving) {} ms ± {}{}{resolution}\n    servo time constant (to 63 %) {} ms ± {}{}\n    tracker delay (motion → sample on the bus) {} ms{}; exposure stamps vs motion {}{} ms\n    command → tracker shows the motion (threshold {} mm, noise {} mm 1σ) {} ms ± {}\n",
         v("steps"),
         v("step_mm"),
         v("joint1_step_deg"),
-        g("servo_delay", "mean_ms"),
-        g("servo_delay", "sd_ms"),
+        f(g("servo_delay", "mean_ms")),
+        f(g("servo_delay", "sd_ms")),
         conf(st.configured_servo_delay_ms),
-        g("servo_time_constant", "mean_ms"),
-        g("servo_time_constant", "sd_ms"),
+        f(g("servo_time_constant", "mean_ms")),
+        f(g("servo_time_constant", "sd_ms")),
         conf(st.configured_servo_tau_ms),
-        v("tracker_delay_ms"),
+        f(v("tracker_delay_ms")),
         conf(st.configured_tracker_latency_ms),
-        v("exposure_stamp_offset_ms"),
-        v("threshold_mm"),
-        v("tracker_noise_mm"),
-        g("command_to_tracker", "mean_ms"),
-        g("command_to_tracker", "sd_ms"),
+        if stamps >= 0.0 { "+" } else { "" },
+        f(stamps),
+        f(v("threshold_mm")),
+        f(v("tracker_noise_mm")),
+        f(g("command_to_tracker", "mean_ms")),
+        f(g("command_to_tracker", "sd_ms")),
     )
 }
 

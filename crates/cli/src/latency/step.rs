@@ -66,6 +66,9 @@ pub struct StepResult {
     /// Command → the reported joints start moving (ms): the servo's dead time, with the wait for
     /// the robot's next cycle.
     pub servo_delay: Spread,
+    /// Steps whose motion started before the first reported state after the command: their
+    /// servo delay is 0 within the state period's resolution.
+    pub servo_delay_below_resolution: usize,
     /// Motion start → 63 % of the step in the reported joints (ms): the servo's time constant.
     pub servo_time_constant: Spread,
     /// Motion (the reported joints) → tracker samples showing it on the bus (ms), fitted over
@@ -258,7 +261,7 @@ fn analyse(
     let base: Vec<f64> = bus.iter().filter(|p| p.0 > c0 - 400.0 && p.0 <= c0).map(|p| p.1).collect();
     if base.len() < 20 {
         bail!(
-            "step test: {} tracker samples in the 400 ms before the first step (is the tracker publishing?)",
+            "step test: {} tracker samples in the 400 ms before the first step (is the tracker publishing? samples older than 100 ms are refused as stale)",
             base.len()
         );
     }
@@ -272,6 +275,7 @@ fn analyse(
         );
     }
     let (mut servo, mut tau, mut seen) = (Vec::new(), Vec::new(), Vec::new());
+    let mut at_command = 0usize;
     let mut windows = Vec::new();
     for s in steps {
         let c = rel(s.sent_ns);
@@ -289,6 +293,9 @@ fn analyse(
             (_, Some(&(t1, _)), _) => t1,
             _ => continue,
         };
+        if onset <= c {
+            at_command += 1; // moving at the first state after the command: below its resolution
+        }
         servo.push(onset - c);
         if let Some(j) = moving.iter().position(|p| p.1 >= 0.632) {
             let t63 = if j > 0 {
@@ -311,7 +318,11 @@ fn analyse(
         windows.push((c, s.sign, jb, tb));
     }
     if servo.len() < steps.len() / 2 + 1 {
-        bail!("step test: the reported joints moved in {} of {} steps", servo.len(), steps.len());
+        bail!(
+            "step test: the reported joints moved in {} of {} steps within the {hold_ms:.0} ms hold (a servo dead time longer than that? raise --step-hold-ms)",
+            servo.len(),
+            steps.len()
+        );
     }
     // Tracker delay: the shift δ minimising Σ (tracker(t) − joints(t − δ))² over every step.
     let cost = |series: &[(f64, f64)], d: f64| -> (f64, usize) {
@@ -324,7 +335,7 @@ fn analyse(
                 }
             }
         }
-        (sse / n.max(1) as f64, n)
+        (if n == 0 { f64::INFINITY } else { sse / n as f64 }, n)
     };
     let fit = |series: &[(f64, f64)], lo: f64, hi: f64| -> f64 {
         let mut best = (f64::INFINITY, 0.0);
@@ -345,10 +356,16 @@ fn analyse(
             }
             d += 0.02;
         }
-        best.1
+        // Nothing matched, or the best shift at the edge of the range: no estimate.
+        if !best.0.is_finite() || (lo > 0.0 && best.1 <= lo + 0.5) || best.1 >= hi - 0.5 { f64::NAN } else { best.1 }
     };
     let max_shift = (hold_ms / 2.0).min(200.0);
     let tracker_delay_ms = fit(&bus, 0.0, max_shift);
+    if !tracker_delay_ms.is_finite() {
+        bail!(
+            "step test: no tracker delay below {max_shift:.0} ms fits the samples (half the --step-hold-ms, at most 200 ms; samples older than 100 ms are refused as stale)"
+        );
+    }
     let exposure_stamp_offset_ms = fit(&exposed, -max_shift, max_shift);
     // The mean response, for the figure: 1 ms bins from −10 ms to the hold.
     let mut response = Vec::new();
@@ -375,6 +392,7 @@ fn analyse(
         step_mm: opts.step_mm,
         joint1_step_deg: dq.to_degrees(),
         servo_delay: Spread::of(&servo).unwrap_or(none),
+        servo_delay_below_resolution: at_command,
         servo_time_constant: Spread::of(&tau).unwrap_or(none),
         tracker_delay_ms,
         exposure_stamp_offset_ms,

@@ -61,7 +61,10 @@ impl Inputs<'_> {
             self.newest_age_ns = now.saturating_sub(s.exposure_ns);
             // Stamps out of order (a forged or foreign clock) record nothing for that stage.
             let ordered = |a: u64, b: u64| if a > 0 && b >= a { b - a } else { 0 };
-            let rec = (ordered(s.exposure_ns, s.publish_ns), ordered(s.publish_ns, now));
+            // A sample published after `now` was taken (between the poll's start and here) is
+            // stamped when it was taken: never dropped from the stage (the fastest deliveries).
+            let taken = if s.publish_ns > now { truepose_bus::now_ns() } else { now };
+            let rec = (ordered(s.exposure_ns, s.publish_ns), ordered(s.publish_ns, taken));
             if self.pending_samples < self.sample_records.len() {
                 self.sample_records[self.pending_samples] = rec;
                 self.pending_samples += 1;
