@@ -309,7 +309,7 @@ pub fn run(args: &DemoArgs) -> Result<String> {
     }
     if let Some((_, _, _, _, _, r)) = rows.last() {
         s.push_str(&format!(
-            "   online loop (1000 µs spin, unpinned, normal priority; bench/README.md: pinned and busy-polling): compute per cycle (deadline → command) p50 {:.1} µs, p99.9 {:.1} µs; all work p50 {:.1} µs, p99.9 {:.1} µs\n",
+            "   online loop (1000 µs spin, unpinned, normal priority; bench/README.md: pinned and busy-polling): compute per cycle (wake-up → command; `truepose latency` for every stage) p50 {:.1} µs, p99.9 {:.1} µs; all work p50 {:.1} µs, p99.9 {:.1} µs\n",
             r.compute.p50_us, r.compute.p999_us, r.work.p50_us, r.work.p999_us
         ));
         s.push_str(&format!(
