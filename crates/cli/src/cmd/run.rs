@@ -86,7 +86,7 @@ pub struct RunArgs {
 
 /// A run duration: finite, 0.1 s … 7 days.
 fn duration_s(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("`{s}`: a number of seconds"))?;
+    let v: f64 = s.trim().parse().map_err(|_| format!("`{s}`: a number of seconds"))?;
     if (0.1..=604_800.0).contains(&v) { Ok(v) } else { Err(format!("{v}: 0.1 … 604800 s")) }
 }
 
