@@ -86,6 +86,14 @@ fn read_truth(path: &Path) -> Vec<(u64, [f64; 7])> {
         .collect()
 }
 
+/// The demo's calibration and multi-hole program (`demo --skip-online`) in `dir/demo`.
+fn demo_files(dir: &Path) -> PathBuf {
+    let demo = dir.join("demo");
+    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    demo
+}
+
 /// A whole cell of processes per test; on a two-core machine two of them at once starve each
 /// other's 500 Hz loops (a 100 ms gap trips the virtual UR's watchdog), so the tests take turns.
 static ONE_CELL_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -441,9 +449,7 @@ fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
 fn iso9283_over_rtde_and_natnet() {
     let _turn = one_cell();
     let dir = scratch("iso");
-    let demo = dir.join("demo");
-    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
-    assert!(o.status.success());
+    let demo = demo_files(&dir);
     let c = cell(&dir, "iso", port_base() + 90, &[]);
     let out = dir.join("iso.json");
     let o = truepose(&[
@@ -498,9 +504,7 @@ fn iso9283_over_rtde_and_natnet() {
 fn latency_over_rtde_reports_state_to_command_and_lost_cycles() {
     let _turn = one_cell();
     let dir = scratch("latency");
-    let demo = dir.join("demo");
-    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
-    assert!(o.status.success());
+    let demo = demo_files(&dir);
     let c = cell(&dir, "lat", port_base() + 60, &[]);
     let out = dir.join("lat");
     let o = truepose(&[

@@ -227,7 +227,7 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         }
         let start = now_ns();
         // The cycle's intended start: its deadline (the robot's state when the robot paces).
-        let intended = if link.paces() { start } else { deadline.min(start) };
+        let deadline_of_cycle = deadline.min(start);
         if start > deadline + period_ns {
             overruns += 1;
             deadline = start; // do not try to catch up with a burst of cycles
@@ -313,7 +313,11 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         });
         let latency = if tick.used_exposure_ns > 0 { sent.saturating_sub(tick.used_exposure_ns) } else { 0 };
         let end = now_ns();
-        let intended = if link.paces() && newest_state > 0 { newest_state.min(start) } else { intended };
+        let intended = match (link.paces(), newest_state) {
+            (false, _) => deadline_of_cycle,
+            (true, 0) => start,
+            (true, t) => t.min(start),
+        };
         let rec = Record::Cycle {
             compute_ns: sent - start,
             deadline_ns: sent - intended,

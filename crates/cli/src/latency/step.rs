@@ -337,25 +337,21 @@ fn analyse(
         }
         (if n == 0 { f64::INFINITY } else { sse / n as f64 }, n)
     };
-    let fit = |series: &[(f64, f64)], lo: f64, hi: f64| -> f64 {
-        let mut best = (f64::INFINITY, 0.0);
+    // The best (cost, shift) on a grid from `lo` to `hi` in steps of `by`, starting from `best`.
+    let scan = |series: &[(f64, f64)], mut best: (f64, f64), lo: f64, hi: f64, by: f64| {
         let mut d = lo;
         while d <= hi {
             let (c, _) = cost(series, d);
             if c < best.0 {
                 best = (c, d);
             }
-            d += 0.5;
+            d += by;
         }
-        let (lo2, hi2) = (best.1 - 0.5, best.1 + 0.5);
-        let mut d = lo2;
-        while d <= hi2 {
-            let (c, _) = cost(series, d);
-            if c < best.0 {
-                best = (c, d);
-            }
-            d += 0.02;
-        }
+        best
+    };
+    let fit = |series: &[(f64, f64)], lo: f64, hi: f64| -> f64 {
+        let coarse = scan(series, (f64::INFINITY, 0.0), lo, hi, 0.5);
+        let best = scan(series, coarse, coarse.1 - 0.5, coarse.1 + 0.5, 0.02);
         // Nothing matched, or the best shift at the edge of the range: no estimate.
         if !best.0.is_finite() || (lo > 0.0 && best.1 <= lo + 0.5) || best.1 >= hi - 0.5 { f64::NAN } else { best.1 }
     };
