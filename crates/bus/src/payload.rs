@@ -81,6 +81,10 @@ pub struct GroundTruth {
     pub tool_mm: [f64; 3],
     /// True tool orientation `[w, x, y, z]`.
     pub tool_quaternion: [f64; 4],
+    /// The virtual cell's tracker here, as its file states it: the systematic field's 3-D RMS
+    /// (mm, deg) and one sample's 3-D noise at this marker pose (mm, deg) — what bounds the
+    /// accuracy a tracker-fed controller can reach.
+    pub tracker_floor: [f64; 4],
 }
 
 /// The controller's status, once per cycle.

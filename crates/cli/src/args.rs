@@ -20,12 +20,29 @@ pub struct TruthOptions {
     /// is the embedded default).
     #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
+    /// Preset of the virtual cell: ideal (the kind cell: white tracker noise, no backlash, no
+    /// dynamics), optical-cmm (the default: a laser tracker or optical CMM), mocap (a
+    /// motion-capture system), paper (the source paper's setting); a --truth file's own presets.
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
 }
 
 impl TruthOptions {
     /// The virtual cell.
     pub fn load(&self) -> anyhow::Result<truepose_sim::VirtualCellSpec> {
-        crate::inputs::load_truth(self.truth.as_deref())
+        crate::inputs::load_truth(self.truth.as_deref(), self.preset.as_deref())
+    }
+
+    /// The same options for a child process (`--truth FILE --preset NAME`, as given).
+    pub fn forward(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        if let Some(p) = &self.truth {
+            v.extend(["--truth".to_owned(), p.display().to_string()]);
+        }
+        if let Some(p) = &self.preset {
+            v.extend(["--preset".to_owned(), p.clone()]);
+        }
+        v
     }
 }
 

@@ -16,6 +16,8 @@ pub struct CellRun {
     pub summary: String,
     /// Ground truth: (stamp, tool pose) per robot cycle.
     pub truth: Vec<(u64, Pose)>,
+    /// The controller's exit status (-1: killed by a signal).
+    pub status: i32,
 }
 
 /// Runs `program` on a fresh domain: starts `exe virtual-robot` and `exe tracker-sim` (1 kHz),
@@ -94,7 +96,7 @@ pub fn run_cell_with_progress(
             (f.len() == 8).then(|| (f[0] as u64, pose_from_wxyz([f[1], f[2], f[3]], [f[4], f[5], f[6], f[7]])))
         })
         .collect();
-    Ok(CellRun { report, summary, truth })
+    Ok(CellRun { report, summary, truth, status: out.status.code().unwrap_or(-1) })
 }
 
 impl CellRun {

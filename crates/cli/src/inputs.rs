@@ -64,14 +64,14 @@ pub fn cell_or_default(path: Option<&Path>) -> Result<(CellDescription, String)>
 }
 
 /// `--truth FILE`, or the embedded virtual cell.
-pub fn load_truth(path: Option<&Path>) -> Result<truepose_sim::VirtualCellSpec> {
+pub fn load_truth(path: Option<&Path>, preset: Option<&str>) -> Result<truepose_sim::VirtualCellSpec> {
     // A FIFO or device would block the read: only regular files (or links to one).
     if let Some(p) = path
         && std::fs::metadata(p).is_ok_and(|m| !m.is_file())
     {
         anyhow::bail!("{}: not a regular file", p.display());
     }
-    Ok(truepose_sim::VirtualCellSpec::load(path)?)
+    Ok(truepose_sim::VirtualCellSpec::load(path, preset)?)
 }
 
 pub use truepose_model::pose::{pose_from_wxyz, wxyz_of};

@@ -88,7 +88,8 @@ pub struct IsoResult {
     pub options: IsoOptions,
     /// The five command poses' tool positions in the tracker frame (mm).
     pub command_mm: Vec<[f64; 3]>,
-    /// 3-D RMS noise of one averaged measurement at each pose (mm): the tracker's floor.
+    /// The floor of one averaged measurement at each pose (mm, 3-D RMS): the tracker's systematic
+    /// field and its averaged noise.
     pub tracker_floor_mm: Vec<f64>,
     /// RP_l the virtual robot's configured repeatability gives at each pose (mm, from 20 000 draws).
     pub expected_rp_mm: Vec<f64>,
@@ -161,19 +162,19 @@ impl Sim {
         Ok(Self { robot, rng: truepose_sim::rng(seed ^ 0x150_9283), t_ns: 1_000_000_000, seq: 0 })
     }
 
-    /// One noisy tracker sample of the marker.
-    fn sample(&mut self, spec: &VirtualCellSpec) -> Pose {
+    /// One tracker sample of the marker (its field, its noise), `None` when occluded.
+    fn sample(&mut self, spec: &VirtualCellSpec) -> Option<Pose> {
         let m = self.robot.tracker_from_marker();
-        let p = spec.tracker.noise.position(&m.translation.vector, &mut self.rng);
-        let r = spec.tracker.noise.orientation(&UnitQuaternion::from_rotation_matrix(&m.rotation), &mut self.rng);
-        Pose::from_parts(p.into(), r.to_rotation_matrix())
+        let r = UnitQuaternion::from_rotation_matrix(&m.rotation);
+        let (p, r) = spec.tracker.observe(&m.translation.vector, &r, &mut self.rng)?;
+        Some(Pose::from_parts(p.into(), r.to_rotation_matrix()))
     }
 
     /// The attained tool pose as the tracker measures it (averaged), and the true one.
     fn measure(&mut self, spec: &VirtualCellSpec, marker_from_tool: &Pose, samples: usize) -> (Pose, Pose) {
         let mut mean = truepose_model::PoseMean::default();
         for _ in 0..samples {
-            let s = self.sample(spec);
+            let Some(s) = self.sample(spec) else { continue };
             mean.add(s.translation.vector, UnitQuaternion::from_rotation_matrix(&s.rotation).into_inner());
         }
         let measured = match (mean.position(), mean.orientation()) {
@@ -183,11 +184,12 @@ impl Sim {
         (measured, self.robot.tracker_from_tool())
     }
 
-    fn settle(&mut self, q: SVector<f64, 6>) -> Result<()> {
+    fn settle(&mut self, q: SVector<f64, 6>, encoder_rad: f64) -> Result<()> {
         self.robot.command(q);
         for _ in 0..10_000 {
             self.robot.step(0.002);
-            if (self.robot.joints() - q).amax() < 1e-7 && self.robot.velocities().amax() < 1e-5 {
+            // Within the encoder's resolution: a quantised reading never equals the command.
+            if (self.robot.joints() - q).amax() < 1e-7 + encoder_rad && self.robot.velocities().amax() < 1e-5 {
                 return Ok(());
             }
         }
@@ -214,7 +216,7 @@ pub fn run(setup: &Setup<'_>, o: &IsoOptions, progress: &mut dyn FnMut(&str, usi
         for cycle in 0..o.cycles {
             progress(name, cycle, o.cycles);
             for (k, q) in qs.iter().enumerate() {
-                sim.settle(*q)?;
+                sim.settle(*q, spec.effects.encoder_resolution_rad)?;
                 let (meas, truth) = sim.measure(spec, &marker_from_tool, o.samples);
                 got[k].0.push(meas);
                 got[k].1.push(truth);
@@ -227,7 +229,8 @@ pub fn run(setup: &Setup<'_>, o: &IsoOptions, progress: &mut dyn FnMut(&str, usi
         .iter()
         .map(|t| {
             let d = (t * marker_from_tool.inverse()).translation.vector.norm();
-            3f64.sqrt() * spec.tracker.noise.position_sigma_mm(d) / (o.samples as f64).sqrt()
+            let lever = marker_from_tool.translation.vector.norm();
+            spec.tracker.floor(d, o.samples, lever).total_mm
         })
         .collect();
     Ok(IsoResult {
@@ -423,13 +426,15 @@ fn online(
         let now = sim.t_ns;
         ctl.on_joint_state(now, sim.robot.joints(), sim.robot.velocities());
         while next_exposure <= now {
-            let s = sim.sample(spec);
+            let seen = sim.sample(spec);
             sim.seq += 1;
+            let dropped = sim.rng.random_range(0.0..1.0) < spec.tracker.dropout || seen.is_none();
+            let s = seen.unwrap_or_else(|| sim.robot.tracker_from_marker());
             let q = UnitQuaternion::from_rotation_matrix(&s.rotation);
-            let dropped = sim.rng.random_range(0.0..1.0) < spec.tracker.dropout;
             let sample = TrackerSample {
                 seq: sim.seq,
-                exposure_ns: next_exposure,
+                // Stamped by the tracker's own clock (the controller estimates its offset).
+                exposure_ns: spec.tracker.clock.stamp(next_exposure, 1_000_000_000),
                 publish_ns: next_exposure + latency_ns,
                 position_mm: s.translation.vector.into(),
                 quaternion: [q.w, q.i, q.j, q.k],

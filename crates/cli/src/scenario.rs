@@ -23,6 +23,8 @@ pub struct Scenario {
     pub cell: CellDescription,
     /// Noise the virtual tracker applies.
     pub noise: NoiseModel,
+    /// The virtual tracker's systematic error (the measurements carry it; the truth does not).
+    pub field: truepose_sim::TrackerField,
     /// Calibration poses.
     pub poses: usize,
     /// Held-out poses.
@@ -76,6 +78,7 @@ impl Scenario {
             fit_robot,
             cell: truth.cell.clone(),
             noise: truth.measurement_noise,
+            field: truth.tracker.field.clone(),
             poses: 30,
             held_out: HELD_OUT_POSES,
         }
@@ -106,8 +109,9 @@ impl Scenario {
 
     /// The virtual cell of this scenario.
     pub fn virtual_cell(&self) -> Result<VirtualCell<6>> {
-        VirtualCell::<6>::new(&self.truth_robot, &self.frames(), &self.truth_errors, self.noise)
-            .context("building the virtual robot")
+        Ok(VirtualCell::<6>::new(&self.truth_robot, &self.frames(), &self.truth_errors, self.noise)
+            .context("building the virtual robot")?
+            .with_field(self.field.clone()))
     }
 
     /// Simulates the calibration measurements of `seed`.

@@ -21,7 +21,7 @@ pub type TruthTrace = VecDeque<(u64, Pose, Pose)>;
 #[derive(Debug)]
 pub struct TruthWatch {
     stop: Arc<AtomicBool>,
-    handle: JoinHandle<TruthTrace>,
+    handle: JoinHandle<(TruthTrace, Option<[f64; 4]>)>,
 }
 
 impl TruthWatch {
@@ -33,6 +33,7 @@ impl TruthWatch {
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
         let handle = std::thread::spawn(move || {
             let mut trace = TruthTrace::new();
+            let mut floor = None;
             let sub = Bus::new(&name, "truth-watch")
                 .and_then(|b| b.subscriber::<GroundTruth>(Service::Truth).map(|s| (b, s)));
             let (_bus, sub) = match sub {
@@ -42,7 +43,7 @@ impl TruthWatch {
                 }
                 Err(e) => {
                     let _ = ready_tx.send(Err(e.to_string()));
-                    return trace;
+                    return (trace, floor);
                 }
             };
             while !s.load(Ordering::Relaxed) {
@@ -55,12 +56,13 @@ impl TruthWatch {
                         trace.pop_front();
                     }
                     trace.push_back((g.stamp_ns, marker, tool));
+                    floor = Some(g.tracker_floor);
                 }
                 if !got {
                     std::thread::sleep(std::time::Duration::from_millis(1));
                 }
             }
-            trace
+            (trace, floor)
         });
         match ready_rx.recv() {
             Ok(Ok(())) => Ok(Self { stop, handle }),
@@ -69,8 +71,9 @@ impl TruthWatch {
         }
     }
 
-    /// Stops and returns what was recorded.
-    pub fn finish(self) -> TruthTrace {
+    /// Stops and returns what was recorded, and the newest tracker floor figures published
+    /// with it ([`truepose_bus::GroundTruth::tracker_floor`]).
+    pub fn finish(self) -> (TruthTrace, Option<[f64; 4]>) {
         self.stop.store(true, Ordering::Relaxed);
         self.handle.join().unwrap_or_default()
     }

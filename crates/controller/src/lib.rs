@@ -46,7 +46,7 @@ pub use events::{Event, Fault, PushError, TargetReport, Tick};
 pub use link::{
     CommandGuard, ConnectError, GuardError, Guarded, IceoryxLink, LinkError, LinkStats, RobotLink, RtdeLink, UrAddress,
 };
-pub use report::{LoopAllocations, Outcome, OutcomeRecord, Rejections, RunReport, StreamError};
+pub use report::{LoopAllocations, Outcome, OutcomeRecord, Rejections, RunReport, StreamError, TrackerClockReport};
 pub use rt_alloc::RtPool;
 pub use rt_thread::{harden, pin_to_cpu};
 pub use runner::{Inject, InjectKind, Ports, RunOptions, run};

@@ -196,6 +196,21 @@ impl Rejections {
     }
 }
 
+/// The tracker clock's offset from the robot's as the controller estimated it from the motion.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrackerClockReport {
+    /// Offset at `at_ns` (ms; positive: the tracker's clock is ahead).
+    pub offset_ms: f64,
+    /// Drift (ppm; positive: the tracker's clock runs fast).
+    pub drift_ppm: f64,
+    /// Blocks of motion the estimate rests on (0: none; the clocks were taken to agree).
+    pub blocks: usize,
+    /// When (CLOCK_MONOTONIC ns, the robot's time).
+    pub at_ns: u64,
+    /// Whether it was estimated (`run --no-clock-estimate`: false).
+    pub estimated: bool,
+}
+
 /// How a run ended and what it measured.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunReport {
@@ -215,6 +230,9 @@ pub struct RunReport {
     pub ended_ns: u64,
     /// When the last valid tracker sample arrived (CLOCK_MONOTONIC ns; 0: none).
     pub last_sample_ns: u64,
+    /// The tracker clock against the robot's, estimated online, at the end of the run.
+    #[serde(default)]
+    pub tracker_clock: TrackerClockReport,
     /// What the run could not do besides its program (the HDR log not written, the tracker
     /// watcher failed): a run with any is not a success.
     pub problems: Vec<String>,

@@ -389,6 +389,16 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         started_ns: loop_started_ns,
         ended_ns,
         last_sample_ns: ctl.last_sample_ns(),
+        tracker_clock: {
+            let (offset_ns, drift_ppm, blocks) = ctl.tracker_clock(ended_ns);
+            crate::report::TrackerClockReport {
+                offset_ms: offset_ns * 1e-6,
+                drift_ppm,
+                blocks,
+                at_ns: ended_ns,
+                estimated: ctl.config().estimate_clock,
+            }
+        },
         problems,
         targets: std::mem::take(&mut t.targets),
         cycles,

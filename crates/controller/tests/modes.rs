@@ -19,15 +19,19 @@ struct Cell {
     q0: SVector<f64, 6>,
 }
 
-/// The calibrated model equals the true geometry: what is left is non-geometric.
+/// The calibrated model equals the true geometry: what is left is non-geometric (the default
+/// virtual cell's robot: compliance, thermal growth, servo dead time and dynamics, backlash).
 fn cell() -> Cell {
+    cell_with(truepose_sim::VirtualCellSpec::embedded().effects)
+}
+
+fn cell_with(effects: truepose_sim::robot::NonGeometric) -> Cell {
     let robot = builtin::ur10();
     let frames = NominalFrames::paper();
     let errors = truepose_sim::paper_errors(6);
     let model = Kinematics::<6>::new(&robot, &frames, &errors).unwrap();
     let q0 = SVector::<f64, 6>::from([0.2, -1.3, 1.5, -1.8, 1.57, 0.0]);
-    let vr =
-        VirtualRobot::new(&robot, &frames, &errors, truepose_sim::VirtualCellSpec::embedded().effects, q0, 1).unwrap();
+    let vr = VirtualRobot::new(&robot, &frames, &errors, effects, q0, 1).unwrap();
     Cell { model, robot: vr, q0 }
 }
 
@@ -60,6 +64,8 @@ struct Outcome {
     track: Vec<(f64, f64)>,
     /// True tool error at the end (mm).
     final_error_mm: f64,
+    /// (target index, the robot's true joints) at every target's report.
+    finished: Vec<(usize, SVector<f64, 6>)>,
     done: bool,
     reports: usize,
     flags: u32,
@@ -72,11 +78,28 @@ fn run(
     robot: &mut VirtualRobot,
     program: &[Pose],
     max_cycles: usize,
+    each: impl FnMut(usize, &mut Controller<'_>),
+) -> Outcome {
+    run_clock(ctl, robot, program, max_cycles, truepose_sim::clock::TrackerClock::EXACT, 0, each)
+}
+
+/// [`run`] with the tracker stamping by its own clock (started with the run), each sample
+/// delivered `latency_cycles` cycles after its exposure.
+fn run_clock(
+    ctl: &mut Controller<'_>,
+    robot: &mut VirtualRobot,
+    program: &[Pose],
+    max_cycles: usize,
+    clock: truepose_sim::clock::TrackerClock,
+    latency_cycles: usize,
     mut each: impl FnMut(usize, &mut Controller<'_>),
 ) -> Outcome {
+    let mut finished = Vec::new();
+    let mut in_flight = std::collections::VecDeque::new();
     let mut rng = truepose_sim::rng(7);
     let noise = rand_distr::Normal::new(0.0, 0.03).unwrap();
     let mut t = 1_000_000_000u64;
+    let t0 = t;
     let (mut track, mut reports, mut flags, mut done) = (Vec::new(), 0, 0, false);
     for c in 0..max_cycles {
         each(c, ctl);
@@ -88,22 +111,28 @@ fn run(
         let n = Vector3::new(noise.sample(&mut rng), noise.sample(&mut rng), noise.sample(&mut rng));
         let s = TrackerSample {
             seq: c as u64 + 1,
-            exposure_ns: t,
+            exposure_ns: clock.stamp(t, t0),
             publish_ns: t + 1_000_000,
             position_mm: (m.translation.vector + n).into(),
             quaternion: [q.w, q.i, q.j, q.k],
             valid: 1,
             reserved: 0,
         };
-        ctl.on_tracker(&s, t + 1_000_000);
+        in_flight.push_back(s);
+        if in_flight.len() > latency_cycles
+            && let Some(s) = in_flight.pop_front()
+        {
+            ctl.on_tracker(&s, t + 1_000_000);
+        }
         let tick = ctl.tick(t + 1_100_000);
         ctl.prepare();
         flags |= tick.flags;
         if let Some(q) = tick.command {
             robot.command(q);
         }
-        if tick.finished.is_some() {
+        if let Some(r) = tick.finished {
             reports += 1;
+            finished.push((r.index, robot.true_joints()));
         }
         if ctl.target_index() > 0 && ctl.target_index() + 1 < program.len() {
             let p = robot.tracker_from_tool().translation.vector;
@@ -120,7 +149,8 @@ fn run(
     }
     let truth = robot.tracker_from_tool();
     let last = program.last().unwrap();
-    Outcome { track, final_error_mm: (truth.translation.vector - last.translation.vector).norm(), done, reports, flags }
+    let final_error_mm = (truth.translation.vector - last.translation.vector).norm();
+    Outcome { track, final_error_mm, finished, done, reports, flags }
 }
 
 fn path_run(feedback: bool) -> Outcome {
@@ -153,7 +183,7 @@ fn path_mode_holds_the_line_that_the_model_alone_misses() {
 
 #[test]
 fn a_streamed_program_waits_for_its_targets_and_ends_on_the_last() {
-    let Cell { model, robot, q0 } = cell();
+    let Cell { model, robot, q0 } = cell_with(truepose_sim::VirtualCellSpec::embedded_preset("ideal").effects);
     let mut cell = Cell2 { model: &model, robot, q0 };
     let program = line(cell.model, &cell.q0, 6, 5.0);
     let solver = Solver::new(cell.model, Point::Tool, UrGeometry::from_robot(&builtin::ur10()));
@@ -254,4 +284,81 @@ fn the_tick_never_solves_prepare_does_and_a_failed_solve_holds_the_command() {
         q = tick.command.unwrap();
     }
     panic!("no IK fault at the unreachable target");
+}
+
+/// Backlash: one target reached from below and from above (no feedback, the model exact) leaves
+/// the true joints a full lost motion apart without the consistent approach; with it (the
+/// default) they coincide.
+#[test]
+fn the_consistent_approach_takes_up_the_backlash_the_same_way() {
+    let backlash = 40e-6;
+    let effects = truepose_sim::robot::NonGeometric {
+        backlash_rad: backlash,
+        ..truepose_sim::VirtualCellSpec::embedded_preset("ideal").effects.geometric_only()
+    };
+    let visits = |approach_rad: f64| {
+        let Cell { model, mut robot, q0 } = cell_with(effects);
+        let qt = q0 + SVector::repeat(0.03);
+        let program: Vec<Pose> = [qt - SVector::repeat(0.02), qt, qt + SVector::repeat(0.02), qt]
+            .iter()
+            .map(|q| model.tracker_from_tool(q))
+            .collect();
+        let solver = Solver::new(&model, Point::Tool, UrGeometry::from_robot(&builtin::ur10()));
+        let marker_from_tool = model.flange_from_marker().inverse() * model.flange_from_tool();
+        let cfg = Config { feedback: false, approach_rad, ..Config::default() };
+        let mut ctl = Controller::new(cfg, solver, Some(BRANCH), &program, marker_from_tool);
+        let out = run(&mut ctl, &mut robot, &program, 20_000, |_, _| {});
+        assert!(out.done);
+        let at = |i: usize| out.finished.iter().find(|(k, _)| *k == i).map(|(_, q)| *q).unwrap();
+        at(3) - at(1)
+    };
+    let plain = visits(0.0);
+    println!("from above − from below, straight: {:?} µrad", plain.map(|v| v * 1e6).as_slice());
+    // (Each visit ends once within the settle tolerance, 5 µrad, of the goal: from opposite sides.)
+    assert!(plain.iter().all(|d| (d.abs() - backlash).abs() < 1e-5), "{plain}");
+    let consistent = visits(Config::default().approach_rad);
+    println!("with the consistent approach: {:?} µrad", consistent.map(|v| v * 1e6).as_slice());
+    assert!(consistent.amax() < 2e-6, "{consistent}");
+}
+
+/// A tracker clock 2 ms ahead and 50 ppm fast (the mocap preset's): over a zigzag path the
+/// controller's estimate comes within 0.2 ms of the truth, and the path is held as well as with
+/// synchronised clocks.
+#[test]
+fn the_tracker_clock_offset_is_estimated_from_the_motion() {
+    let clock = truepose_sim::clock::TrackerClock { offset_ms: 2.0, drift_ppm: 50.0 };
+    let zigzag = |run_clock_with: truepose_sim::clock::TrackerClock, estimate_clock: bool| {
+        let Cell { model, mut robot, q0 } = cell();
+        let start = model.tracker_from_tool(&q0);
+        // Back and forth over 105 mm, zigzagging by 8 mm: about 30 s at 50 mm/s.
+        let program: Vec<Pose> = (0..112)
+            .map(|i| {
+                let mut p = start;
+                p.translation.vector += Vector3::new(15.0 * (i % 8) as f64, if i % 2 == 1 { 8.0 } else { 0.0 }, 0.0);
+                p
+            })
+            .collect();
+        let solver = Solver::new(&model, Point::Tool, UrGeometry::from_robot(&builtin::ur10()));
+        let marker_from_tool = model.flange_from_marker().inverse() * model.flange_from_tool();
+        let cfg = Config { mode: Mode::Path, path_speed_mm_s: 50.0, estimate_clock, ..Config::default() };
+        let mut ctl = Controller::new(cfg, solver, Some(BRANCH), &program, marker_from_tool);
+        let mut end_t = 0u64;
+        // Delivered 4 ms after the exposure (the mocap preset's latency is 4.4 ms).
+        let out = run_clock(&mut ctl, &mut robot, &program, 60_000, run_clock_with, 2, |c, _| {
+            end_t = 1_000_000_000 + 2_000_000 * (c as u64 + 1);
+        });
+        assert!(out.done);
+        (ctl.tracker_clock(end_t), end_t - 1_000_000_000, out.final_error_mm)
+    };
+    let ((offset, drift, blocks), elapsed, err) = zigzag(clock, true);
+    let truth = clock.offset_ns(elapsed + 1_000_000_000, 1_000_000_000);
+    println!(
+        "estimated {:.3} ms ({drift:.1} ppm, {blocks} blocks), true {:.3} ms after {:.1} s; final error {err:.4} mm",
+        offset * 1e-6,
+        truth * 1e-6,
+        elapsed as f64 * 1e-9
+    );
+    assert!((offset - truth).abs() < 0.2e6, "estimated {offset} ns, true {truth} ns");
+    let (_, _, synced) = zigzag(truepose_sim::clock::TrackerClock::EXACT, true);
+    assert!(err < synced + 0.01, "final error {err} mm with the offset, {synced} mm without");
 }

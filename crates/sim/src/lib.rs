@@ -9,10 +9,15 @@
 
 #![cfg_attr(test, allow(clippy::expect_used, clippy::unwrap_used))]
 
+pub mod clock;
+pub mod field;
 pub mod robot;
+pub mod tracker;
 pub mod truth;
 
-pub use truth::{TrackerSpec, TruthError, VirtualCellSpec};
+pub use field::{FieldSpec, TrackerField};
+pub use tracker::{Floor, TrackerSpec};
+pub use truth::{TruthError, VirtualCellSpec};
 
 use nalgebra::{Rotation3, SVector, UnitQuaternion, Vector3};
 use rand::RngExt;
@@ -125,8 +130,10 @@ impl NoiseModel {
 
 /// Per-sample noise of an online tracker: Gaussian position noise whose 1σ per axis depends on
 /// the distance from the tracker (each band's 3-D accuracy split evenly over the three axes,
-/// σ = accuracy/√3; method.md), and Gaussian orientation noise, a small rotation about the
-/// marker origin.
+/// σ = accuracy/√3; method.md) and grows with the marker's angle θ to the line of sight
+/// (σ·(1 + `angle_gain`·(1 − cos θ))), optionally larger along the line of sight than across it
+/// (`line_of_sight_ratio`, the 3-D σ kept), and Gaussian orientation noise, a small rotation
+/// about the marker origin, growing with the angle the same way.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrackerNoise {
     /// (distance below which the band applies (mm), 3-D accuracy there (mm)), in increasing
@@ -134,26 +141,57 @@ pub struct TrackerNoise {
     pub accuracy_by_distance: Vec<(f64, f64)>,
     /// Orientation noise, 1σ per axis (deg).
     pub orientation_sigma_deg: f64,
+    /// Growth of the noise with the marker's angle to the line of sight (0: none).
+    pub angle_gain: f64,
+    /// Position noise along the line of sight over that across it (1: isotropic).
+    pub line_of_sight_ratio: f64,
 }
 
 impl TrackerNoise {
-    /// 1σ per position axis at `distance_mm` from the tracker (mm).
+    /// Isotropic noise by distance, growing with nothing else.
+    pub fn by_distance(accuracy_by_distance: Vec<(f64, f64)>, orientation_sigma_deg: f64) -> Self {
+        Self { accuracy_by_distance, orientation_sigma_deg, angle_gain: 0.0, line_of_sight_ratio: 1.0 }
+    }
+
+    /// 1σ per position axis at `distance_mm` from the tracker, marker facing it (mm).
     pub fn position_sigma_mm(&self, distance_mm: f64) -> f64 {
         let band = self.accuracy_by_distance.iter().find(|(below, _)| distance_mm < *below);
         band.or(self.accuracy_by_distance.last()).map_or(0.0, |(_, a)| a / 3f64.sqrt())
     }
 
-    /// A noisy observation of the marker position `p` (mm, tracker frame).
-    pub fn position(&self, p: &Vector3<f64>, rng: &mut impl Rng) -> Vector3<f64> {
-        let s = self.position_sigma_mm(p.norm());
-        p + Vector3::new(gaussian(s, rng), gaussian(s, rng), gaussian(s, rng))
+    /// The noise's growth at a marker whose axis makes `cos_angle` with the line to the tracker.
+    pub fn angle_factor(&self, cos_angle: f64) -> f64 {
+        1.0 + self.angle_gain * (1.0 - cos_angle.clamp(-1.0, 1.0))
     }
 
-    /// A noisy observation of the marker orientation `r`.
-    pub fn orientation(&self, r: &UnitQuaternion<f64>, rng: &mut impl Rng) -> UnitQuaternion<f64> {
-        let s = self.orientation_sigma_deg.to_radians();
+    /// A noisy observation of the marker position `p` (mm, tracker frame), its axis at
+    /// `cos_angle` to the line of sight.
+    pub fn position(&self, p: &Vector3<f64>, cos_angle: f64, rng: &mut impl Rng) -> Vector3<f64> {
+        let s = self.position_sigma_mm(p.norm()) * self.angle_factor(cos_angle);
+        let n = Vector3::new(gaussian(s, rng), gaussian(s, rng), gaussian(s, rng));
+        let r = self.line_of_sight_ratio;
+        if r == 1.0 || !(p.norm() > 0.0) {
+            return p + n;
+        }
+        let los = p.normalize();
+        let along = los * n.dot(&los);
+        p + (along * r + (n - along)) * (3.0 / (r * r + 2.0)).sqrt()
+    }
+
+    /// A noisy observation of the marker orientation `r`, its axis at `cos_angle` to the line
+    /// of sight.
+    pub fn orientation(&self, r: &UnitQuaternion<f64>, cos_angle: f64, rng: &mut impl Rng) -> UnitQuaternion<f64> {
+        let s = self.orientation_sigma_deg.to_radians() * self.angle_factor(cos_angle);
         UnitQuaternion::from_scaled_axis(Vector3::new(gaussian(s, rng), gaussian(s, rng), gaussian(s, rng))) * r
     }
+}
+
+/// Cosine of the angle between the marker's visible direction (`normal`, a unit vector in the
+/// marker frame) and the line from the marker to the tracker.
+pub fn facing_cos(p: &Vector3<f64>, r: &UnitQuaternion<f64>, normal: &Vector3<f64>) -> f64 {
+    let z = r * normal;
+    let n = p.norm();
+    if n > 0.0 { -z.dot(p) / n } else { 1.0 }
 }
 
 fn gaussian(sigma: f64, rng: &mut impl Rng) -> f64 {
@@ -192,6 +230,8 @@ pub struct VirtualCell<const N: usize> {
     pub truth: Kinematics<N>,
     /// The tracker's noise.
     pub noise: NoiseModel,
+    /// The tracker's systematic error (none unless [`VirtualCell::with_field`]).
+    pub field: TrackerField,
 }
 
 impl<const N: usize> VirtualCell<N> {
@@ -202,17 +242,29 @@ impl<const N: usize> VirtualCell<N> {
         errors: &ErrorParams,
         noise: NoiseModel,
     ) -> Result<Self, KinematicsError> {
-        Ok(Self { truth: Kinematics::new(robot, frames, errors)?, noise })
+        Ok(Self { truth: Kinematics::new(robot, frames, errors)?, noise, field: TrackerField::new(FieldSpec::NONE) })
+    }
+
+    /// The same cell measured by a tracker with this systematic error.
+    pub fn with_field(self, field: TrackerField) -> Self {
+        Self { field, ..self }
+    }
+
+    /// What the tracker reports before noise: the true marker pose through the field.
+    fn seen(&self, q: &SVector<f64, N>) -> Pose {
+        let t = self.truth.tracker_from_marker(q);
+        let (p, r) = self.field.apply(&t.translation.vector, &t.rotation);
+        Pose::from_parts(p.into(), r)
     }
 
     /// A full-pose tracker measurement at `q`.
     pub fn measure(&self, q: &SVector<f64, N>, rng: &mut impl Rng) -> Measurement<N> {
-        Measurement::pose(*q, &self.noise.perturb(&self.truth.tracker_from_marker(q), rng))
+        Measurement::pose(*q, &self.noise.perturb(&self.seen(q), rng))
     }
 
     /// A position-only (point marker) measurement at `q`.
     pub fn measure_position(&self, q: &SVector<f64, N>, rng: &mut impl Rng) -> Measurement<N> {
-        let p = self.truth.tracker_from_marker(q).translation.vector;
+        let p = self.seen(q).translation.vector;
         Measurement::position(*q, self.noise.perturb_point(&p, rng))
     }
 }

@@ -1,11 +1,13 @@
 //! The virtual robot's non-geometric behaviour, which no geometric calibration removes:
 //! gravity-dependent compliance of joints 2 and 3, slow thermal growth of the two long links,
-//! repeatability noise, and a servo with a dead time, a first-order response and a velocity
-//! limit.
+//! repeatability noise, lost motion (backlash) in every joint, and a servo with a dead time, a
+//! first-order or a second-order (underdamped: it overshoots) response and a velocity limit.
 //!
-//! Joint readings (what the encoders report) are the servo's positions; the links additionally
-//! deflect under gravity, so the true pose is the geometric truth evaluated at the deflected
-//! joints, with thermally grown links. Units: rad, mm, s.
+//! Joint readings (what the encoders report) are the servo's (motor-side) positions, quantised to
+//! the encoder's resolution; the output side trails them by up to half the lost motion, on the
+//! side the joint last moved from (a play model), and the links deflect under gravity, so the true
+//! pose is the geometric truth evaluated at the output joints, deflected, with thermally grown
+//! links. Units: rad, mm, s.
 
 use nalgebra::SVector;
 use rand::RngExt;
@@ -40,8 +42,20 @@ pub struct NonGeometric {
     /// Servo dead time (s): a command starts moving the joints this long after it was sent.
     #[serde(default)]
     pub servo_delay_s: f64,
+    /// Servo damping ratio ζ: 0 for a first-order servo (time constant `servo_tau_s`), otherwise
+    /// a second-order one with natural frequency 1/`servo_tau_s` (below 1 it overshoots a step
+    /// by exp(−πζ/√(1−ζ²)); it follows a ramp 2ζ·τ behind).
+    #[serde(default)]
+    pub servo_damping: f64,
     /// Joint velocity limit (rad/s).
     pub max_velocity_rad_s: f64,
+    /// Lost motion of every joint (rad, full width): the output trails the motor by half of it
+    /// on the side the joint last moved from.
+    #[serde(default)]
+    pub backlash_rad: f64,
+    /// Encoder resolution (rad; 0: exact readings).
+    #[serde(default)]
+    pub encoder_resolution_rad: f64,
 }
 
 impl NonGeometric {
@@ -62,6 +76,8 @@ pub struct VirtualRobot {
     truth: Kinematics<6>,
     q: SVector<f64, 6>,
     qd: SVector<f64, 6>,
+    /// Output side of the joints (behind `q` by up to half the lost motion).
+    out: SVector<f64, 6>,
     command: SVector<f64, 6>,
     /// Commands not yet in effect: (sim time they take effect, joints), in order.
     pending: std::collections::VecDeque<(f64, SVector<f64, 6>)>,
@@ -89,6 +105,7 @@ impl VirtualRobot {
             truth: Kinematics::new(robot, frames, errors)?,
             q: q0,
             qd: SVector::zeros(),
+            out: q0,
             command: q0,
             pending: std::collections::VecDeque::new(),
             offset: SVector::zeros(),
@@ -176,9 +193,27 @@ impl VirtualRobot {
         }
     }
 
-    /// The servo over `h` seconds: first order towards the command, velocity-limited.
+    /// The servo over `h` seconds: first or second order towards the command, velocity-limited;
+    /// the output side follows through the lost motion.
     fn integrate(&mut self, h: f64) {
-        let e = &self.effects;
+        let e = self.effects;
+        if e.servo_damping > 0.0 && e.servo_tau_s > 0.0 {
+            // Second order, in sub-steps short against the natural period (semi-implicit Euler).
+            let wn = 1.0 / e.servo_tau_s;
+            let n = (h * wn * 40.0).ceil().clamp(1.0, 10_000.0);
+            let dt = h / n;
+            for _ in 0..n as usize {
+                let a = (self.command - self.q) * (wn * wn) - self.qd * (2.0 * e.servo_damping * wn);
+                self.qd += a * dt;
+                let m = self.qd.amax();
+                if m > e.max_velocity_rad_s {
+                    self.qd *= e.max_velocity_rad_s / m;
+                }
+                self.q += self.qd * dt;
+                self.take_up_play();
+            }
+            return;
+        }
         // Exact for a first-order lag over the interval, whatever its length.
         let alpha = if e.servo_tau_s > 0.0 { -(-h / e.servo_tau_s).exp_m1() } else { 1.0 };
         let mut v = (self.command - self.q) * (alpha / h);
@@ -188,23 +223,38 @@ impl VirtualRobot {
         }
         self.q += v * h;
         self.qd = v;
+        self.take_up_play();
     }
 
-    /// The joints the links really sit at: servo position, gravity deflection, repeatability.
+    /// The output side moves only once the motor has taken up the play.
+    fn take_up_play(&mut self) {
+        let half = 0.5 * self.effects.backlash_rad;
+        for j in 0..6 {
+            let d = self.q[j] - self.out[j];
+            if d > half {
+                self.out[j] = self.q[j] - half;
+            } else if d < -half {
+                self.out[j] = self.q[j] + half;
+            }
+        }
+    }
+
+    /// The joints the links really sit at: the output side, gravity deflection, repeatability.
     pub fn true_joints(&self) -> SVector<f64, 6> {
-        let (q2, q23) = (self.q[1], self.q[1] + self.q[2]);
+        let (q2, q23) = (self.out[1], self.out[1] + self.out[2]);
         // Gravity torque shapes: largest with the arm (and forearm) horizontal.
         let h2 = (0.55 * q2.cos() + 0.45 * q23.cos()).abs();
         let h3 = q23.cos().abs();
-        let mut q = self.q + self.offset;
+        let mut q = self.out + self.offset;
         q[1] -= self.effects.compliance_j2_rad * h2 * q2.cos().signum();
         q[2] -= self.effects.compliance_j3_rad * h3 * q23.cos().signum();
         q
     }
 
-    /// Encoder readings (rad).
+    /// Encoder readings (rad): the motor side, quantised to the encoder's resolution.
     pub fn joints(&self) -> SVector<f64, 6> {
-        self.q
+        let r = self.effects.encoder_resolution_rad;
+        if r > 0.0 { self.q.map(|v| (v / r).round() * r) } else { self.q }
     }
 
     /// Joint velocities (rad/s).
@@ -239,7 +289,7 @@ mod tests {
         let frames = NominalFrames::paper();
         let e = crate::paper_errors(6);
         let q0 = SVector::<f64, 6>::from([0.0, -0.2, 0.1, -1.5, 1.5, 0.0]);
-        let effects = crate::VirtualCellSpec::embedded().effects;
+        let effects = crate::VirtualCellSpec::embedded_preset("ideal").effects;
         let mut stiff = VirtualRobot::new(&robot, &frames, &e, effects.geometric_only(), q0, 1).unwrap();
         let mut soft = VirtualRobot::new(
             &robot,
@@ -260,5 +310,70 @@ mod tests {
         }
         let sag = (stiff.tracker_from_tool().translation.vector - soft.tracker_from_tool().translation.vector).norm();
         assert!((0.25..0.8).contains(&sag), "sag {sag} mm");
+    }
+
+    fn bare(effects: NonGeometric, q0: SVector<f64, 6>) -> VirtualRobot {
+        let (robot, frames) = (builtin::ur10(), NominalFrames::paper());
+        VirtualRobot::new(&robot, &frames, &crate::paper_errors(6), effects, q0, 1).unwrap()
+    }
+
+    fn settle(r: &mut VirtualRobot, q: SVector<f64, 6>) {
+        r.command(q);
+        for _ in 0..1000 {
+            r.step(0.002);
+        }
+    }
+
+    /// Backlash: the same command reached from below and from above leaves the output joints a
+    /// full lost motion apart (the encoders read the same); reached from the same side twice,
+    /// they coincide. (With an underdamped servo the last motion is the overshoot's return: the
+    /// sides swap, and the undershoot that follows takes back part of the play.)
+    #[test]
+    fn backlash_depends_on_the_approach() {
+        let effects = NonGeometric {
+            backlash_rad: 50e-6,
+            servo_tau_s: 0.015,
+            ..crate::VirtualCellSpec::embedded_preset("ideal").effects.geometric_only()
+        };
+        let q0 = SVector::<f64, 6>::from([0.0, -1.2, 1.2, -1.5, -1.5, 0.0]);
+        let target = q0 + SVector::repeat(0.01);
+        let mut r = bare(effects, q0);
+        settle(&mut r, target - SVector::repeat(0.01));
+        settle(&mut r, target);
+        let from_below = r.true_joints();
+        settle(&mut r, target + SVector::repeat(0.01));
+        settle(&mut r, target);
+        let from_above = r.true_joints();
+        let d = from_above - from_below;
+        assert!(d.iter().all(|v| (v - 50e-6).abs() < 2e-6), "{d}");
+        assert!((r.joints() - target).amax() < 1e-7);
+        settle(&mut r, target + SVector::repeat(0.02));
+        settle(&mut r, target);
+        assert!((r.true_joints() - from_above).amax() < 2e-6);
+    }
+
+    /// The second-order servo overshoots a step by exp(−πζ/√(1−ζ²)) (4.6 % at ζ = 0.7) and
+    /// settles; the encoder reading is quantised.
+    #[test]
+    fn second_order_servo_overshoots_and_settles() {
+        let effects = NonGeometric {
+            servo_damping: 0.7,
+            servo_tau_s: 0.015,
+            encoder_resolution_rad: 1e-5,
+            ..crate::VirtualCellSpec::embedded_preset("ideal").effects.geometric_only()
+        };
+        let q0 = SVector::<f64, 6>::from([0.0, -1.2, 1.2, -1.5, -1.5, 0.0]);
+        let mut r = bare(effects, q0);
+        r.command(q0 + SVector::repeat(0.02));
+        let mut peak = 0.0f64;
+        for _ in 0..500 {
+            r.step(0.002);
+            peak = peak.max(r.q[0] - q0[0]);
+        }
+        let overshoot = peak / 0.02 - 1.0;
+        assert!((overshoot - 0.046).abs() < 0.005, "overshoot {overshoot}");
+        assert!((r.q[0] - q0[0] - 0.02).abs() < 1e-9);
+        let j = r.joints()[0];
+        assert!(((j / 1e-5).round() * 1e-5 - j).abs() < 1e-15);
     }
 }

@@ -7,7 +7,10 @@
 //! the online tracker. Units are in the key names; error parameters use the calibration file's
 //! units (mm for `x y z a d`, degrees for `alpha beta gamma theta`).
 
+use crate::clock::TrackerClock;
+use crate::field::{FieldSpec, TrackerField};
 use crate::robot::NonGeometric;
+use crate::tracker::TrackerSpec;
 use crate::{NoiseModel, TrackerNoise};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -59,6 +62,12 @@ pub enum TruthError {
 #[serde(deny_unknown_fields)]
 struct File {
     name: String,
+    /// The preset used when none is asked for.
+    #[serde(default)]
+    default_preset: Option<String>,
+    /// Named overlays: each a table of the keys it changes.
+    #[serde(default)]
+    presets: BTreeMap<String, toml::Table>,
     robot: String,
     cell: String,
     measurement_noise: String,
@@ -90,7 +99,13 @@ struct Effects {
     servo_tau_ms: f64,
     #[serde(default)]
     servo_delay_ms: f64,
+    #[serde(default)]
+    servo_damping: f64,
     max_velocity_deg_s: f64,
+    #[serde(default)]
+    backlash_urad: f64,
+    #[serde(default)]
+    encoder_resolution_urad: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -98,9 +113,51 @@ struct Effects {
 struct Tracker {
     rate_hz: f64,
     latency_ms: f64,
+    #[serde(default)]
+    latency_jitter_ms: f64,
     dropout: f64,
+    #[serde(default)]
+    frame_drop: f64,
+    #[serde(default = "no_occlusion")]
+    occlusion_angle_deg: f64,
+    #[serde(default = "z_axis")]
+    marker_normal: [f64; 3],
     orientation_sigma_deg: f64,
     accuracy_by_distance: Vec<Band>,
+    #[serde(default)]
+    noise_angle_gain: f64,
+    #[serde(default = "one")]
+    line_of_sight_ratio: f64,
+    #[serde(default)]
+    field_error_mm: f64,
+    #[serde(default)]
+    field_error_deg: f64,
+    #[serde(default = "field_wavelength")]
+    field_wavelength_mm: f64,
+    #[serde(default)]
+    field_seed: u64,
+    #[serde(default)]
+    clock_offset_ms: f64,
+    #[serde(default)]
+    clock_drift_ppm: f64,
+    #[serde(default)]
+    stated_accuracy_mm: Option<f64>,
+}
+
+fn no_occlusion() -> f64 {
+    180.0
+}
+
+fn z_axis() -> [f64; 3] {
+    [0.0, 0.0, 1.0]
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn field_wavelength() -> f64 {
+    2000.0
 }
 
 #[derive(Debug, Deserialize)]
@@ -110,19 +167,6 @@ struct Band {
     accuracy_3d_mm: f64,
 }
 
-/// The simulated tracker of the online cell (`tracker-sim`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrackerSpec {
-    /// Sample rate (Hz).
-    pub rate_hz: f64,
-    /// Exposure-to-publish latency (ms).
-    pub latency_ms: f64,
-    /// Probability of an occluded sample.
-    pub dropout: f64,
-    /// Per-sample noise: position by distance, orientation.
-    pub noise: TrackerNoise,
-}
-
 /// A virtual cell: the truth and its tracker.
 #[derive(Debug, Clone)]
 pub struct VirtualCellSpec {
@@ -130,6 +174,10 @@ pub struct VirtualCellSpec {
     pub origin: String,
     /// The file's `name`.
     pub name: String,
+    /// The preset in effect (`none` for a file without presets).
+    pub preset: String,
+    /// The presets the file offers.
+    pub presets: Vec<String>,
     /// The nominal robot description the truth is built on.
     pub robot: RobotDescription,
     /// The nominal cell (frames, tool, the fit's noise figures, NatNet mapping).
@@ -153,39 +201,58 @@ pub struct VirtualCellSpec {
 }
 
 impl VirtualCellSpec {
-    /// The shipped default, `config/cells/virtual.toml`.
+    /// The shipped default, `config/cells/virtual.toml`, with its default preset.
     pub fn embedded() -> Self {
-        Self::embedded_file(VIRTUAL_TOML, "config/cells/virtual.toml")
+        Self::embedded_file(VIRTUAL_TOML, "config/cells/virtual.toml", None)
+    }
+
+    /// The shipped default with the named preset (`ideal`, `optical-cmm`, `mocap`, `paper`).
+    pub fn embedded_preset(preset: &str) -> Self {
+        Self::embedded_file(VIRTUAL_TOML, "config/cells/virtual.toml", Some(preset))
     }
 
     /// The source paper's simulation study, `config/cells/paper-study.toml`.
     pub fn paper_study() -> Self {
-        Self::embedded_file(PAPER_STUDY_TOML, "config/cells/paper-study.toml")
+        Self::embedded_file(PAPER_STUDY_TOML, "config/cells/paper-study.toml", None)
     }
 
-    fn embedded_file(text: &str, name: &str) -> Self {
-        match Self::from_toml_str(text, Path::new(name), None) {
+    fn embedded_file(text: &str, name: &str, preset: Option<&str>) -> Self {
+        match Self::from_toml_str(text, Path::new(name), None, preset) {
             Ok(s) => Self { origin: format!("embedded {name}"), ..s },
             Err(e) => panic!("embedded virtual-cell file {name} is invalid: {e}"),
         }
     }
 
-    /// Reads a virtual-cell file; relative robot and cell paths are taken from its directory.
-    pub fn from_file(path: &Path) -> Result<Self, TruthError> {
+    /// Reads a virtual-cell file with a preset (its default when `None`); relative robot and
+    /// cell paths are taken from its directory.
+    pub fn from_file(path: &Path, preset: Option<&str>) -> Result<Self, TruthError> {
         let text = std::fs::read_to_string(path).map_err(|source| TruthError::Io { path: path.to_owned(), source })?;
         let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        Self::from_toml_str(&text, path, Some(&dir))
+        Self::from_toml_str(&text, path, Some(&dir), preset)
     }
 
-    /// `--truth FILE` or the embedded default.
-    pub fn load(path: Option<&Path>) -> Result<Self, TruthError> {
-        path.map_or_else(|| Ok(Self::embedded()), Self::from_file)
+    /// `--truth FILE` or the embedded default, with `--preset` (the file's default when `None`).
+    pub fn load(path: Option<&Path>, preset: Option<&str>) -> Result<Self, TruthError> {
+        match path {
+            Some(p) => Self::from_file(p, preset),
+            None => {
+                let s = Self::from_toml_str(VIRTUAL_TOML, Path::new("config/cells/virtual.toml"), None, preset)?;
+                Ok(Self { origin: "embedded config/cells/virtual.toml".into(), ..s })
+            }
+        }
     }
 
-    /// Parses a virtual-cell file; `dir` resolves relative paths (`None`: built-in names only).
-    pub fn from_toml_str(text: &str, origin: &Path, dir: Option<&Path>) -> Result<Self, TruthError> {
+    /// Parses a virtual-cell file with a preset (the file's `default_preset` when `None`); `dir`
+    /// resolves relative paths (`None`: built-in names only).
+    pub fn from_toml_str(
+        text: &str,
+        origin: &Path,
+        dir: Option<&Path>,
+        preset: Option<&str>,
+    ) -> Result<Self, TruthError> {
         let f: File =
             toml::from_str(text).map_err(|e| TruthError::Parse { path: origin.to_owned(), message: e.to_string() })?;
+        let (f, preset, presets) = with_preset(f, text, origin, preset)?;
         let invalid =
             |key: &str, message: String| TruthError::Invalid { path: origin.to_owned(), key: key.into(), message };
         let robot = resolve_robot(&f.robot, dir).map_err(|m| invalid("robot", m))?;
@@ -221,8 +288,15 @@ impl VirtualCellSpec {
             repeatability_rad: non_negative("robot_effects.repeatability_urad", e.repeatability_urad, 1e4)? / 1e6,
             servo_tau_s: non_negative("robot_effects.servo_tau_ms", e.servo_tau_ms, 1e4)? / 1e3,
             servo_delay_s: non_negative("robot_effects.servo_delay_ms", e.servo_delay_ms, 1e3)? / 1e3,
+            servo_damping: non_negative("robot_effects.servo_damping", e.servo_damping, 10.0)?,
             max_velocity_rad_s: positive("robot_effects.max_velocity_deg_s", e.max_velocity_deg_s, 3600.0)?
                 .to_radians(),
+            backlash_rad: non_negative("robot_effects.backlash_urad", e.backlash_urad, 1e4)? / 1e6,
+            encoder_resolution_rad: non_negative(
+                "robot_effects.encoder_resolution_urad",
+                e.encoder_resolution_urad,
+                1e4,
+            )? / 1e6,
         };
         let offline_repeatability_mm =
             non_negative("robot_effects.offline_repeatability_mm", e.offline_repeatability_mm, 10.0)?;
@@ -246,14 +320,47 @@ impl VirtualCellSpec {
                 "the last band must reach every distance (below_mm = inf)".into(),
             ));
         }
+        let signed = |key: &str, v: f64, max: f64| {
+            if v.abs() <= max { Ok(v) } else { Err(invalid(key, format!("{v}: −{max} ≤ value ≤ {max}"))) }
+        };
         let tracker = TrackerSpec {
             rate_hz: positive("tracker.rate_hz", t.rate_hz, 1000.0)?,
             latency_ms: non_negative("tracker.latency_ms", t.latency_ms, 1000.0)?,
+            latency_jitter_ms: non_negative("tracker.latency_jitter_ms", t.latency_jitter_ms, 1000.0)?,
             dropout: non_negative("tracker.dropout", t.dropout, 1.0)?,
+            frame_drop: non_negative("tracker.frame_drop", t.frame_drop, 0.99)?,
+            occlusion_angle_deg: positive("tracker.occlusion_angle_deg", t.occlusion_angle_deg, 180.0)?,
+            marker_normal: {
+                let n = nalgebra::Vector3::from(t.marker_normal);
+                if !(n.norm() > 1e-6 && n.norm() <= 1e6) {
+                    return Err(invalid(
+                        "tracker.marker_normal",
+                        format!("{:?}: a non-zero direction", t.marker_normal),
+                    ));
+                }
+                n.normalize()
+            },
             noise: TrackerNoise {
                 accuracy_by_distance: bands,
                 orientation_sigma_deg: non_negative("tracker.orientation_sigma_deg", t.orientation_sigma_deg, 10.0)?,
+                angle_gain: non_negative("tracker.noise_angle_gain", t.noise_angle_gain, 100.0)?,
+                line_of_sight_ratio: positive("tracker.line_of_sight_ratio", t.line_of_sight_ratio, 100.0)?,
             },
+            field: TrackerField::new(FieldSpec {
+                rms_mm: non_negative("tracker.field_error_mm", t.field_error_mm, 100.0)?,
+                rms_deg: non_negative("tracker.field_error_deg", t.field_error_deg, 10.0)?,
+                wavelength_mm: positive("tracker.field_wavelength_mm", t.field_wavelength_mm, 1e6)?,
+                line_of_sight_ratio: positive("tracker.line_of_sight_ratio", t.line_of_sight_ratio, 100.0)?,
+                seed: t.field_seed,
+            }),
+            clock: TrackerClock {
+                offset_ms: signed("tracker.clock_offset_ms", t.clock_offset_ms, 1000.0)?,
+                drift_ppm: signed("tracker.clock_drift_ppm", t.clock_drift_ppm, 1e4)?,
+            },
+            stated_accuracy_mm: t
+                .stated_accuracy_mm
+                .map(|v| positive("tracker.stated_accuracy_mm", v, 100.0))
+                .transpose()?,
         };
         let (factory, factory_conf) = match &f.factory {
             None => (None, None),
@@ -265,6 +372,8 @@ impl VirtualCellSpec {
         Ok(Self {
             origin: origin.display().to_string(),
             name: f.name,
+            preset,
+            presets,
             robot,
             cell,
             errors,
@@ -287,6 +396,58 @@ impl VirtualCellSpec {
     /// leaves the base to be estimated), with the injected base and marker errors on top.
     pub fn frames(&self) -> NominalFrames {
         NominalFrames::from_cell(&self.cell, NominalFrames::paper().tracker_from_base)
+    }
+}
+
+/// The file with the chosen preset laid over it: (the merged file, the preset's name, every
+/// preset's name). A preset is a table of the keys it changes (`[presets.NAME.tracker]` …),
+/// merged key by key into the file.
+fn with_preset(
+    f: File,
+    text: &str,
+    origin: &Path,
+    preset: Option<&str>,
+) -> Result<(File, String, Vec<String>), TruthError> {
+    let names: Vec<String> = f.presets.keys().cloned().collect();
+    let invalid =
+        |key: &str, message: String| TruthError::Invalid { path: origin.to_owned(), key: key.into(), message };
+    if let Some(d) = &f.default_preset
+        && !f.presets.contains_key(d)
+    {
+        return Err(invalid("default_preset", format!("`{d}`: not among the presets ({})", list(&names))));
+    }
+    let Some(name) = preset.map(str::to_owned).or_else(|| f.default_preset.clone()) else {
+        return Ok((f, "none".into(), names));
+    };
+    let Some(overlay) = f.presets.get(&name) else {
+        let have = if names.is_empty() { "the file has none".to_owned() } else { list(&names) };
+        return Err(invalid("preset", format!("`{name}`: no such preset ({have})")));
+    };
+    if overlay.is_empty() {
+        return Ok((f, name, names));
+    }
+    let mut base: toml::Table =
+        toml::from_str(text).map_err(|e| TruthError::Parse { path: origin.to_owned(), message: e.to_string() })?;
+    merge(&mut base, overlay);
+    let merged: File = base
+        .try_into()
+        .map_err(|e| TruthError::Parse { path: origin.to_owned(), message: format!("preset `{name}`: {e}") })?;
+    Ok((merged, name, names))
+}
+
+fn list(names: &[String]) -> String {
+    names.join(", ")
+}
+
+/// Lays `overlay` over `base`, table into table, other values replaced.
+fn merge(base: &mut toml::Table, overlay: &toml::Table) {
+    for (k, v) in overlay {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
     }
 }
 
@@ -354,7 +515,8 @@ mod tests {
     /// `NonGeometric::default()`, `Scenario::tilted([0.12, -0.08], ur10)`, the tracker's bands).
     #[test]
     fn the_shipped_virtual_cell_is_the_demo_truth() {
-        let v = VirtualCellSpec::embedded();
+        let v = VirtualCellSpec::embedded_preset("ideal");
+        assert_eq!(v.preset, "ideal");
         assert_eq!(v.robot, builtin::ur10());
         assert_eq!(v.cell, builtin::paper_cell());
         let errors = crate::with_tilts(crate::paper_errors(6), &[(3, 0.12), (4, -0.08)]);
@@ -391,7 +553,8 @@ mod tests {
         std::fs::write(dir.join("ur10-factory.conf"), UR10_FACTORY_CONF).unwrap();
         let text = VIRTUAL_TOML.replace("robot = \"ur10\"", "robot = \"r.toml\"");
         std::fs::write(dir.join("v.toml"), text).unwrap();
-        let v = VirtualCellSpec::from_file(&dir.join("v.toml")).unwrap();
+        let v = VirtualCellSpec::from_file(&dir.join("v.toml"), Some("mocap")).unwrap();
+        assert_eq!(v.preset, "mocap");
         assert_eq!(v.robot, builtin::ur10());
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -399,16 +562,47 @@ mod tests {
     #[test]
     fn a_bad_file_names_the_key() {
         let bad = VIRTUAL_TOML.replace("thermal_tau_s = 60.0", "thermal_tau_s = -1.0");
-        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None).unwrap_err().to_string();
+        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None, None).unwrap_err().to_string();
         assert!(e.contains("v.toml") && e.contains("robot_effects.thermal_tau_s"), "{e}");
         let bad = VIRTUAL_TOML.replace("[errors.base]", "[errors.bogus]");
-        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None).unwrap_err().to_string();
+        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None, None).unwrap_err().to_string();
         assert!(e.contains("errors.bogus."), "{e}");
         let bad = VIRTUAL_TOML.replace("rate_hz = 40.0", "rate_hz = 40.0\nrate_khz = 1.0");
-        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None).unwrap_err().to_string();
+        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None, None).unwrap_err().to_string();
         assert!(e.contains("rate_khz"), "{e}");
         let bad = VIRTUAL_TOML.replace("robot = \"ur10\"", "robot = \"ur5\"");
-        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None).unwrap_err().to_string();
+        let e = VirtualCellSpec::from_toml_str(&bad, Path::new("v.toml"), None, None).unwrap_err().to_string();
         assert!(e.contains("`robot`") && e.contains("ur5"), "{e}");
+    }
+
+    /// The default is the optical-CMM preset; every shipped preset loads and changes what it
+    /// names (the ideal one nothing); an unknown one, or a bad key in one, is refused by name.
+    #[test]
+    fn presets_lay_their_keys_over_the_file() {
+        let d = VirtualCellSpec::embedded();
+        assert_eq!(d.preset, "optical-cmm");
+        assert_eq!(d.presets, ["ideal", "mocap", "optical-cmm", "paper"]);
+        let ideal = VirtualCellSpec::embedded_preset("ideal");
+        assert!(d.tracker.field.spec().rms_mm > 0.0 && ideal.tracker.field.is_zero());
+        assert!(d.effects.backlash_rad > 0.0 && ideal.effects.backlash_rad == 0.0);
+        assert_eq!(d.errors.as_slice(), ideal.errors.as_slice(), "presets leave the geometry alone");
+        assert_eq!(d.effects.compliance_j2_rad, ideal.effects.compliance_j2_rad);
+        let m = VirtualCellSpec::embedded_preset("mocap");
+        assert_eq!((m.tracker.rate_hz, m.tracker.clock.offset_ms, m.tracker.clock.drift_ppm), (240.0, 2.0, 50.0));
+        assert_eq!(VirtualCellSpec::embedded_preset("paper").tracker.stated_accuracy_mm, Some(0.08));
+        let p = Path::new("v.toml");
+        let e = VirtualCellSpec::from_toml_str(VIRTUAL_TOML, p, None, Some("laser")).unwrap_err().to_string();
+        assert!(e.contains("`laser`") && e.contains("optical-cmm"), "{e}");
+        let bad = VIRTUAL_TOML.replace("field_seed = 11", "field_seed = 11\nfield_eror_mm = 1.0");
+        let e = VirtualCellSpec::from_toml_str(&bad, p, None, Some("mocap")).unwrap_err().to_string();
+        assert!(e.contains("preset `mocap`") && e.contains("field_eror_mm"), "{e}");
+        let bad = VIRTUAL_TOML.replace("backlash_urad = 40.0", "backlash_urad = nan");
+        let e = VirtualCellSpec::from_toml_str(&bad, p, None, None).unwrap_err().to_string();
+        assert!(e.contains("robot_effects.backlash_urad"), "{e}");
+        let bad = VIRTUAL_TOML.replace("default_preset = \"optical-cmm\"", "default_preset = \"cmm\"");
+        let e = VirtualCellSpec::from_toml_str(&bad, p, None, None).unwrap_err().to_string();
+        assert!(e.contains("default_preset") && e.contains("`cmm`"), "{e}");
+        let e = VirtualCellSpec::from_toml_str(PAPER_STUDY_TOML, p, None, Some("ideal")).unwrap_err().to_string();
+        assert!(e.contains("the file has none"), "{e}");
     }
 }

@@ -5,7 +5,7 @@
 use crate::args::TruthOptions;
 use crate::inputs::DOF;
 use crate::scenario::Scenario;
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result, anyhow, bail};
 use std::path::PathBuf;
 use truepose_io::calfile::CalibrationFile;
 use truepose_io::{read_joints, write_atomic, write_poses};
@@ -230,11 +230,10 @@ pub fn run(args: &DemoArgs) -> Result<String> {
     //    lag; tracker simulator at 1 kHz; controller at 500 Hz) over iceoryx2, the same program.
     s.push_str("\n5. online: virtual-robot + tracker-sim + run over shared memory, the same program\n");
     let mut rows = Vec::new();
+    let mut failed: Vec<String> = Vec::new();
     // The simulators run on the same virtual cell.
-    let sim_extra: Vec<&str> = match &args.truth.truth {
-        Some(p) => vec!["--truth", p.to_str().ok_or_else(|| anyhow!("--truth: the path is not UTF-8"))?],
-        None => vec![],
-    };
+    let forward = args.truth.forward();
+    let sim_extra: Vec<&str> = forward.iter().map(String::as_str).collect();
     for (name, feedback) in [("offline (calibrated model only)", false), ("online (tracker feedback)", true)] {
         let exe = std::env::current_exe()?;
         // The loop spins the last 1000 µs before each deadline, taking the inputs as they arrive
@@ -269,6 +268,13 @@ pub fn run(args: &DemoArgs) -> Result<String> {
                 hole_ok &= lat < plate.clearance_mm && ang < plate.angle_tol_deg;
             }
             ok += usize::from(hole_ok);
+        }
+        if cell_run.status != 0 {
+            failed.push(format!(
+                "demo step 5{}: `truepose run` exited with status {}",
+                if feedback { "b" } else { "a" },
+                cell_run.status
+            ));
         }
         rows.push((name, ok, sum / n.max(1) as f64, worst, worst_deg, cell_run.report.clone()));
         s.push_str(&format!(
@@ -320,6 +326,11 @@ pub fn run(args: &DemoArgs) -> Result<String> {
     }
     s.push_str("   (online figures vary from run to run by a few µm: the processes run on the machine's real clock)\n");
     s.push_str(&files_written(dir));
+    if !failed.is_empty() {
+        // What ran is shown; the run did not do what was asked.
+        print!("{s}");
+        bail!("{}", failed.join("; "));
+    }
     Ok(s)
 }
 

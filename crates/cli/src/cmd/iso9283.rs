@@ -195,7 +195,7 @@ pub fn run(args: &Iso9283Args) -> Result<String> {
     );
     let _ = writeln!(
         s,
-        "  AP: barycentre to command (as the tracker measures; 'AP true' from the ground truth); RP = l̄ + 3·S_l; floor: the averaged tracker noise (3-D RMS)"
+        "  AP: barycentre to command (as the tracker measures; 'AP true' from the ground truth); RP = l̄ + 3·S_l; floor: the tracker's systematic field and its averaged noise (3-D RMS)"
     );
     s.push_str(&table(&result));
     if let Some(p) = &out {

@@ -237,7 +237,7 @@ fn run_latency(a: &LatencyRunArgs) -> Result<(String, u8)> {
             format!("UR at ur://{} (tracker on domain `{}`)", addr.rtde(), a.bus.domain),
         ),
         None => {
-            let sim_extra = a.truth.truth.iter().flat_map(|p| ["--truth".into(), p.display().to_string()]).collect();
+            let sim_extra = a.truth.forward();
             (Target::Virtual { sim_extra }, format!("virtual cell ({}; fresh domains)", truth.origin))
         }
     };

@@ -376,7 +376,7 @@ fn iso_section(path: &Path) -> Result<Section> {
         title: "ISO 9283 pose accuracy and repeatability".into(),
         blocks: vec![
             Block::Paragraph(format!(
-                "From {}: {} cycles over five poses in a {} mm cube, {} tracker samples per measurement. AP: barycentre of the attained poses to the command; RP = l̄ + 3·S_l; floor: the averaged tracker noise; 'true': the virtual cell's ground truth.",
+                "From {}: {} cycles over five poses in a {} mm cube, {} tracker samples per measurement. AP: barycentre of the attained poses to the command; RP = l̄ + 3·S_l; floor: the tracker's systematic field and its averaged noise; 'true': the virtual cell's ground truth.",
                 path.display(),
                 o.cycles,
                 o.cube_mm,

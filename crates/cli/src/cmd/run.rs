@@ -295,12 +295,27 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
     let truth_watch = crate::watch::TruthWatch::start(domain).ok();
     let report = truepose_controller::run(&mut ctl, ports, &opts);
     let truth_note = match (truth_watch.map(|w| w.finish()), &program, point) {
-        (Some(trace), Some(program), Point::Tool | Point::Marker) if !trace.is_empty() => {
+        (Some((trace, floor)), Some(program), Point::Tool | Point::Marker) if !trace.is_empty() => {
             match crate::watch::accuracy(&trace, &report, program, point == Point::Tool) {
-                Some((n, mean, max, max_deg)) => format!(
-                    "  accuracy against the virtual robot's ground truth (on the bus): {n} targets, true {} error mean {mean:.4} mm, max {max:.4} mm, max {max_deg:.4}°\n",
-                    if point == Point::Tool { "tool" } else { "marker" }
-                ),
+                Some((n, mean, max, max_deg)) => {
+                    let lever = marker_from_point.translation.vector.norm();
+                    let (feedback, samples) = (config.feedback, config.samples_per_round);
+                    let bound = match floor {
+                        Some([fm, fd, nm, nd]) if feedback => {
+                            let field = fm.hypot(fd.to_radians() * lever);
+                            let noise = nm.hypot(nd.to_radians() * lever) / f64::from(samples.max(1)).sqrt();
+                            format!(
+                                "; floor {:.4} mm (the tracker's field {field:.4}, its noise {noise:.4} over {samples} samples)",
+                                field.hypot(noise)
+                            )
+                        }
+                        _ => String::new(),
+                    };
+                    format!(
+                        "  accuracy against the virtual robot's ground truth (on the bus): {n} targets, true {} error mean {mean:.4} mm, max {max:.4} mm, max {max_deg:.4}°{bound}\n",
+                        if point == Point::Tool { "tool" } else { "marker" }
+                    )
+                }
                 None => String::new(),
             }
         }
@@ -335,6 +350,17 @@ fn summary(report: &truepose_controller::RunReport, program_len: usize, hardenin
     }
     if let Some(b) = &report.branch {
         s.push_str(&format!("  IK branch: {b}\n"));
+    }
+    let c = &report.tracker_clock;
+    if !c.estimated {
+        s.push_str("  tracker clock: taken to agree with the robot's (--no-clock-estimate)\n");
+    } else if c.blocks > 0 {
+        s.push_str(&format!(
+            "  tracker clock: {:+.3} ms from the robot's, drifting {:+.1} ppm (estimated from {} one-second blocks of motion)\n",
+            c.offset_ms, c.drift_ppm, c.blocks
+        ));
+    } else {
+        s.push_str("  tracker clock: not estimated (too little motion); taken to agree with the robot's\n");
     }
     let refused = report.rejections.total();
     if refused > 0 {

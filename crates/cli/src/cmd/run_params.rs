@@ -67,6 +67,18 @@ pub struct RunParams {
     /// A static target (or the path) that gets no accepted tracker sample for this long faults (ms).
     #[arg(long, default_value_t = ms(defaults().measure_timeout_ns))]
     pub measure_timeout_ms: f64,
+    /// Static targets: reach every goal by the same final move, from a via point this far below
+    /// it on every joint (deg; 0: straight to the goal), so lost motion is taken up alike.
+    #[arg(long, default_value_t = defaults().approach_rad.to_degrees())]
+    pub approach_deg: f64,
+    /// Take the tracker's clock to agree with the robot's instead of estimating its offset
+    /// online from the motion.
+    #[arg(long)]
+    pub no_clock_estimate: bool,
+    /// The largest tracker clock offset believed (ms): the estimate's bound, and how far ahead
+    /// an exposure may lie before the offset has been estimated.
+    #[arg(long, default_value_t = ms(defaults().max_clock_offset_ns))]
+    pub max_clock_offset_ms: f64,
     /// Correction rounds per target, at most.
     #[arg(long, default_value_t = defaults().max_rounds)]
     pub rounds: u32,
@@ -117,6 +129,9 @@ struct ParamsFile {
     feedback_optional: Option<bool>,
     tracker_wait_ms: Option<f64>,
     measure_timeout_ms: Option<f64>,
+    approach_deg: Option<f64>,
+    no_clock_estimate: Option<bool>,
+    max_clock_offset_ms: Option<f64>,
     rounds: Option<u32>,
     samples: Option<u32>,
     clamp_mm: Option<f64>,
@@ -179,6 +194,9 @@ impl RunParams {
             feedback_optional,
             tracker_wait_ms,
             measure_timeout_ms,
+            approach_deg,
+            no_clock_estimate,
+            max_clock_offset_ms,
             rounds,
             samples,
             clamp_mm,
@@ -223,6 +241,12 @@ impl RunParams {
                 bail!("{name} {v}: must be finite and not negative");
             }
         }
+        if !(0.0..=5.0).contains(&self.approach_deg) {
+            bail!("--approach-deg {}: 0 … 5°", self.approach_deg);
+        }
+        if !(0.0..=1000.0).contains(&self.max_clock_offset_ms) {
+            bail!("--max-clock-offset-ms {}: 0 … 1000 ms", self.max_clock_offset_ms);
+        }
         if self.no_feedback && self.feedback_optional {
             bail!("--no-feedback and --feedback-optional: choose one");
         }
@@ -250,6 +274,9 @@ impl RunParams {
             clamp_deg: self.clamp_deg,
             max_sample_age_ns: (self.max_sample_age_ms * 1e6) as u64,
             max_joint_speed_rad_s: self.max_joint_speed_deg_s.to_radians(),
+            approach_rad: self.approach_deg.to_radians(),
+            estimate_clock: !self.no_clock_estimate,
+            max_clock_offset_ns: (self.max_clock_offset_ms * 1e6) as u64,
             ..Config::default()
         }
     }

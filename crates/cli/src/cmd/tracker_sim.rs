@@ -37,9 +37,16 @@ pub struct TrackerSimArgs {
     /// Probability of an occluded sample; the virtual cell's (0.01) when absent.
     #[arg(long)]
     pub dropout: Option<f64>,
-    /// Orientation noise, 1σ per axis (deg); the virtual cell's (0.01) when absent.
+    /// Orientation noise, 1σ per axis (deg); the virtual cell's when absent.
     #[arg(long)]
     pub orientation_sigma_deg: Option<f64>,
+    /// The tracker clock's offset from the robot's at the start (ms, positive: ahead); the
+    /// virtual cell's when absent.
+    #[arg(long, allow_hyphen_values = true)]
+    pub clock_offset_ms: Option<f64>,
+    /// The tracker clock's drift (ppm, positive: fast); the virtual cell's when absent.
+    #[arg(long, allow_hyphen_values = true)]
+    pub clock_drift_ppm: Option<f64>,
     /// Fault injection: after this many seconds keep publishing one old sample.
     #[arg(long)]
     pub freeze_after_s: Option<f64>,
@@ -155,9 +162,31 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
     }
     let latency_ms = args.latency_ms.unwrap_or(spec.tracker.latency_ms);
     let dropout = args.dropout.unwrap_or(spec.tracker.dropout);
-    let mut noise = spec.tracker.noise.clone();
+    let mut tracker = spec.tracker.clone();
     if let Some(s) = args.orientation_sigma_deg {
-        noise.orientation_sigma_deg = s;
+        tracker.noise.orientation_sigma_deg = s;
+    }
+    if let Some(v) = args.clock_offset_ms {
+        tracker.clock.offset_ms = v;
+    }
+    if let Some(v) = args.clock_drift_ppm {
+        tracker.clock.drift_ppm = v;
+    }
+    for (flag, v, max) in [
+        ("--latency-ms", latency_ms, 1000.0),
+        ("--dropout", dropout, 1.0),
+        ("--orientation-sigma-deg", tracker.noise.orientation_sigma_deg, 10.0),
+    ] {
+        if !(0.0..=max).contains(&v) {
+            bail!("{flag} {v}: 0 ≤ value ≤ {max}");
+        }
+    }
+    if !(tracker.clock.offset_ms.abs() <= 1000.0 && tracker.clock.drift_ppm.abs() <= 1e4) {
+        bail!(
+            "--clock-offset-ms {} / --clock-drift-ppm {}: within ±1000 ms and ±10000 ppm",
+            tracker.clock.offset_ms,
+            tracker.clock.drift_ppm
+        );
     }
     let natnet = args.natnet.then(|| NatNetServe {
         addr: args.natnet_addr,
@@ -183,17 +212,26 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
             }
         }
     };
+    let t0 = now_ns();
+    let f = tracker.field.spec();
     eprintln!(
-        "tracker-sim: {} on domain `{}` at {rate_hz} Hz, latency {latency_ms} ms, dropout {dropout}{}",
+        "tracker-sim: {} (preset {}) on domain `{}` at {rate_hz} Hz, latency {latency_ms} ms (+ up to {} ms), dropout {dropout}, field {} mm / {}°, clock {:+} ms at {t0} ns drifting {:+} ppm{}",
         spec.origin,
+        spec.preset,
         args.bus.domain,
+        tracker.latency_jitter_ms,
+        f.rms_mm,
+        f.rms_deg,
+        tracker.clock.offset_ms,
+        tracker.clock.drift_ppm,
         natnet.as_ref().map_or(String::new(), |n| format!(", NatNet on {}", n.addr))
     );
     let mut rng = truepose_sim::rng(args.seed);
     let period = (1e9 / rate_hz) as u64;
     let latency = (latency_ms * 1e6) as u64;
+    let jitter_ns = tracker.latency_jitter_ms * 1e6;
     let mut ring: VecDeque<GroundTruth> = VecDeque::with_capacity(RING);
-    let t0 = now_ns();
+    let mut dropped = 0u64;
     let mut deadline = t0;
     let (mut seq, mut frozen, mut burst) = (0u64, None::<TrackerSample>, 0u32);
     let mut last_exposure = 0u64;
@@ -215,26 +253,34 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
             out.send(&TrackerSample { publish_ns: now_ns(), ..f })?;
             continue;
         }
-        // The exposure happened `latency` ago: take the truth nearest to it.
-        let exposure = now_ns().saturating_sub(latency);
+        // The exposure happened `latency` (and some jitter) ago: take the truth nearest to it.
+        let jitter = if jitter_ns > 0.0 { rng.random_range(0.0..jitter_ns) as u64 } else { 0 };
+        let exposure = now_ns().saturating_sub(latency + jitter);
         // The marker at the exposure itself: the truth interpolated between the robot's states
         // around it (a camera's exposure falls between two robot cycles), the nearest one where
         // the exposure is outside the states received so far.
         let Some(g) = truth_at(&ring, exposure) else { continue };
         seq += 1;
-        let valid = !rng.random_bool(dropout.clamp(0.0, 1.0));
-        let mut pos = noise.position(&Vector3::from(g.marker_mm), &mut rng);
+        if tracker.frame_drop > 0.0 && rng.random_bool(tracker.frame_drop.clamp(0.0, 1.0)) {
+            dropped += 1; // a frame lost on the way: its number is skipped
+            continue;
+        }
+        let [w, x, y, z] = g.marker_quaternion;
+        let true_r = UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z));
+        // Seen through the field with noise by distance and angle; occluded when facing away.
+        let seen = tracker.observe(&Vector3::from(g.marker_mm), &true_r, &mut rng);
+        let valid = !rng.random_bool(dropout) && seen.is_some();
+        let (mut pos, noisy) = seen.unwrap_or((Vector3::from(g.marker_mm), true_r));
         if (args.outlier_at_s.is_some_and(|t| elapsed >= t) || reached(args.outlier_at_target))
             && burst < args.outlier_count
         {
             pos.x += args.outlier_mm;
             burst += 1;
         }
-        let [w, x, y, z] = g.marker_quaternion;
-        let noisy = noise.orientation(&UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)), &mut rng);
         let mut sample = TrackerSample {
             seq,
-            exposure_ns: g.stamp_ns.max(last_exposure + 1),
+            // Stamped by the tracker's own clock.
+            exposure_ns: tracker.clock.stamp(g.stamp_ns, t0).max(last_exposure + 1),
             publish_ns: now_ns(),
             position_mm: pos.into(),
             quaternion: [noisy.w, noisy.i, noisy.j, noisy.k],
@@ -261,7 +307,10 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
             frozen = Some(sample);
         }
     }
-    Ok(format!("tracker-sim: stopped after {seq} samples ({injected} corrupt samples injected)\n"))
+    Ok(format!(
+        "tracker-sim: stopped after {seq} samples ({dropped} frames dropped, {injected} corrupt samples injected); clock {:+} ms at {t0} ns drifting {:+} ppm\n",
+        tracker.clock.offset_ms, tracker.clock.drift_ppm
+    ))
 }
 
 /// The true marker at `t`: interpolated (position linearly, orientation by slerp) between the two

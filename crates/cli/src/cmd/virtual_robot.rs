@@ -186,7 +186,20 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
         }
         states.send(state)?;
         let (m, t) = (robot.tracker_from_marker(), robot.tracker_from_tool());
+        let r = nalgebra::UnitQuaternion::from_rotation_matrix(&m.rotation);
+        let angle = spec.tracker.noise.angle_factor(truepose_sim::facing_cos(
+            &m.translation.vector,
+            &r,
+            &spec.tracker.marker_normal,
+        ));
+        let f = spec.tracker.field.spec();
         truth.send(GroundTruth {
+            tracker_floor: [
+                f.rms_mm,
+                f.rms_deg,
+                3f64.sqrt() * spec.tracker.noise.position_sigma_mm(m.translation.vector.norm()) * angle,
+                3f64.sqrt() * spec.tracker.noise.orientation_sigma_deg * angle,
+            ],
             seq,
             stamp_ns: stamp,
             marker_mm: m.translation.vector.into(),

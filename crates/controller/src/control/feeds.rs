@@ -35,7 +35,12 @@ impl Controller<'_> {
     /// # Real-time
     /// Allocation-free; O(history) for the exposure match.
     pub fn on_tracker(&mut self, s: &TrackerSample, now_ns: u64) {
-        if let Err(r) = validate::tracker_sample(s, now_ns, self.seen_exposure_ns, self.cfg.max_sample_age_ns) {
+        // The stamps are the tracker's clock: compare them with now in that clock. Until the
+        // offset has been estimated, an exposure up to the largest believed offset ahead is
+        // taken (else a tracker ahead of the robot would never be heard, nor learnt from).
+        let slack = if self.cfg.estimate_clock && self.clock.blocks() == 0 { self.cfg.max_clock_offset_ns } else { 0 };
+        let now_tracker = (now_ns as f64 + self.clock.offset_ns(now_ns)).max(0.0) as u64 + slack;
+        if let Err(r) = validate::tracker_sample(s, now_tracker, self.seen_exposure_ns, self.cfg.max_sample_age_ns) {
             // Occluded, non-finite, not a unit quaternion, from the future, a repeat or stale:
             // counted, never used, and it keeps nothing fresh.
             self.rejected_samples[r.index()] += 1;
@@ -44,15 +49,20 @@ impl Controller<'_> {
         self.seen_exposure_ns = s.exposure_ns;
         self.has_sample = true;
         self.last_fresh_ns = now_ns;
+        // The exposure in the robot's time.
+        let t = self.clock.robot_time(s.exposure_ns);
+        if self.cfg.estimate_clock {
+            self.learn_clock(s, t);
+        }
         if self.phase == Phase::Tracking {
-            self.path_feedback(s, now_ns);
+            self.path_feedback(s, t, now_ns);
             return;
         }
-        if self.phase != Phase::Measuring || s.exposure_ns < self.measuring_since_ns {
+        if self.phase != Phase::Measuring || t < self.measuring_since_ns {
             return;
         }
         // The robot must have been at the settled goal when the picture was taken.
-        match self.history.at(s.exposure_ns) {
+        match self.history.at(t) {
             Some((q, dt)) if dt < 20_000_000 && (q - self.q_goal).amax() <= 10.0 * self.cfg.settle_rad => {}
             _ => return,
         }
@@ -69,8 +79,40 @@ impl Controller<'_> {
         let [w, x, y, z] = s.quaternion;
         self.mean.add(p, Quaternion::new(w, x, y, z));
         self.last_used_ns = now_ns;
-        self.last_used_exposure_ns = s.exposure_ns;
-        self.used_this_cycle_ns = s.exposure_ns;
+        self.last_used_exposure_ns = t;
+        self.used_this_cycle_ns = t;
+    }
+
+    /// Feeds the clock estimator: the sample's residual against the model at robot time `t`,
+    /// the model's marker velocity and the joints' directions there (from the history: a central
+    /// difference over ±2 ms, a backward one when the newest state is younger than `t + 2 ms`;
+    /// the estimate iterates, so the backward difference's lag only slows it).
+    fn learn_clock(&mut self, s: &TrackerSample, t: u64) {
+        const H: u64 = 2_000_000;
+        let (Some(q0), Some(q)) = (self.history.interpolated(t.saturating_sub(H), 0), self.history.interpolated(t, 0))
+        else {
+            return;
+        };
+        let (q1, span) = match self.history.interpolated(t + H, 0) {
+            Some(q1) => (q1, 2 * H),
+            None => (q, H),
+        };
+        let m = self.solver.model();
+        let p = |q: &SVector<f64, 6>| m.tracker_from_marker(q).translation.vector;
+        let h = span as f64 * 1e-9;
+        let v = (p(&q1) - p(&q0)) / h;
+        let r = Vector3::from(s.position_mm) - p(&q);
+        let qd = (q1 - q0) / h;
+        let dir = std::array::from_fn(|j| {
+            if qd[j] > 1e-3 {
+                1
+            } else if qd[j] < -1e-3 {
+                -1
+            } else {
+                0
+            }
+        });
+        self.clock.observe(t, r, v, dir);
     }
 
     pub(super) fn reject_outlier(&mut self) {

@@ -6,6 +6,7 @@ use truepose_ik::{Branch, IkError, Solver};
 use truepose_model::pose::pose_error;
 use truepose_model::{Pose, PoseMean};
 
+mod clock;
 mod feeds;
 mod history;
 mod limits;
@@ -14,6 +15,7 @@ mod query;
 
 pub use crate::config::{Config, Mode};
 pub use crate::events::{Event, Fault, PushError, TargetReport, Tick};
+pub use clock::ClockEstimator;
 pub use history::HISTORY;
 use history::StateRing;
 use limits::{clamp_vec, nearest_turns};
@@ -92,6 +94,10 @@ pub struct Controller<'a> {
     limits: [(f64, f64); 6],
     /// Feedback was usable at the previous tick.
     feedback_was_ok: bool,
+    /// The goal after the via point of a consistent approach (`None`: `q_goal` is the goal).
+    q_final: Option<SVector<f64, 6>>,
+    /// The tracker clock's offset, estimated online.
+    clock: ClockEstimator,
 }
 
 /// Counter slots of refused tracker samples: the validator's reasons, then outliers.
@@ -169,6 +175,8 @@ impl<'a> Controller<'a> {
             start_ns: 0,
             last_used_ns: 0,
             feedback_was_ok: false,
+            q_final: None,
+            clock: ClockEstimator::new(0.0, cfg.max_clock_offset_ns as f64),
         }
     }
 
@@ -237,6 +245,14 @@ impl<'a> Controller<'a> {
             }
         }?;
         self.q_goal = sol.q;
+        self.q_final = None;
+        if self.phase != Phase::Tracking && self.cfg.approach_rad > 0.0 {
+            // A consistent approach: first to a via point below the goal on every joint (within
+            // the limits), then the same final move up to it.
+            let via = SVector::<f64, 6>::from_fn(|j, _| (sol.q[j] - self.cfg.approach_rad).max(self.limits[j].0));
+            self.q_final = Some(sol.q);
+            self.q_goal = via;
+        }
         self.solved = true;
         Ok(())
     }
@@ -406,7 +422,11 @@ impl<'a> Controller<'a> {
                     && self.qd_state.amax() <= self.cfg.settle_velocity_rad_s
                     && self.q_sent == Some(self.q_goal)
                     && self.pending.is_none();
-                if settled {
+                if settled && let Some(goal) = self.q_final.take() {
+                    // At the via point: now the final move.
+                    self.q_goal = goal;
+                    self.goal_since_ns = now_ns;
+                } else if settled {
                     if feedback_ok {
                         self.phase = Phase::Measuring;
                         self.measuring_since_ns = now_ns;

@@ -9,12 +9,13 @@ use truepose_model::pose::{pose_error, pose_from_wxyz};
 impl Controller<'_> {
     /// Path mode: one sample updates the correction towards the model error it shows
     /// (first-order filter with time constant `path_tau_ns`, bounded, outliers rejected).
-    pub(super) fn path_feedback(&mut self, s: &TrackerSample, now_ns: u64) {
+    /// `t` is the exposure in the robot's time.
+    pub(super) fn path_feedback(&mut self, s: &TrackerSample, t: u64, now_ns: u64) {
         if !self.cfg.feedback {
             return;
         }
         // The robot moves: the joints at the exposure, interpolated between joint states.
-        let Some(q) = self.history.interpolated(s.exposure_ns, 3_000_000) else { return };
+        let Some(q) = self.history.interpolated(t, 3_000_000) else { return };
         let model_tool = self.solver.model().tracker_from_marker(&q) * self.marker_from_tool;
         let measured = pose_from_wxyz(s.position_mm, s.quaternion) * self.marker_from_tool;
         // The correction that would make this sample right, and how far it is from the current one.
@@ -29,14 +30,14 @@ impl Controller<'_> {
         let dt = if self.last_used_exposure_ns == 0 {
             self.cfg.path_tau_ns
         } else {
-            (s.exposure_ns - self.last_used_exposure_ns).min(self.cfg.path_tau_ns)
+            t.saturating_sub(self.last_used_exposure_ns).min(self.cfg.path_tau_ns)
         };
         let alpha = 1.0 - (-(dt as f64) / self.cfg.path_tau_ns.max(1) as f64).exp();
         self.set_correction(self.correction + innovation * alpha);
         self.last_error = Some((ip, ir));
         self.last_used_ns = now_ns;
-        self.last_used_exposure_ns = s.exposure_ns;
-        self.used_this_cycle_ns = s.exposure_ns;
+        self.last_used_exposure_ns = t;
+        self.used_this_cycle_ns = t;
     }
 
     /// Path mode: the reference on the current segment.

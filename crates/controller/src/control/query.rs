@@ -12,6 +12,13 @@ impl Controller<'_> {
         self.correction
     }
 
+    /// The tracker clock's estimated offset from the robot's (ns, positive: the tracker is
+    /// ahead) at robot time `t_ns`, its drift (ppm) and the blocks of motion it rests on (0: the
+    /// clocks are taken to agree).
+    pub fn tracker_clock(&self, t_ns: u64) -> (f64, f64, usize) {
+        (self.clock.offset_ns(t_ns), self.clock.drift_ppm(), self.clock.blocks())
+    }
+
     /// Index of the current target.
     pub fn target_index(&self) -> usize {
         self.index
