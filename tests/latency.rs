@@ -33,8 +33,10 @@ fn config(rel: &str) -> PathBuf {
 }
 
 /// `truepose latency --json` with `extra`; the summary it printed (and wrote).
+/// `truepose latency … --json` on the kind virtual cell (`--preset ideal`: the figures below are
+/// its servo's and tracker's, a first-order servo and clocks in step).
 fn latency(out: &Path, extra: &[&str]) -> serde_json::Value {
-    let mut a = vec!["latency", "--out", s(out), "--json"];
+    let mut a = vec!["latency", "--out", s(out), "--json", "--preset", "ideal"];
     a.extend_from_slice(extra);
     let o = truepose(&a);
     assert!(o.status.success(), "{}", text(&o));

@@ -42,12 +42,24 @@ fn cell(dir: &Path, tag: &str, base: u16, robot_extra: &[&str]) -> Cell {
     let natnet = format!("127.0.0.1:{}", base + 6);
     let truth = dir.join(format!("truth-{tag}.csv"));
     let rtde_port = rtde.to_string();
-    let mut rargs = vec!["virtual-robot", "--domain", &domain, "--ur", "--rtde-port", &rtde_port];
+    // The kind cell (`--preset ideal`): these tests check the links, against its figures.
+    let mut rargs = vec!["virtual-robot", "--preset", "ideal", "--domain", &domain, "--ur", "--rtde-port", &rtde_port];
     rargs.extend_from_slice(&["--truth-log", s(&truth)]);
     rargs.extend_from_slice(robot_extra);
     let robot = Proc::spawn(&rargs, &dir.join(format!("robot-{tag}.log")));
     let tracker = Proc::spawn(
-        &["tracker-sim", "--domain", &domain, "--rate-hz", "1000", "--natnet", "--natnet-addr", &natnet],
+        &[
+            "tracker-sim",
+            "--preset",
+            "ideal",
+            "--domain",
+            &domain,
+            "--rate-hz",
+            "1000",
+            "--natnet",
+            "--natnet-addr",
+            &natnet,
+        ],
         &dir.join(format!("tracker-{tag}.log")),
     );
     std::thread::sleep(Duration::from_millis(300));
@@ -89,7 +101,7 @@ fn read_truth(path: &Path) -> Vec<(u64, [f64; 7])> {
 /// The demo's calibration and multi-hole program (`demo --skip-online`) in `dir/demo`.
 fn demo_files(dir: &Path) -> PathBuf {
     let demo = dir.join("demo");
-    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    let o = truepose(&["demo", "--preset", "ideal", "--dir", s(&demo), "--skip-online"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     demo
 }
@@ -164,7 +176,7 @@ fn collect_calibrate_and_run_over_rtde_and_natnet() {
 
     // The multi-hole program (from the demo's plate), run over RTDE with NatNet feedback.
     let demo = dir.join("demo");
-    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    let o = truepose(&["demo", "--preset", "ideal", "--dir", s(&demo), "--skip-online"]);
     assert!(o.status.success());
     let program = demo.join("holes.csv");
     let targets = read_targets(&program);
@@ -209,7 +221,7 @@ fn a_dropped_rtde_connection_stops_the_program_and_a_reconnect_works() {
     let _turn = one_cell();
     let dir = scratch("drop");
     let demo = dir.join("demo");
-    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    let o = truepose(&["demo", "--preset", "ideal", "--dir", s(&demo), "--skip-online"]);
     assert!(o.status.success());
     let c = cell(&dir, "drop", port_base() + 50, &["--drop-clients-after-s", "4"]);
     let cal = demo.join("cal.json");
@@ -244,7 +256,7 @@ fn a_cb3_controller_at_125_hz_runs_a_program() {
     let _turn = one_cell();
     let dir = scratch("cb3");
     let demo = dir.join("demo");
-    let o = truepose(&["demo", "--dir", s(&demo), "--skip-online"]);
+    let o = truepose(&["demo", "--preset", "ideal", "--dir", s(&demo), "--skip-online"]);
     assert!(o.status.success());
     let c = cell(&dir, "cb3", port_base() + 30, &["--ur-version", "3.15.7"]);
     let short = dir.join("short.csv");
@@ -306,7 +318,8 @@ fn ur_rtde_the_standard_client_library_talks_to_the_virtual_controller() {
     let dir = scratch("ur-rtde");
     // ur_rtde always uses the real ports (30004, and the dashboard for some calls).
     let domain = format!("u{}", std::process::id());
-    let mut robot = Proc::spawn(&["virtual-robot", "--domain", &domain, "--ur"], &dir.join("robot.log"));
+    let mut robot =
+        Proc::spawn(&["virtual-robot", "--preset", "ideal", "--domain", &domain, "--ur"], &dir.join("robot.log"));
     std::thread::sleep(Duration::from_millis(500));
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/peers/ur_rtde_client.py");
     let o = Command::new("python3").arg(&script).arg("127.0.0.1").output().unwrap();
@@ -342,10 +355,12 @@ fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
     let base = port_base() + 80;
     let natnet = format!("127.0.0.1:{base}");
     let group = format!("239.255.42.99:{}", base + 1);
-    let _robot = Proc::spawn(&["virtual-robot", "--domain", &domain], &dir.join("robot.log"));
+    let _robot = Proc::spawn(&["virtual-robot", "--preset", "ideal", "--domain", &domain], &dir.join("robot.log"));
     let _tracker = Proc::spawn(
         &[
             "tracker-sim",
+            "--preset",
+            "ideal",
             "--domain",
             &domain,
             "--rate-hz",

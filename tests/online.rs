@@ -163,15 +163,16 @@ fn faults_are_handled_as_specified() {
     );
     assert!(o.report["targets"].as_array().unwrap().iter().any(|t| t["frozen"].as_bool().unwrap()));
 
-    // A 5 mm outlier burst of 200 samples from target 3 on: rejected, counted, and the targets
-    // still converge.
+    // A 5 mm outlier burst of 1000 samples (1 s) from target 3 on — long enough to reach the
+    // target's measuring phase after the move, the servo's dead time and the approach: rejected,
+    // counted, and the targets still converge.
     let hdr = dir.join("loop.hlog");
     let o = run_cell(
         &dir,
         "outlier",
         &short,
         &["--hdr-log", s(&hdr)],
-        &["--outlier-at-target", "3", "--outlier-mm", "5", "--outlier-count", "200"],
+        &["--outlier-at-target", "3", "--outlier-mm", "5", "--outlier-count", "1000"],
     );
     assert!(o.ok, "{}", o.report);
     assert!(flags(&o) & OUTLIER != 0);

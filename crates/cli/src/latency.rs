@@ -241,6 +241,7 @@ pub fn virtual_cell_files(
     write_atomic(&meas, truepose_io::write_measurements(&data).as_bytes())?;
     let cal = dir.join("cal.json");
     crate::cmd::calibrate::run(&crate::cmd::calibrate::CalibrateArgs {
+        tracker_accuracy_mm: None,
         robot,
         cell,
         data: meas,

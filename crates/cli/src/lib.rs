@@ -19,6 +19,7 @@ pub mod iso9283;
 pub mod latency;
 pub mod multihole;
 pub mod multihole_script;
+pub mod pathsim;
 pub mod poses;
 pub mod process;
 pub mod report;

@@ -205,6 +205,8 @@ pub struct TrackerClockReport {
     pub drift_ppm: f64,
     /// Blocks of motion the estimate rests on (0: none; the clocks were taken to agree).
     pub blocks: usize,
+    /// 1σ of the offset (ms; null before any block).
+    pub sigma_ms: Option<f64>,
     /// When (CLOCK_MONOTONIC ns, the robot's time).
     pub at_ns: u64,
     /// Whether it was estimated (`run --no-clock-estimate`: false).

@@ -49,6 +49,10 @@ pub struct NonGeometric {
     pub servo_damping: f64,
     /// Joint velocity limit (rad/s).
     pub max_velocity_rad_s: f64,
+    /// Per-joint factors on the servo's time constant (the heavy base joints slower than the
+    /// wrist): unequal joint dynamics take a straight line off itself in proportion to the speed.
+    #[serde(default = "unit_scales")]
+    pub servo_tau_scale: [f64; 6],
     /// Lost motion of every joint (rad, full width): the output trails the motor by half of it
     /// on the side the joint last moved from.
     #[serde(default)]
@@ -64,6 +68,10 @@ impl NonGeometric {
     pub fn geometric_only(self) -> Self {
         Self { compliance_j2_rad: 0.0, compliance_j3_rad: 0.0, thermal_rise_k: 0.0, repeatability_rad: 0.0, ..self }
     }
+}
+
+fn unit_scales() -> [f64; 6] {
+    [1.0; 6]
 }
 
 /// The virtual robot: geometric truth plus [`NonGeometric`] effects, stepped in time.
@@ -197,13 +205,17 @@ impl VirtualRobot {
     /// the output side follows through the lost motion.
     fn integrate(&mut self, h: f64) {
         let e = self.effects;
+        let tau = SVector::<f64, 6>::from_fn(|j, _| e.servo_tau_s * e.servo_tau_scale[j]);
         if e.servo_damping > 0.0 && e.servo_tau_s > 0.0 {
-            // Second order, in sub-steps short against the natural period (semi-implicit Euler).
-            let wn = 1.0 / e.servo_tau_s;
-            let n = (h * wn * 40.0).ceil().clamp(1.0, 10_000.0);
+            // Second order, in sub-steps short against the fastest natural period (semi-implicit
+            // Euler).
+            let wn = tau.map(|t| 1.0 / t);
+            let n = (h * wn.max() * 40.0).ceil().clamp(1.0, 10_000.0);
             let dt = h / n;
             for _ in 0..n as usize {
-                let a = (self.command - self.q) * (wn * wn) - self.qd * (2.0 * e.servo_damping * wn);
+                let a = SVector::<f64, 6>::from_fn(|j, _| {
+                    (self.command[j] - self.q[j]) * wn[j] * wn[j] - self.qd[j] * 2.0 * e.servo_damping * wn[j]
+                });
                 self.qd += a * dt;
                 let m = self.qd.amax();
                 if m > e.max_velocity_rad_s {
@@ -215,8 +227,8 @@ impl VirtualRobot {
             return;
         }
         // Exact for a first-order lag over the interval, whatever its length.
-        let alpha = if e.servo_tau_s > 0.0 { -(-h / e.servo_tau_s).exp_m1() } else { 1.0 };
-        let mut v = (self.command - self.q) * (alpha / h);
+        let alpha = tau.map(|t| if t > 0.0 { -(-h / t).exp_m1() } else { 1.0 });
+        let mut v = (self.command - self.q).component_mul(&alpha) / h;
         let m = v.amax();
         if m > e.max_velocity_rad_s {
             v *= e.max_velocity_rad_s / m;

@@ -101,6 +101,8 @@ struct Effects {
     servo_delay_ms: f64,
     #[serde(default)]
     servo_damping: f64,
+    #[serde(default = "unit_scales")]
+    servo_tau_scale: [f64; 6],
     max_velocity_deg_s: f64,
     #[serde(default)]
     backlash_urad: f64,
@@ -146,6 +148,10 @@ struct Tracker {
 
 fn no_occlusion() -> f64 {
     180.0
+}
+
+fn unit_scales() -> [f64; 6] {
+    [1.0; 6]
 }
 
 fn z_axis() -> [f64; 3] {
@@ -289,6 +295,15 @@ impl VirtualCellSpec {
             servo_tau_s: non_negative("robot_effects.servo_tau_ms", e.servo_tau_ms, 1e4)? / 1e3,
             servo_delay_s: non_negative("robot_effects.servo_delay_ms", e.servo_delay_ms, 1e3)? / 1e3,
             servo_damping: non_negative("robot_effects.servo_damping", e.servo_damping, 10.0)?,
+            servo_tau_scale: {
+                if !e.servo_tau_scale.iter().all(|v| *v > 0.0 && *v <= 10.0) {
+                    return Err(invalid(
+                        "robot_effects.servo_tau_scale",
+                        format!("{:?}: six factors, 0 < factor ≤ 10", e.servo_tau_scale),
+                    ));
+                }
+                e.servo_tau_scale
+            },
             max_velocity_rad_s: positive("robot_effects.max_velocity_deg_s", e.max_velocity_deg_s, 3600.0)?
                 .to_radians(),
             backlash_rad: non_negative("robot_effects.backlash_urad", e.backlash_urad, 1e4)? / 1e6,

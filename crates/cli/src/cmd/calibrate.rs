@@ -59,6 +59,31 @@ pub struct CalibrateArgs {
     /// it warns.
     #[arg(long)]
     pub accept_poor_fit: bool,
+    /// The tracker's stated accuracy (mm, 3-D RMS: its systematic error and its noise): the
+    /// output then says how much of the residual it explains — a calibration from a tracker
+    /// cannot be better than the tracker.
+    #[arg(long, value_parser = positive_mm)]
+    pub tracker_accuracy_mm: Option<f64>,
+}
+
+fn positive_mm(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|_| format!("`{s}`: a number (mm)"))?;
+    if v > 0.0 && v <= 100.0 { Ok(v) } else { Err(format!("{v}: 0 < accuracy ≤ 100 mm")) }
+}
+
+/// The tracker's share of the residual: its stated accuracy `a` (mm, 3-D RMS) against the
+/// residuals' 3-D position RMS `rms`.
+pub fn tracker_share(rms: f64, a: f64) -> String {
+    let vf = (rms / a).powi(2);
+    let rest = (rms * rms - a * a).max(0.0).sqrt();
+    format!(
+        "  the tracker's stated accuracy {a:.4} mm (3-D) against the residuals' {rms:.4} mm RMS: variance factor {vf:.3}{}\n",
+        if vf <= 1.0 {
+            " — the tracker explains the whole residual (part of its error went into the parameters: a calibration from it is no better than it)".to_owned()
+        } else {
+            format!(" — the tracker explains {:.0} %; the model or the robot leaves {rest:.4} mm beyond it", 100.0 / vf)
+        }
+    )
 }
 
 /// A variance factor beyond this (the residuals' RMS more than 5× the stated noise) means the
@@ -223,6 +248,9 @@ pub fn run(args: &CalibrateArgs) -> Result<String> {
         }
     }
     s.push_str(&report::fit(&id.fit, Some(&data.lines)));
+    if let Some(a) = args.tracker_accuracy_mm {
+        s.push_str(&tracker_share(id.fit.rms_position_mm, a));
+    }
     s.push_str(&format!("wrote {}\n", args.out.display()));
     Ok(s)
 }

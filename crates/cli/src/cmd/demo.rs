@@ -37,7 +37,23 @@ pub fn run(args: &DemoArgs) -> Result<String> {
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create the demo directory", dir.display()))?;
     let cell_path = dir.join("paper.toml");
     write_atomic(&cell_path, truepose_model::builtin::PAPER_CELL_TOML.as_bytes())?;
-    let mut s = String::from("truepose demo: virtual UR10 + simulated tracker -> calibrate -> predict\n\n");
+    let mut s = String::from("truepose demo: virtual UR10 + simulated tracker -> calibrate -> predict\n");
+    let t = &truth.tracker;
+    s.push_str(&format!(
+        "  virtual cell: {} (preset {}): tracker field {} mm / {}° RMS, noise {} mm at < 3 m, stated accuracy {}; robot backlash {} µrad, servo lag {} ms\n\n",
+        truth.origin,
+        truth.preset,
+        t.field.spec().rms_mm,
+        t.field.spec().rms_deg,
+        t.noise.accuracy_by_distance.first().map_or(0.0, |b| b.1),
+        t.stated_accuracy_mm.map_or("not given".to_owned(), |a| format!("{a} mm")),
+        truth.effects.backlash_rad * 1e6,
+        {
+            let e = &truth.effects;
+            let lag = if e.servo_damping > 0.0 { 2.0 * e.servo_damping * e.servo_tau_s } else { e.servo_tau_s };
+            format!("{:.0}", (e.servo_delay_s + lag) * 1e3)
+        }
+    ));
     // The robot description calibration starts from: the virtual UR's own factory calibration,
     // imported from its calibration.conf as a user would; the catalogue UR10 when it has none.
     let robot_path = match &truth.factory_conf {
@@ -82,6 +98,7 @@ pub fn run(args: &DemoArgs) -> Result<String> {
         out: cal.clone(),
         no_robust: false,
         accept_poor_fit: false,
+        tracker_accuracy_mm: truth.tracker.stated_accuracy_mm,
     })?);
     // Held-out configurations, predicted from the calibration file, compared with the truth.
     let mut r = truepose_sim::rng(seed ^ 0x5eed);
@@ -322,6 +339,28 @@ pub fn run(args: &DemoArgs) -> Result<String> {
             "   tracker exposure → command p50 {:.2} ms, p99 {:.2} ms\n",
             r.exposure_to_command.p50_us / 1e3,
             r.exposure_to_command.p99_us / 1e3
+        ));
+    }
+    {
+        // What the tracker allows: its field and its averaged noise at the holes.
+        let calfile_marker_from_tool = calibrated.flange_from_marker().inverse() * calibrated.flange_from_tool();
+        let lever = calfile_marker_from_tool.translation.vector.norm();
+        let c = truepose_controller::Config::default();
+        let floors: Vec<truepose_sim::Floor> = program
+            .iter()
+            .map(|p| {
+                let d = (p * calfile_marker_from_tool.inverse()).translation.vector.norm();
+                truth.tracker.floor(d, c.samples_per_round as usize, lever)
+            })
+            .collect();
+        let mean = |f: fn(&truepose_sim::Floor) -> f64| floors.iter().map(f).sum::<f64>() / floors.len().max(1) as f64;
+        s.push_str(&format!(
+            "   online floor: {:.4} mm (the tracker's field {:.4} and its noise {:.4} over {} samples, 3-D RMS at the holes){}\n",
+            mean(|f| f.total_mm),
+            mean(|f| f.field_mm),
+            mean(|f| f.noise_mm),
+            c.samples_per_round,
+            truth.tracker.stated_accuracy_mm.map_or(String::new(), |a| format!("; the tracker's stated accuracy {a} mm"))
         ));
     }
     s.push_str("   (online figures vary from run to run by a few µm: the processes run on the machine's real clock)\n");

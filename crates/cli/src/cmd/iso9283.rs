@@ -112,13 +112,14 @@ pub fn table(r: &IsoResult) -> String {
     s
 }
 
-/// Runs the test; returns the report.
-pub fn run(args: &Iso9283Args) -> Result<String> {
-    let inputs: Vec<&std::path::Path> =
-        [args.truth.truth.as_ref(), args.calibration.as_ref()].into_iter().flatten().map(|p| p.as_path()).collect();
-    let out = args.out.as_deref().map(|o| truepose_io::check_output(o, &inputs)).transpose()?;
-    let spec = args.truth.load()?;
-    let (models, source) = match &args.calibration {
+/// The models of `--calibration FILE`, or of a calibration of the virtual cell made here (30
+/// simulated poses of `seed`, the demo's way), and where they came from.
+pub fn models_for(
+    spec: &truepose_sim::VirtualCellSpec,
+    calibration: Option<&std::path::Path>,
+    seed: u64,
+) -> Result<(crate::correct::Models, String)> {
+    Ok(match calibration {
         Some(path) => {
             let cal = CalibrationFile::load(path)?;
             if let Some(w) = cal.poor_fit_warning(path) {
@@ -130,15 +131,24 @@ pub fn run(args: &Iso9283Args) -> Result<String> {
             )
         }
         None => {
-            let plate = crate::multihole::Plate::for_truth(&spec);
-            let c = crate::multihole::calibrate(&spec, args.seed, &plate, 30)?;
+            let plate = crate::multihole::Plate::for_truth(spec);
+            let c = crate::multihole::calibrate(spec, seed, &plate, 30)?;
             let ur = c.ur;
             (
                 crate::correct::Models { calibrated: c.calibrated, nominal: c.nominal, ur },
-                format!("calibrated here from 30 simulated poses (seed {})", args.seed),
+                format!("calibrated here from 30 simulated poses (seed {seed})"),
             )
         }
-    };
+    })
+}
+
+/// Runs the test; returns the report.
+pub fn run(args: &Iso9283Args) -> Result<String> {
+    let inputs: Vec<&std::path::Path> =
+        [args.truth.truth.as_ref(), args.calibration.as_ref()].into_iter().flatten().map(|p| p.as_path()).collect();
+    let out = args.out.as_deref().map(|o| truepose_io::check_output(o, &inputs)).transpose()?;
+    let spec = args.truth.load()?;
+    let (models, source) = models_for(&spec, args.calibration.as_deref(), args.seed)?;
     let o = IsoOptions {
         cycles: args.cycles,
         cube_mm: args.cube_mm,

@@ -16,6 +16,7 @@ pub mod run;
 pub mod run_params;
 pub mod send_program;
 pub mod simulate;
+pub mod simulate_path;
 pub mod tracker_bridge;
 pub mod tracker_sim;
 pub mod virtual_robot;

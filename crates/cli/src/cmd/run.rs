@@ -356,8 +356,11 @@ fn summary(report: &truepose_controller::RunReport, program_len: usize, hardenin
         s.push_str("  tracker clock: taken to agree with the robot's (--no-clock-estimate)\n");
     } else if c.blocks > 0 {
         s.push_str(&format!(
-            "  tracker clock: {:+.3} ms from the robot's, drifting {:+.1} ppm (estimated from {} one-second blocks of motion)\n",
-            c.offset_ms, c.drift_ppm, c.blocks
+            "  tracker clock: {:+.3} ms (± {:.3}) from the robot's, drifting {:+.1} ppm (estimated from {} one-second blocks of motion)\n",
+            c.offset_ms,
+            c.sigma_ms.unwrap_or(f64::NAN),
+            c.drift_ppm,
+            c.blocks
         ));
     } else {
         s.push_str("  tracker clock: not estimated (too little motion); taken to agree with the robot's\n");

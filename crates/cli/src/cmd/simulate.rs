@@ -29,6 +29,8 @@ pub enum SimulateCommand {
     },
     /// Multi-hole insertion with nominal and with calibrated joints.
     MultiHole(MultiHoleArgs),
+    /// Path mode at several speeds: the true tool's deviation from a straight line.
+    Path(super::simulate_path::PathArgs),
 }
 
 /// Options of the identification studies.
@@ -98,6 +100,7 @@ pub fn run(cmd: &SimulateCommand) -> Result<String> {
         SimulateCommand::Paper(o) => paper(o),
         SimulateCommand::Tilt { options, beta3_deg, beta4_deg } => tilt(options, [*beta3_deg, *beta4_deg]),
         SimulateCommand::MultiHole(a) => multi_hole(a),
+        SimulateCommand::Path(a) => super::simulate_path::run(a),
     }
 }
 

@@ -7,8 +7,8 @@
 //! `r = b − v·(δ − δ̂)` (b: the model error, slowly varying; v: the marker's velocity the model
 //! predicts at `t`). Differences of consecutive samples remove b: `Δr = −Δv·ε`, ε = δ − δ̂, so
 //! every change of velocity (a move starting, stopping, turning) measures ε. Pairs across a
-//! reversal of any joint are left out (the lost motion is taken up there, which the encoders do
-//! not see). ε is estimated per block of [`BLOCK_NS`] by least squares, with its variance from the
+//! joint starting to move or reversing are left out (the lost motion is taken up there, which the
+//! encoders do not see). ε is estimated per block of [`BLOCK_NS`] by least squares, with its variance from the
 //! block's own residuals; blocks precise to [`BLOCK_SIGMA_NS`] are kept, and a weighted line
 //! through the last [`WINDOW_NS`] of them (the offset and its drift) gives δ̂ at any time.
 //! Allocation-free, O(1) per sample and O([`BLOCKS`]) per block.
@@ -57,7 +57,8 @@ pub struct ClockEstimator {
     recent: [Recent; RECENT],
     recent_head: usize,
     recent_len: usize,
-    /// The last significant direction of every joint, and the reversals so far.
+    /// Every joint's motion (−1, 0 at rest, 1; with hysteresis), and the starts and reversals
+    /// so far.
     dir: [i8; 6],
     epoch: u64,
     sxy: f64,
@@ -73,6 +74,8 @@ pub struct ClockEstimator {
     b: f64,
     t_ref_ns: f64,
     used_blocks: usize,
+    /// 1σ of the offset's estimate (ns; infinite before any block).
+    sigma_ns: f64,
 }
 
 impl ClockEstimator {
@@ -98,6 +101,7 @@ impl ClockEstimator {
             b: 0.0,
             t_ref_ns: 0.0,
             used_blocks: 0,
+            sigma_ns: f64::INFINITY,
         }
     }
 
@@ -116,6 +120,11 @@ impl ClockEstimator {
         self.used_blocks
     }
 
+    /// 1σ of the offset's estimate from the blocks' own scatter (ns; infinite before any block).
+    pub fn sigma_ns(&self) -> f64 {
+        self.sigma_ns
+    }
+
     /// The robot time of a tracker stamp.
     pub fn robot_time(&self, stamp_ns: u64) -> u64 {
         let t = stamp_ns as f64 - self.offset_ns(stamp_ns);
@@ -124,18 +133,25 @@ impl ClockEstimator {
 
     /// One sample at robot time `t_ns` (looked up with the current estimate): its residual
     /// against the model `r` (mm), the model's marker velocity there `v` (mm/s) and the joint
-    /// velocities' signs `qd_sign` (−1, 0 at rest, 1).
-    pub fn observe(&mut self, t_ns: u64, r: Vector3<f64>, v: Vector3<f64>, qd_sign: [i8; 6]) {
-        if !(r.iter().chain(v.iter()).all(|x| x.is_finite())) {
+    /// velocities `qd` (rad/s).
+    pub fn observe(&mut self, t_ns: u64, r: Vector3<f64>, v: Vector3<f64>, qd: [f64; 6]) {
+        if !(r.iter().chain(v.iter()).chain(qd.iter()).all(|x| x.is_finite())) {
             return;
         }
         for j in 0..6 {
-            if qd_sign[j] != 0 {
-                if self.dir[j] != 0 && self.dir[j] != qd_sign[j] {
-                    self.epoch += 1;
-                }
-                self.dir[j] = qd_sign[j];
+            // Moving above 2 mrad/s, at rest below 0.5 (no flicker in between).
+            let now = match self.dir[j] {
+                0 if qd[j] > 2e-3 => 1,
+                0 if qd[j] < -2e-3 => -1,
+                d if d != 0 && qd[j].abs() < 0.5e-3 => 0,
+                d if d > 0 && qd[j] < -2e-3 => -1,
+                d if d < 0 && qd[j] > 2e-3 => 1,
+                d => d,
+            };
+            if now != 0 && now != self.dir[j] {
+                self.epoch += 1; // a start or a reversal: the play is taken up
             }
+            self.dir[j] = now;
         }
         if self.block_start_ns == 0 {
             self.block_start_ns = t_ns;
@@ -216,6 +232,7 @@ impl ClockEstimator {
         self.b = slope;
         self.t_ref_ns = t_bar;
         self.used_blocks = count;
+        self.sigma_ns = (1.0 / sw).sqrt();
     }
 }
 
@@ -251,7 +268,7 @@ mod tests {
             // Measured at the true time; predicted at the looked-up one.
             let r = Vector3::new(x(ts(t)) - x(ts(looked)) + noise(), noise(), noise());
             let v = Vector3::new(vx(ts(looked)), 0.0, 0.0);
-            est.observe(looked, r, v, [0; 6]);
+            est.observe(looked, r, v, [0.0; 6]);
         }
         let truth = offset0 + drift * (t - t0) as f64;
         let got = est.offset_ns(t);
@@ -265,7 +282,7 @@ mod tests {
     fn at_rest_the_prior_stays() {
         let mut est = ClockEstimator::new(1e6, 50e6);
         for k in 0..5000u64 {
-            est.observe(1_000_000_000 + k * 10_000_000, Vector3::new(0.01, 0.0, 0.0), Vector3::zeros(), [0; 6]);
+            est.observe(1_000_000_000 + k * 10_000_000, Vector3::new(0.01, 0.0, 0.0), Vector3::zeros(), [0.0; 6]);
         }
         assert_eq!(est.offset_ns(2_000_000_000), 1e6);
         assert_eq!(est.blocks(), 0);

@@ -102,17 +102,13 @@ impl Controller<'_> {
         let h = span as f64 * 1e-9;
         let v = (p(&q1) - p(&q0)) / h;
         let r = Vector3::from(s.position_mm) - p(&q);
+        // Far from where the model puts the marker (beyond what the correction may hold): a
+        // wrong sample, as for the static rounds; it teaches nothing about the clock.
+        if !(r.norm() <= self.cfg.clamp_mm + self.cfg.outlier_mm) {
+            return;
+        }
         let qd = (q1 - q0) / h;
-        let dir = std::array::from_fn(|j| {
-            if qd[j] > 1e-3 {
-                1
-            } else if qd[j] < -1e-3 {
-                -1
-            } else {
-                0
-            }
-        });
-        self.clock.observe(t, r, v, dir);
+        self.clock.observe(t, r, v, qd.into());
     }
 
     pub(super) fn reject_outlier(&mut self) {

@@ -19,6 +19,16 @@ impl Controller<'_> {
         (self.clock.offset_ns(t_ns), self.clock.drift_ppm(), self.clock.blocks())
     }
 
+    /// 1σ of the tracker clock's offset estimate (ns; infinite before any block of motion).
+    pub fn tracker_clock_sigma_ns(&self) -> f64 {
+        self.clock.sigma_ns()
+    }
+
+    /// Path mode: how far along the current segment the reference is (0 … 1).
+    pub fn path_progress(&self) -> f64 {
+        self.along
+    }
+
     /// Index of the current target.
     pub fn target_index(&self) -> usize {
         self.index
