@@ -5,6 +5,10 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
+#[path = "support/cell.rs"]
+mod cell;
+#[path = "support/proc.rs"]
+mod proc;
 #[path = "support/programs.rs"]
 mod support;
 
@@ -54,9 +58,10 @@ fn online_accuracy_is_the_trackers_field_not_better() {
 
 /// Path mode on the optical-CMM preset: the true tool's deviation from the line grows with the
 /// speed (the joints' unequal servo dynamics, which no model correction removes), stays within
-/// 0.1 mm at 50 mm/s, and the lag grows with speed; the tracker clock's offset, estimated from
-/// one line's start and stop only, is within 3σ of its own stated uncertainty (the 0.2 ms of a
-/// program that moves more: `crates/controller/tests/modes.rs`).
+/// 0.1 mm at 50 mm/s, and the lag grows with speed; the tracker clock's offset, learnt from one
+/// line's start and stop only, is used only once precise to 0.25 ms, and is then within 3σ of
+/// the truth (the 0.2 ms of a program that moves more: `crates/controller/tests/modes.rs` and
+/// the process test below).
 #[test]
 fn path_deviation_grows_with_speed_and_the_clock_is_found() {
     let o = truepose(&["simulate", "path", "--speeds", "20,50,100,250", "--json"]);
@@ -73,10 +78,47 @@ fn path_deviation_grows_with_speed_and_the_clock_is_found() {
     for r in rows {
         let (est, truth) = (r["clock_estimated_ms"].as_f64().unwrap(), r["clock_true_ms"].as_f64().unwrap());
         let sigma = r["clock_sigma_ms"].as_f64().expect("estimated from the line's start and stop");
-        assert!(
-            (est - truth).abs() <= 3.0 * sigma,
-            "clock {est} ± {sigma} ms, true {truth} ms at {} mm/s",
-            r["speed_mm_s"]
-        );
+        if r["clock_applied"].as_bool().unwrap() {
+            assert!(sigma <= 0.25, "{r}");
+            let v = &r["speed_mm_s"];
+            assert!((est - truth).abs() <= 3.0 * sigma, "clock {est} ± {sigma} ms, true {truth} ms at {v} mm/s");
+        } else {
+            assert!(sigma > 0.25 && est == 0.0, "not precise enough, so not used: {r}");
+        }
+    }
+}
+
+/// Through the processes: a tracker clock 2 ms ahead of the robot's and drifting 50 ppm is found
+/// by `run` from the motion between static targets to within 0.2 ms, and the targets are reached
+/// as the tracker's field allows (within 1.5× its stated accuracy).
+#[test]
+fn a_tracker_clock_2_ms_off_drifting_50_ppm_is_found_by_run() {
+    let dir = proc::scratch("realism", "clock");
+    cell::prepare(&dir);
+    let all = cell::read_targets(&dir.join("holes.csv"));
+    let program = dir.join("sixteen.csv");
+    cell::write_targets(&program, &all[..16]);
+    let spec = cell::Spec {
+        tag: "clock",
+        program: &program,
+        tracker_extra: &["--clock-offset-ms", "2", "--clock-drift-ppm", "50"],
+        ..cell::Spec::default()
+    };
+    let o = cell::run_spec(&dir, &spec);
+    assert!(o.ok, "{}\n{}", o.report["outcome"], o.log);
+    // The tracker says when its clock started to drift: `clock +2 ms at T0 ns drifting +50 ppm`.
+    let tlog = std::fs::read_to_string(dir.join("tracker-clock.log")).unwrap();
+    let line = tlog.lines().find(|l| l.contains("drifting")).unwrap_or_else(|| panic!("{tlog}"));
+    let t0: f64 = line.split(" ms at ").nth(1).and_then(|t| t.split(' ').next()).unwrap().parse().unwrap();
+    let c = &o.report["tracker_clock"];
+    assert_eq!(c["applied"], true, "{c}");
+    let truth = 2.0 + 50e-6 * (c["at_ns"].as_f64().unwrap() - t0) / 1e6;
+    let est = c["offset_ms"].as_f64().unwrap();
+    println!("tracker clock: estimated {est:.4} ms ({:.1} ppm), true {truth:.4} ms", c["drift_ppm"].as_f64().unwrap());
+    assert!((est - truth).abs() <= 0.2, "estimated {est} ms, true {truth} ms: {c}");
+    let stated = truepose_sim::VirtualCellSpec::embedded().tracker.stated_accuracy_mm.unwrap();
+    for (i, t) in o.report["targets"].as_array().unwrap().iter().enumerate() {
+        let (pos, _, _) = cell::truth_error(&o, &all[i], t["done_ns"].as_u64().unwrap());
+        assert!(pos <= 1.5 * stated, "target {i}: true error {pos} mm");
     }
 }

@@ -35,6 +35,8 @@ pub struct SpeedFigures {
     pub clock_true_ms: f64,
     /// 1σ of the estimate (ms; null: no block of motion gave one).
     pub clock_sigma_ms: Option<f64>,
+    /// Whether the estimate was precise enough to be used (1σ ≤ 0.25 ms; else the prior, 0).
+    pub clock_applied: bool,
     /// Robot cycles followed.
     pub cycles: usize,
 }
@@ -154,7 +156,8 @@ pub fn run_speed(
                     lag_mean_mm: lag / n,
                     clock_estimated_ms: est * 1e-6,
                     clock_true_ms: t.clock.offset_ns(now, start_ns) * 1e-6,
-                    clock_sigma_ms: Some(ctl.tracker_clock_sigma_ns() * 1e-6).filter(|s| s.is_finite()),
+                    clock_sigma_ms: Some(ctl.tracker_clock_sigma_ns().0 * 1e-6).filter(|s| s.is_finite()),
+                    clock_applied: ctl.tracker_clock_sigma_ns().1,
                     cycles,
                 });
             }

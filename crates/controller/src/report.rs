@@ -207,6 +207,10 @@ pub struct TrackerClockReport {
     pub blocks: usize,
     /// 1σ of the offset (ms; null before any block).
     pub sigma_ms: Option<f64>,
+    /// Whether the estimate was precise enough (1σ ≤ 0.25 ms) to be used; until then the clocks
+    /// were taken to agree.
+    #[serde(default)]
+    pub applied: bool,
     /// When (CLOCK_MONOTONIC ns, the robot's time).
     pub at_ns: u64,
     /// Whether it was estimated (`run --no-clock-estimate`: false).

@@ -395,7 +395,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
                 offset_ms: offset_ns * 1e-6,
                 drift_ppm,
                 blocks,
-                sigma_ms: Some(ctl.tracker_clock_sigma_ns() * 1e-6).filter(|s| s.is_finite()),
+                sigma_ms: Some(ctl.tracker_clock_sigma_ns().0 * 1e-6).filter(|s| s.is_finite()),
+                applied: ctl.tracker_clock_sigma_ns().1,
                 at_ns: ended_ns,
                 estimated: ctl.config().estimate_clock,
             }

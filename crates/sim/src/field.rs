@@ -68,7 +68,7 @@ fn unit(rng: &mut StdRng) -> Vector3<f64> {
 impl TrackerField {
     /// The field of `spec`.
     pub fn new(spec: FieldSpec) -> Self {
-        let mut rng = StdRng::seed_from_u64(spec.seed ^ 0x7472_6163_6b65_72);
+        let mut rng = StdRng::seed_from_u64(spec.seed ^ 0x0074_7261_636b_6572);
         // E|Σ a_k sin(·)|² = WAVES/2 for unit amplitudes a_k and independent phases.
         let amp = (2.0 / WAVES as f64).sqrt();
         let waves = std::array::from_fn(|_| {

@@ -194,7 +194,16 @@ pub fn run(args: &Iso9283Args) -> Result<String> {
             );
         }
         None => {
-            let _ = writeln!(s, "truepose iso9283: virtual cell {} ({})", spec.name, spec.origin);
+            let _ = writeln!(
+                s,
+                "truepose iso9283: virtual cell {} ({}, preset {}){}",
+                spec.name,
+                spec.origin,
+                spec.preset,
+                spec.tracker
+                    .stated_accuracy_mm
+                    .map_or(String::new(), |a| format!("; the tracker's stated accuracy {a} mm"))
+            );
         }
     }
     let _ = writeln!(s, "  calibration: {source}");

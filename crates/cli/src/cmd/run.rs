@@ -354,6 +354,12 @@ fn summary(report: &truepose_controller::RunReport, program_len: usize, hardenin
     let c = &report.tracker_clock;
     if !c.estimated {
         s.push_str("  tracker clock: taken to agree with the robot's (--no-clock-estimate)\n");
+    } else if c.blocks > 0 && !c.applied {
+        s.push_str(&format!(
+            "  tracker clock: estimated from {} one-second blocks of motion but not precise enough to use (1σ {:.3} ms > 0.25 ms); taken to agree with the robot's\n",
+            c.blocks,
+            c.sigma_ms.unwrap_or(f64::NAN)
+        ));
     } else if c.blocks > 0 {
         s.push_str(&format!(
             "  tracker clock: {:+.3} ms (± {:.3}) from the robot's, drifting {:+.1} ppm (estimated from {} one-second blocks of motion)\n",

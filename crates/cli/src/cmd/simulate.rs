@@ -141,7 +141,13 @@ pub fn multi_hole(a: &MultiHoleArgs) -> Result<String> {
     if a.json {
         return Ok(serde_json::to_string_pretty(&runs)? + "\n");
     }
-    let mut s = multihole::table(&runs);
+    let mut s = format!("{} (preset {})\n", truth.origin, truth.preset);
+    s.push_str(&multihole::table(&runs));
+    let f = truth.tracker.field.spec();
+    s.push_str(&format!(
+        "  what bounds the calibrated rows: the measurements' tracker field {} mm / {}° RMS (it enters the calibration; a calibration from a tracker is no better than it), the robot's repeatability ±{} mm\n",
+        f.rms_mm, f.rms_deg, truth.offline_repeatability_mm
+    ));
     if a.script {
         s.push_str(&crate::multihole_script::table(&scripts));
     }

@@ -48,7 +48,7 @@ fn speeds(s: &str) -> Result<SpeedList, String> {
 
 fn length_mm(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
-        Ok(v) if v >= 10.0 && v <= 1000.0 => Ok(v),
+        Ok(v) if (10.0..=1000.0).contains(&v) => Ok(v),
         _ => Err(format!("`{s}`: a length in mm, 10 ≤ length ≤ 1000")),
     }
 }
@@ -90,14 +90,15 @@ pub fn run(a: &PathArgs) -> Result<String> {
     for r in &rows {
         let _ = writeln!(
             s,
-            "  {:>8.0} {:>11.4} mm {:>10.4} mm {:>9.3} mm {:>10.3} ± {:.3} / {:.3}",
+            "  {:>8.0} {:>11.4} mm {:>10.4} mm {:>9.3} mm {:>10.3} ± {:.3} / {:.3}{}",
             r.speed_mm_s,
             r.lateral_mean_mm,
             r.lateral_max_mm,
             r.lag_mean_mm,
             r.clock_estimated_ms,
             r.clock_sigma_ms.unwrap_or(f64::NAN),
-            r.clock_true_ms
+            r.clock_true_ms,
+            if r.clock_applied { "" } else { " (not precise enough: the clocks taken to agree)" }
         );
     }
     let _ = writeln!(

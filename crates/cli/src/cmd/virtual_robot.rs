@@ -121,8 +121,9 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
         None => None,
     };
     eprintln!(
-        "virtual-robot: {} on domain `{}` at {rate_hz} Hz{}",
+        "virtual-robot: {} (preset {}) on domain `{}` at {rate_hz} Hz{}",
         spec.origin,
+        spec.preset,
         args.bus.domain,
         ur_serve.as_ref().map_or(String::new(), |u| format!(
             ", UR {}.{}.{} on {}:{} (dashboard {}, script {})",

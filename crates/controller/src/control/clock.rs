@@ -25,6 +25,8 @@ pub const WINDOW_NS: u64 = 60_000_000_000;
 pub const BLOCK_SIGMA_NS: f64 = 2_000_000.0;
 /// The drift is fitted once the blocks span this long (ns); before, the offset is their mean.
 pub const DRIFT_SPAN_NS: f64 = 10e9;
+/// The estimate is used once its 1σ is this or less (ns); until then the prior holds.
+pub const APPLY_SIGMA_NS: f64 = 250_000.0;
 /// Largest drift believed (1000 ppm).
 pub const MAX_DRIFT: f64 = 1e-3;
 /// Every sample is paired with the newest one at least this much earlier (ns): a velocity
@@ -76,6 +78,7 @@ pub struct ClockEstimator {
     used_blocks: usize,
     /// 1σ of the offset's estimate (ns; infinite before any block).
     sigma_ns: f64,
+    prior_ns: f64,
 }
 
 impl ClockEstimator {
@@ -102,17 +105,27 @@ impl ClockEstimator {
             t_ref_ns: 0.0,
             used_blocks: 0,
             sigma_ns: f64::INFINITY,
+            prior_ns: prior_ns.clamp(-max_ns, max_ns),
         }
     }
 
-    /// The estimated offset (tracker − robot, ns) at robot time `t_ns`.
+    /// The estimated offset (tracker − robot, ns) at robot time `t_ns`: the prior until the
+    /// estimate is precise to [`APPLY_SIGMA_NS`].
     pub fn offset_ns(&self, t_ns: u64) -> f64 {
+        if !(self.sigma_ns <= APPLY_SIGMA_NS) {
+            return self.prior_ns;
+        }
         (self.a_ns + self.b * (t_ns as f64 - self.t_ref_ns)).clamp(-self.max_ns, self.max_ns)
+    }
+
+    /// Whether the estimate is in use (precise enough), not the prior.
+    pub fn applied(&self) -> bool {
+        self.sigma_ns <= APPLY_SIGMA_NS
     }
 
     /// The estimated drift (ppm).
     pub fn drift_ppm(&self) -> f64 {
-        self.b * 1e6
+        if self.applied() { self.b * 1e6 } else { 0.0 }
     }
 
     /// Blocks the estimate rests on (0: the prior).
@@ -120,7 +133,8 @@ impl ClockEstimator {
         self.used_blocks
     }
 
-    /// 1σ of the offset's estimate from the blocks' own scatter (ns; infinite before any block).
+    /// 1σ of the offset's estimate (ns; infinite before any block): from the blocks' variances,
+    /// scaled up by their scatter about the fitted line where that is larger.
     pub fn sigma_ns(&self) -> f64 {
         self.sigma_ns
     }
@@ -138,20 +152,20 @@ impl ClockEstimator {
         if !(r.iter().chain(v.iter()).chain(qd.iter()).all(|x| x.is_finite())) {
             return;
         }
-        for j in 0..6 {
+        for (d, &v) in self.dir.iter_mut().zip(qd.iter()) {
             // Moving above 2 mrad/s, at rest below 0.5 (no flicker in between).
-            let now = match self.dir[j] {
-                0 if qd[j] > 2e-3 => 1,
-                0 if qd[j] < -2e-3 => -1,
-                d if d != 0 && qd[j].abs() < 0.5e-3 => 0,
-                d if d > 0 && qd[j] < -2e-3 => -1,
-                d if d < 0 && qd[j] > 2e-3 => 1,
+            let now = match *d {
+                0 if v > 2e-3 => 1,
+                0 if v < -2e-3 => -1,
+                d if d != 0 && v.abs() < 0.5e-3 => 0,
+                d if d > 0 && v < -2e-3 => -1,
+                d if d < 0 && v > 2e-3 => 1,
                 d => d,
             };
-            if now != 0 && now != self.dir[j] {
+            if now != 0 && now != *d {
                 self.epoch += 1; // a start or a reversal: the play is taken up
             }
-            self.dir[j] = now;
+            *d = now;
         }
         if self.block_start_ns == 0 {
             self.block_start_ns = t_ns;
@@ -228,11 +242,16 @@ impl ClockEstimator {
                 slope = (std / stt).clamp(-MAX_DRIFT, MAX_DRIFT);
             }
         }
+        // The blocks' own scatter about the line, where it exceeds their stated variances
+        // (neighbouring pairs share samples: the stated variances are optimistic).
+        let fitted = if t_max - t_min >= DRIFT_SPAN_NS && count >= 3 { 2 } else { 1 };
+        let chi2: f64 = recent().map(|b| b.w * (b.delta_ns - d_bar - slope * (b.t_ns - t_bar)).powi(2)).sum();
+        let scale = if count > fitted { (chi2 / (count - fitted) as f64).max(1.0) } else { 1.0 };
         self.a_ns = d_bar;
         self.b = slope;
         self.t_ref_ns = t_bar;
         self.used_blocks = count;
-        self.sigma_ns = (1.0 / sw).sqrt();
+        self.sigma_ns = (scale / sw).sqrt();
     }
 }
 

@@ -19,9 +19,10 @@ impl Controller<'_> {
         (self.clock.offset_ns(t_ns), self.clock.drift_ppm(), self.clock.blocks())
     }
 
-    /// 1σ of the tracker clock's offset estimate (ns; infinite before any block of motion).
-    pub fn tracker_clock_sigma_ns(&self) -> f64 {
-        self.clock.sigma_ns()
+    /// 1σ of the tracker clock's offset estimate (ns; infinite before any block of motion), and
+    /// whether the estimate is precise enough to be used (else the clocks are taken to agree).
+    pub fn tracker_clock_sigma_ns(&self) -> (f64, bool) {
+        (self.clock.sigma_ns(), self.clock.applied())
     }
 
     /// Path mode: how far along the current segment the reference is (0 … 1).
