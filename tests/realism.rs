@@ -75,15 +75,17 @@ fn path_deviation_grows_with_speed_and_the_clock_is_found() {
     assert!(max[1] <= 0.1, "{} mm at 50 mm/s", max[1]);
     assert!(max[3] > max[0], "{max:?}");
     assert!(lag.windows(2).all(|w| w[1] > w[0]), "the lag grows with speed: {lag:?}");
+    assert!(rows.iter().any(|r| r["clock_applied"] == true), "the clock found at some speed: {rows:?}");
     for r in rows {
         let (est, truth) = (r["clock_estimated_ms"].as_f64().unwrap(), r["clock_true_ms"].as_f64().unwrap());
-        let sigma = r["clock_sigma_ms"].as_f64().expect("estimated from the line's start and stop");
+        let sigma = r["clock_sigma_ms"].as_f64();
         if r["clock_applied"].as_bool().unwrap() {
+            let sigma = sigma.unwrap();
             assert!(sigma <= 0.25, "{r}");
             let v = &r["speed_mm_s"];
             assert!((est - truth).abs() <= 3.0 * sigma, "clock {est} ± {sigma} ms, true {truth} ms at {v} mm/s");
         } else {
-            assert!(sigma > 0.25 && est == 0.0, "not precise enough, so not used: {r}");
+            assert!(sigma.is_none_or(|s| s > 0.25) && est == 0.0, "not precise enough, so not used: {r}");
         }
     }
 }

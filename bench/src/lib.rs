@@ -47,7 +47,7 @@ pub fn calibrated_cell(dir: &std::path::Path) -> (std::path::PathBuf, truepose_m
     let cell = dir.join("paper.toml");
     std::fs::write(&robot, truepose_model::builtin::UR10_TOML).unwrap_or_else(|e| fail("write", &e));
     std::fs::write(&cell, truepose_model::builtin::PAPER_CELL_TOML).unwrap_or_else(|e| fail("write", &e));
-    let truth = truepose_sim::VirtualCellSpec::embedded();
+    let truth = truepose_sim::VirtualCellSpec::embedded_preset("ideal");
     let sc = truepose_cli::scenario::Scenario::from_truth(&truth, truepose_model::builtin::ur10());
     let (_, data) = sc.measure(1).unwrap_or_else(|e| fail("measure", &e));
     let meas = dir.join("meas.csv");

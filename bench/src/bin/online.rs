@@ -19,11 +19,16 @@ fn main() {
     assert!(exe.exists(), "build the truepose binary first: cargo build --release -p truepose-cli");
     let out = std::env::temp_dir().join(format!("truepose-bench-online-{}", std::process::id()));
     println!("truepose bench online — {} — truepose latency on the virtual cell", machine());
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    // The kind virtual cell unless asked otherwise: the loop's figures stay comparable across
+    // rounds (the default preset's tracker clock is 1 ms ahead, which exposure → bus reads).
+    let preset: &[&str] = if args.iter().any(|a| a == "--preset") { &[] } else { &["--preset", "ideal"] };
     let status = std::process::Command::new(&exe)
         .arg("latency")
         .arg("--out")
         .arg(&out)
-        .args(std::env::args().skip(1))
+        .args(preset)
+        .args(&args)
         .status()
         .expect("truepose latency");
     assert!(status.success(), "truepose latency failed");

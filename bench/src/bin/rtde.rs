@@ -38,12 +38,12 @@ fn main() {
     std::fs::write(&path, program).expect("program");
     let domain = format!("bench{}", std::process::id());
     let mut robot = Command::new(&exe)
-        .args(["virtual-robot", "--domain", &domain, "--ur", "--rtde-port", "30104"])
+        .args(["virtual-robot", "--preset", "ideal", "--domain", &domain, "--ur", "--rtde-port", "30104"])
         .stdout(Stdio::null())
         .spawn()
         .expect("robot");
     let mut tracker = Command::new(&exe)
-        .args(["tracker-sim", "--domain", &domain, "--rate-hz", "1000"])
+        .args(["tracker-sim", "--preset", "ideal", "--domain", &domain, "--rate-hz", "1000"])
         .stdout(Stdio::null())
         .spawn()
         .expect("tracker");

@@ -72,7 +72,8 @@ pub struct Config {
     /// The command guard: a command may lead the robot's measured joints by at most this (rad).
     pub max_lead_rad: f64,
     /// Static targets are approached consistently: every goal is reached by the same final move,
-    /// from a via point this far below it on every joint (rad; 0: straight to the goal), so a
+    /// from a via point this far off it on every joint (rad; 0: straight to the goal; at most
+    /// 0.5°), each joint's side fixed by the target (the pattern that moves the tool least), so a
     /// joint's lost motion is taken up the same way at every target and every round.
     pub approach_rad: f64,
     /// Estimate the tracker clock's offset from the robot's online, from the motion
@@ -109,7 +110,7 @@ impl Default for Config {
             tracker_wait_ns: 3_000_000_000,
             measure_timeout_ns: 2_000_000_000,
             max_lead_rad: 30f64.to_radians(),
-            approach_rad: 0.1f64.to_radians(),
+            approach_rad: 0.02f64.to_radians(),
             estimate_clock: true,
             max_clock_offset_ns: 50_000_000,
         }

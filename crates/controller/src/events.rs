@@ -135,6 +135,7 @@ pub struct Tick {
     pub event: Option<Event>,
     /// The target finished in this cycle, if any (also when the next one then faults).
     pub finished: Option<TargetReport>,
-    /// Exposure time of the newest tracker sample used this cycle (0 if none).
+    /// Exposure time of the newest tracker sample used this cycle, in the robot's time (the
+    /// tracker's stamp less the estimated clock offset; 0 if none).
     pub used_exposure_ns: u64,
 }

@@ -361,4 +361,14 @@ fn the_tracker_clock_offset_is_estimated_from_the_motion() {
     assert!((offset - truth).abs() < 0.2e6, "estimated {offset} ns, true {truth} ns");
     let (_, _, synced) = zigzag(truepose_sim::clock::TrackerClock::EXACT, true);
     assert!(err < synced + 0.01, "final error {err} mm with the offset, {synced} mm without");
+    let ((off, _, blocks), _, unestimated) = zigzag(clock, false);
+    println!("not estimated: offset {off} ns from {blocks} blocks; final error {unestimated:.4} mm");
+    assert_eq!((off, blocks), (0.0, 0));
+    // A tracker ahead by more than its latency (10 ms against 4 ms): the arrivals bound the
+    // offset from below, the lookups start there, and the motion finds the rest.
+    let ahead = truepose_sim::clock::TrackerClock { offset_ms: 10.0, drift_ppm: 0.0 };
+    let ((offset, _, blocks), _, err10) = zigzag(ahead, true);
+    println!("10 ms ahead: estimated {:.3} ms from {blocks} blocks; final error {err10:.4} mm", offset * 1e-6);
+    assert!((offset - 10e6).abs() < 0.2e6, "{offset} ns");
+    assert!(err10 < synced + 0.01, "final error {err10} mm");
 }

@@ -117,6 +117,11 @@ fn normalised_det(j: &SMatrix<f64, 6, 6>, det: f64) -> f64 {
 }
 
 impl<'a> Solver<'a> {
+    /// The point the solver places (tool, marker or flange).
+    pub fn point(&self) -> Point {
+        self.point
+    }
+
     /// A solver for `point` of `model`; `ur` gives the closed-form seed (from the nominal description).
     pub fn new(model: &'a Kinematics<6>, point: Point, ur: Option<UrGeometry>) -> Self {
         let flange_from_point = match point {

@@ -60,6 +60,17 @@ pub struct NonGeometric {
     /// Encoder resolution (rad; 0: exact readings).
     #[serde(default)]
     pub encoder_resolution_rad: f64,
+    /// Structural vibration: the natural frequency of every joint's output against its motor
+    /// (Hz; 0: none) …
+    #[serde(default)]
+    pub vibration_hz: f64,
+    /// … its damping ratio …
+    #[serde(default)]
+    pub vibration_damping: f64,
+    /// … and the share of the motor's acceleration that excites it (a base-excited oscillator:
+    /// a steady acceleration a deflects the output by gain·a/ω², a velocity step rings).
+    #[serde(default)]
+    pub vibration_gain: f64,
 }
 
 impl NonGeometric {
@@ -86,6 +97,9 @@ pub struct VirtualRobot {
     qd: SVector<f64, 6>,
     /// Output side of the joints (behind `q` by up to half the lost motion).
     out: SVector<f64, 6>,
+    /// Structural vibration of the output side (rad) and its rate (rad/s).
+    vib: SVector<f64, 6>,
+    vib_d: SVector<f64, 6>,
     command: SVector<f64, 6>,
     /// Commands not yet in effect: (sim time they take effect, joints), in order.
     pending: std::collections::VecDeque<(f64, SVector<f64, 6>)>,
@@ -114,6 +128,8 @@ impl VirtualRobot {
             q: q0,
             qd: SVector::zeros(),
             out: q0,
+            vib: SVector::zeros(),
+            vib_d: SVector::zeros(),
             command: q0,
             pending: std::collections::VecDeque::new(),
             offset: SVector::zeros(),
@@ -216,6 +232,7 @@ impl VirtualRobot {
                 let a = SVector::<f64, 6>::from_fn(|j, _| {
                     (self.command[j] - self.q[j]) * wn[j] * wn[j] - self.qd[j] * 2.0 * e.servo_damping * wn[j]
                 });
+                let before = self.qd;
                 self.qd += a * dt;
                 let m = self.qd.amax();
                 if m > e.max_velocity_rad_s {
@@ -223,6 +240,7 @@ impl VirtualRobot {
                 }
                 self.q += self.qd * dt;
                 self.take_up_play();
+                self.vibrate(self.qd - before, dt);
             }
             return;
         }
@@ -234,8 +252,28 @@ impl VirtualRobot {
             v *= e.max_velocity_rad_s / m;
         }
         self.q += v * h;
+        let dv = v - self.qd;
         self.qd = v;
         self.take_up_play();
+        self.vibrate(dv, h);
+    }
+
+    /// The output's vibration over `h` seconds in which the motor's velocity changed by `dv`:
+    /// the change kicks the oscillator (base excitation), which then rings freely (semi-implicit
+    /// Euler in steps short against its period).
+    fn vibrate(&mut self, dv: SVector<f64, 6>, h: f64) {
+        let e = &self.effects;
+        if !(e.vibration_hz > 0.0 && e.vibration_gain > 0.0) {
+            return;
+        }
+        let w = std::f64::consts::TAU * e.vibration_hz;
+        self.vib_d -= dv * e.vibration_gain;
+        let n = (h * w * 40.0).ceil().clamp(1.0, 10_000.0);
+        let dt = h / n;
+        for _ in 0..n as usize {
+            self.vib_d -= (self.vib * (w * w) + self.vib_d * (2.0 * e.vibration_damping * w)) * dt;
+            self.vib += self.vib_d * dt;
+        }
     }
 
     /// The output side moves only once the motor has taken up the play.
@@ -257,7 +295,7 @@ impl VirtualRobot {
         // Gravity torque shapes: largest with the arm (and forearm) horizontal.
         let h2 = (0.55 * q2.cos() + 0.45 * q23.cos()).abs();
         let h3 = q23.cos().abs();
-        let mut q = self.out + self.offset;
+        let mut q = self.out + self.vib + self.offset;
         q[1] -= self.effects.compliance_j2_rad * h2 * q2.cos().signum();
         q[2] -= self.effects.compliance_j3_rad * h3 * q23.cos().signum();
         q
@@ -387,5 +425,40 @@ mod tests {
         assert!((r.q[0] - q0[0] - 0.02).abs() < 1e-9);
         let j = r.joints()[0];
         assert!(((j / 1e-5).round() * 1e-5 - j).abs() < 1e-15);
+    }
+
+    /// Structural vibration: a steady acceleration deflects the output by gain·a/ω² (the encoders
+    /// do not see it), and the ringing after the move dies away.
+    #[test]
+    fn vibration_deflects_under_acceleration_and_rings_down() {
+        let effects = NonGeometric {
+            vibration_hz: 10.0,
+            vibration_damping: 0.1,
+            vibration_gain: 0.5,
+            max_velocity_rad_s: 100.0,
+            ..crate::VirtualCellSpec::embedded_preset("ideal").effects.geometric_only()
+        };
+        let q0 = SVector::<f64, 6>::from([0.0, -1.2, 1.2, -1.5, -1.5, 0.0]);
+        let mut r = bare(effects, q0);
+        // A constant acceleration of 2 rad/s² on every joint, commanded as a ramp of the goal.
+        let (a, w) = (2.0, std::f64::consts::TAU * 10.0);
+        let mut peak = 0.0f64;
+        for k in 1..=400 {
+            let t = k as f64 * 0.001;
+            r.command(q0 + SVector::repeat(0.5 * a * t * t));
+            r.step(0.001);
+            if k > 300 {
+                peak = peak.max((r.true_joints() - r.out).amax());
+            }
+        }
+        let steady = 0.5 * a / (w * w);
+        assert!((r.vib[0] + steady).abs() < 0.3 * steady, "deflection {} vs {}", r.vib[0], -steady);
+        assert!(peak < 2.0 * steady + 1e-6);
+        let q = r.joints();
+        r.command(q);
+        for _ in 0..3000 {
+            r.step(0.001);
+        }
+        assert!(r.vib.amax() < 1e-3 * steady, "{}", r.vib.amax());
     }
 }

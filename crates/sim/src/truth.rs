@@ -108,6 +108,12 @@ struct Effects {
     backlash_urad: f64,
     #[serde(default)]
     encoder_resolution_urad: f64,
+    #[serde(default)]
+    vibration_hz: f64,
+    #[serde(default)]
+    vibration_damping: f64,
+    #[serde(default)]
+    vibration_gain: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -250,12 +256,23 @@ impl VirtualCellSpec {
 
     /// Parses a virtual-cell file with a preset (the file's `default_preset` when `None`); `dir`
     /// resolves relative paths (`None`: built-in names only).
+    /// Every preset of the file is checked, not only the chosen one; an error a preset's key
+    /// causes names the preset.
     pub fn from_toml_str(
         text: &str,
         origin: &Path,
         dir: Option<&Path>,
         preset: Option<&str>,
     ) -> Result<Self, TruthError> {
+        let chosen = preset.map(str::to_owned).or_else(|| toml::from_str::<File>(text).ok()?.default_preset);
+        let spec = Self::parse(text, origin, dir, preset).map_err(|e| preset::named(e, chosen.as_deref()))?;
+        for other in spec.presets.iter().filter(|p| **p != spec.preset) {
+            Self::parse(text, origin, dir, Some(other)).map_err(|e| preset::named(e, Some(other)))?;
+        }
+        Ok(spec)
+    }
+
+    fn parse(text: &str, origin: &Path, dir: Option<&Path>, preset: Option<&str>) -> Result<Self, TruthError> {
         let f: File =
             toml::from_str(text).map_err(|e| TruthError::Parse { path: origin.to_owned(), message: e.to_string() })?;
         let (f, preset, presets) = preset::with_preset(f, text, origin, preset)?;
@@ -312,6 +329,9 @@ impl VirtualCellSpec {
                 e.encoder_resolution_urad,
                 1e4,
             )? / 1e6,
+            vibration_hz: non_negative("robot_effects.vibration_hz", e.vibration_hz, 200.0)?,
+            vibration_damping: non_negative("robot_effects.vibration_damping", e.vibration_damping, 10.0)?,
+            vibration_gain: non_negative("robot_effects.vibration_gain", e.vibration_gain, 1.0)?,
         };
         let offline_repeatability_mm =
             non_negative("robot_effects.offline_repeatability_mm", e.offline_repeatability_mm, 10.0)?;

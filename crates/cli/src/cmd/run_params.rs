@@ -67,8 +67,9 @@ pub struct RunParams {
     /// A static target (or the path) that gets no accepted tracker sample for this long faults (ms).
     #[arg(long, default_value_t = ms(defaults().measure_timeout_ns))]
     pub measure_timeout_ms: f64,
-    /// Static targets: reach every goal by the same final move, from a via point this far below
-    /// it on every joint (deg; 0: straight to the goal), so lost motion is taken up alike.
+    /// Static targets: reach every goal by the same final move, from a via point this far off it
+    /// on every joint, each joint's side fixed by the target (the pattern that moves the tool
+    /// least) (deg, at most 0.5; 0: straight to the goal), so lost motion is taken up alike.
     #[arg(long, default_value_t = defaults().approach_rad.to_degrees())]
     pub approach_deg: f64,
     /// Take the tracker's clock to agree with the robot's instead of estimating its offset
@@ -241,8 +242,8 @@ impl RunParams {
                 bail!("{name} {v}: must be finite and not negative");
             }
         }
-        if !(0.0..=5.0).contains(&self.approach_deg) {
-            bail!("--approach-deg {}: 0 … 5°", self.approach_deg);
+        if !(0.0..=0.5).contains(&self.approach_deg) {
+            bail!("--approach-deg {}: 0 … 0.5°", self.approach_deg);
         }
         if !(0.0..=1000.0).contains(&self.max_clock_offset_ms) {
             bail!("--max-clock-offset-ms {}: 0 … 1000 ms", self.max_clock_offset_ms);

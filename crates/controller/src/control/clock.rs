@@ -25,6 +25,12 @@ pub const WINDOW_NS: u64 = 60_000_000_000;
 pub const BLOCK_SIGMA_NS: f64 = 2_000_000.0;
 /// The drift is fitted once the blocks span this long (ns); before, the offset is their mean.
 pub const DRIFT_SPAN_NS: f64 = 10e9;
+/// Before an estimate, a tracker proven ahead is looked up this much before the bound (ns).
+pub const LOOK_BACK_NS: f64 = 10_000_000.0;
+/// No block is taken as more precise than this (ns).
+pub const MIN_BLOCK_SIGMA_NS: f64 = 20_000.0;
+/// Once the estimate is in use, a block this far from it (plus 5σ) is refused (ns).
+pub const OUTLYING_NS: f64 = 1_000_000.0;
 /// The estimate is used once its 1σ is this or less (ns); until then the prior holds.
 pub const APPLY_SIGMA_NS: f64 = 250_000.0;
 /// Largest drift believed (1000 ppm).
@@ -76,9 +82,14 @@ pub struct ClockEstimator {
     b: f64,
     t_ref_ns: f64,
     used_blocks: usize,
+    /// Blocks refused as far from the estimate in use.
+    refused: usize,
     /// 1σ of the offset's estimate (ns; infinite before any block).
     sigma_ns: f64,
     prior_ns: f64,
+    /// What the arrivals prove: an exposure is never after its arrival, so the offset is at
+    /// least the largest `stamp − arrival` seen (ns).
+    lower_bound_ns: f64,
 }
 
 impl ClockEstimator {
@@ -104,8 +115,10 @@ impl ClockEstimator {
             b: 0.0,
             t_ref_ns: 0.0,
             used_blocks: 0,
+            refused: 0,
             sigma_ns: f64::INFINITY,
             prior_ns: prior_ns.clamp(-max_ns, max_ns),
+            lower_bound_ns: f64::NEG_INFINITY,
         }
     }
 
@@ -113,9 +126,30 @@ impl ClockEstimator {
     /// estimate is precise to [`APPLY_SIGMA_NS`].
     pub fn offset_ns(&self, t_ns: u64) -> f64 {
         if !(self.sigma_ns <= APPLY_SIGMA_NS) {
+            // Not below what the arrivals prove: a tracker ahead of the prior by more than its
+            // latency would be looked up in the robot's future, and never learnt from. Then look
+            // a little further back than the bound (the latency is not known yet; the motion
+            // finds the rest).
+            if self.lower_bound_ns > self.prior_ns {
+                return (self.lower_bound_ns + LOOK_BACK_NS).min(self.max_ns);
+            }
             return self.prior_ns;
         }
-        (self.a_ns + self.b * (t_ns as f64 - self.t_ref_ns)).clamp(-self.max_ns, self.max_ns)
+        // The intercept is bounded (in `fit`), the drift is not: a free-running clock keeps going.
+        self.a_ns + self.b * (t_ns as f64 - self.t_ref_ns)
+    }
+
+    /// A valid sample stamped `stamp_ns` (tracker clock) arrived at `arrival_ns` (robot clock).
+    pub fn arrived(&mut self, stamp_ns: u64, arrival_ns: u64) {
+        let d = stamp_ns as f64 - arrival_ns as f64;
+        if d > self.lower_bound_ns {
+            self.lower_bound_ns = d;
+        }
+    }
+
+    /// Blocks refused as far from the estimate in use.
+    pub fn refused_blocks(&self) -> usize {
+        self.refused
     }
 
     /// Whether the estimate is in use (precise enough), not the prior.
@@ -198,13 +232,22 @@ impl ClockEstimator {
             let eps_s = -self.sxy / self.sxx;
             let rss = (self.srr - self.sxy * self.sxy / self.sxx).max(0.0);
             let var_s = rss / (3.0 * self.n as f64 - 1.0) / self.sxx;
-            let (eps_ns, sigma_ns) = (eps_s * 1e9, var_s.sqrt() * 1e9);
-            if sigma_ns <= BLOCK_SIGMA_NS && eps_ns.abs() <= 20e6 {
+            // A block is never more precise than 20 µs (its pairs share samples, the model is
+            // not exact): no single block can dominate.
+            let (eps_ns, sigma_ns) = (eps_s * 1e9, (var_s.sqrt() * 1e9).max(MIN_BLOCK_SIGMA_NS));
+            // Once the estimate is in use, a block far from it is refused (a jump, or a forged
+            // stream, does not move it).
+            let outlying = self.applied() && !(eps_ns.abs() <= OUTLYING_NS + 5.0 * sigma_ns);
+            if sigma_ns <= BLOCK_SIGMA_NS && eps_ns.abs() <= self.max_ns && !outlying {
                 let delta = self.offset_ns(mid as u64) + eps_ns;
                 self.blocks[self.head] = Block { t_ns: mid, delta_ns: delta, w: 1.0 / (sigma_ns * sigma_ns).max(1.0) };
                 self.head = (self.head + 1) % BLOCKS;
                 self.len = (self.len + 1).min(BLOCKS);
                 self.fit(t_ns as f64);
+                // The lookups change with the fit: no pair spans the change.
+                self.epoch += 1;
+            } else if outlying {
+                self.refused += 1;
             }
         }
         self.sxy = 0.0;
@@ -247,7 +290,8 @@ impl ClockEstimator {
         let fitted = if t_max - t_min >= DRIFT_SPAN_NS && count >= 3 { 2 } else { 1 };
         let chi2: f64 = recent().map(|b| b.w * (b.delta_ns - d_bar - slope * (b.t_ns - t_bar)).powi(2)).sum();
         let scale = if count > fitted { (chi2 / (count - fitted) as f64).max(1.0) } else { 1.0 };
-        self.a_ns = d_bar;
+        // The offset now is bounded; its drift carries it on.
+        self.a_ns = (d_bar + slope * (now_ns - t_bar)).clamp(-self.max_ns, self.max_ns) - slope * (now_ns - t_bar);
         self.b = slope;
         self.t_ref_ns = t_bar;
         self.used_blocks = count;

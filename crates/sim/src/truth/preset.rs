@@ -54,3 +54,13 @@ fn merge(base: &mut toml::Table, overlay: &toml::Table) {
         }
     }
 }
+
+/// `e` with the preset in effect named, for a value a preset may have set.
+pub(super) fn named(e: TruthError, preset: Option<&str>) -> TruthError {
+    match (e, preset) {
+        (TruthError::Invalid { path, key, message }, Some(p)) if key != "preset" && key != "default_preset" => {
+            TruthError::Invalid { path, key, message: format!("{message} (with preset `{p}`)") }
+        }
+        (e, _) => e,
+    }
+}

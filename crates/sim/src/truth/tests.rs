@@ -87,6 +87,12 @@ fn presets_lay_their_keys_over_the_file() {
     let bad = VIRTUAL_TOML.replace("field_seed = 11", "field_seed = 11\nfield_eror_mm = 1.0");
     let e = VirtualCellSpec::from_toml_str(&bad, p, None, Some("mocap")).unwrap_err().to_string();
     assert!(e.contains("preset `mocap`") && e.contains("field_eror_mm"), "{e}");
+    // Every preset is checked, not only the one chosen.
+    let e = VirtualCellSpec::from_toml_str(&bad, p, None, Some("ideal")).unwrap_err().to_string();
+    assert!(e.contains("preset `mocap`") && e.contains("field_eror_mm"), "{e}");
+    let bad = VIRTUAL_TOML.replace("field_seed = 5", "field_seed = 5\nline_of_sight_ratio = -1.0");
+    let e = VirtualCellSpec::from_toml_str(&bad, p, None, None).unwrap_err().to_string();
+    assert!(e.contains("tracker.line_of_sight_ratio") && e.contains("with preset `paper`"), "{e}");
     let bad = VIRTUAL_TOML.replace("backlash_urad = 40.0", "backlash_urad = nan");
     let e = VirtualCellSpec::from_toml_str(&bad, p, None, None).unwrap_err().to_string();
     assert!(e.contains("robot_effects.backlash_urad"), "{e}");
