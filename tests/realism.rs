@@ -116,7 +116,7 @@ fn a_tracker_clock_2_ms_off_drifting_50_ppm_is_found_by_run() {
     assert_eq!(c["applied"], true, "{c}");
     let truth = 2.0 + 50e-6 * (c["at_ns"].as_f64().unwrap() - t0) / 1e6;
     let est = c["offset_ms"].as_f64().unwrap();
-    println!("tracker clock: estimated {est:.4} ms ({:.1} ppm), true {truth:.4} ms", c["drift_ppm"].as_f64().unwrap());
+    println!("tracker clock: estimated {est:.4} ms, true {truth:.4} ms: {c}");
     assert!((est - truth).abs() <= 0.2, "estimated {est} ms, true {truth} ms: {c}");
     let stated = truepose_sim::VirtualCellSpec::embedded().tracker.stated_accuracy_mm.unwrap();
     for (i, t) in o.report["targets"].as_array().unwrap().iter().enumerate() {
