@@ -237,6 +237,12 @@ pub fn run(args: &DemoArgs) -> Result<String> {
             e.succeeded, e.holes, e.lateral_mean_mm, e.lateral_max_mm, e.angle_mean_deg
         ));
     }
+    s.push_str(&format!(
+        "     what bounds the calibrated row: the measurements' tracker field {} mm / {}° RMS (a calibration from a tracker is no better than it) and the executor's repeatability ±{} mm\n",
+        truth.tracker.field.spec().rms_mm,
+        truth.tracker.field.spec().rms_deg,
+        plate.repeatability_mm
+    ));
     s.push_str(&script_leg(dir, &cal, &calfile, &calibrated, &nominal, &holes, &plate, &truth, &cell.truth, seed)?);
     if !online {
         s.push_str(&files_written(dir));

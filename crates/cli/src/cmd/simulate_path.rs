@@ -90,13 +90,13 @@ pub fn run(a: &PathArgs) -> Result<String> {
     for r in &rows {
         let _ = writeln!(
             s,
-            "  {:>8.0} {:>11.4} mm {:>10.4} mm {:>9.3} mm {:>10.3} ± {:.3} / {:.3}{}",
+            "  {:>8.0} {:>11.4} mm {:>10.4} mm {:>9.3} mm {:>10.3} ± {} / {:.3}{}",
             r.speed_mm_s,
             r.lateral_mean_mm,
             r.lateral_max_mm,
             r.lag_mean_mm,
             r.clock_estimated_ms,
-            r.clock_sigma_ms.unwrap_or(f64::NAN),
+            r.clock_sigma_ms.map_or("—".to_owned(), |x| format!("{x:.3}")),
             r.clock_true_ms,
             if r.clock_applied { "" } else { " (not precise enough: the clocks taken to agree)" }
         );
