@@ -98,8 +98,9 @@ fn a_tracker_clock_2_ms_off_drifting_50_ppm_is_found_by_run() {
     let dir = proc::scratch("realism", "clock");
     cell::prepare(&dir);
     let all = cell::read_targets(&dir.join("holes.csv"));
-    let program = dir.join("sixteen.csv");
-    cell::write_targets(&program, &all[..16]);
+    // 40 targets (about 30 s): long enough for the drift to be fitted (its blocks span 10 s).
+    let program = dir.join("forty.csv");
+    cell::write_targets(&program, &all[..40]);
     let spec = cell::Spec {
         tag: "clock",
         program: &program,

@@ -24,7 +24,7 @@ pub const WINDOW_NS: u64 = 60_000_000_000;
 /// A block whose 1σ is above this is not used (ns); the others are weighted by their variance.
 pub const BLOCK_SIGMA_NS: f64 = 2_000_000.0;
 /// The drift is fitted once the blocks span this long (ns); before, the offset is their mean.
-pub const DRIFT_SPAN_NS: f64 = 3e9;
+pub const DRIFT_SPAN_NS: f64 = 10e9;
 /// Before an estimate, a tracker proven ahead is looked up this much before the bound (ns).
 pub const LOOK_BACK_NS: f64 = 10_000_000.0;
 /// No block is taken as more precise than this (ns).
