@@ -59,9 +59,9 @@ fn online_accuracy_is_the_trackers_field_not_better() {
 /// Path mode on the optical-CMM preset: the true tool's deviation from the line grows with the
 /// speed (the joints' unequal servo dynamics, which no model correction removes), stays within
 /// 0.1 mm at 50 mm/s, and the lag grows with speed; the tracker clock's offset, learnt from one
-/// line's start and stop only, is used only once precise to 0.25 ms, and is then within 3σ of
-/// the truth (the 0.2 ms of a program that moves more: `crates/controller/tests/modes.rs` and
-/// the process test below).
+/// line's start and stop only, is used only once precise to 0.25 ms from three blocks of motion,
+/// and is then within 3σ of the truth (the 0.2 ms of a program that moves more:
+/// `crates/controller/tests/modes.rs` and the process test below).
 #[test]
 fn path_deviation_grows_with_speed_and_the_clock_is_found() {
     let o = truepose(&["simulate", "path", "--speeds", "20,50,100,250", "--json"]);
@@ -75,7 +75,9 @@ fn path_deviation_grows_with_speed_and_the_clock_is_found() {
     assert!(max[1] <= 0.1, "{} mm at 50 mm/s", max[1]);
     assert!(max[3] > max[0], "{max:?}");
     assert!(lag.windows(2).all(|w| w[1] > w[0]), "the lag grows with speed: {lag:?}");
-    assert!(rows.iter().any(|r| r["clock_applied"] == true), "the clock found at some speed: {rows:?}");
+    // One second of motion at 250 mm/s measures the offset (to 0.25 ms or better), but from
+    // fewer blocks than the estimate needs before it is used.
+    assert!(rows[3]["clock_sigma_ms"].as_f64().is_some_and(|s| s <= 0.25), "{}", rows[3]);
     for r in rows {
         let (est, truth) = (r["clock_estimated_ms"].as_f64().unwrap(), r["clock_true_ms"].as_f64().unwrap());
         let sigma = r["clock_sigma_ms"].as_f64();
@@ -85,7 +87,7 @@ fn path_deviation_grows_with_speed_and_the_clock_is_found() {
             let v = &r["speed_mm_s"];
             assert!((est - truth).abs() <= 3.0 * sigma, "clock {est} ± {sigma} ms, true {truth} ms at {v} mm/s");
         } else {
-            assert!(sigma.is_none_or(|s| s > 0.25) && est == 0.0, "not precise enough, so not used: {r}");
+            assert!(est == 0.0, "not established, so not used: {r}");
         }
     }
 }
@@ -109,13 +111,10 @@ fn a_tracker_clock_2_ms_off_drifting_50_ppm_is_found_by_run() {
     };
     let o = cell::run_spec(&dir, &spec);
     assert!(o.ok, "{}\n{}", o.report["outcome"], o.log);
-    // The tracker says when its clock started to drift: `clock +2 ms at T0 ns drifting +50 ppm`.
-    let tlog = std::fs::read_to_string(dir.join("tracker-clock.log")).unwrap();
-    let line = tlog.lines().find(|l| l.contains("drifting")).unwrap_or_else(|| panic!("{tlog}"));
-    let t0: f64 = line.split(" ms at ").nth(1).and_then(|t| t.split(' ').next()).unwrap().parse().unwrap();
     let c = &o.report["tracker_clock"];
     assert_eq!(c["applied"], true, "{c}");
-    let truth = 2.0 + 50e-6 * (c["at_ns"].as_f64().unwrap() - t0) / 1e6;
+    // The tracker says when its clock started to drift: `clock +2 ms at T0 ns drifting +50 ppm`.
+    let truth = cell::tracker_clock_truth(&dir, "clock", c["at_ns"].as_f64().unwrap());
     let est = c["offset_ms"].as_f64().unwrap();
     println!("tracker clock: estimated {est:.4} ms, true {truth:.4} ms: {c}");
     assert!((est - truth).abs() <= 0.2, "estimated {est} ms, true {truth} ms: {c}");

@@ -244,7 +244,38 @@ pub fn run_spec(dir: &Path, spec: &Spec<'_>) -> Outcome {
     if let Some((code, text, at)) = second {
         std::fs::write(dir.join(format!("second-{tag}.log")), format!("{code:?} {at}\n{text}")).unwrap();
     }
+    if tracker.is_some() {
+        check_tracker_clock(dir, tag, &report);
+    }
     Outcome { ok: ok == Some(0), code: ok, report, truth, acted_ns, log }
+}
+
+/// The tracker clock's true offset from the robot's (ms) at `at_ns`, from what `tracker-sim`
+/// said at its start in `tracker-{tag}.log`: `clock +2 ms at T0 ns drifting +50 ppm`.
+pub fn tracker_clock_truth(dir: &Path, tag: &str, at_ns: f64) -> f64 {
+    let log = std::fs::read_to_string(dir.join(format!("tracker-{tag}.log"))).unwrap();
+    let line = log.lines().find(|l| l.contains(" ns drifting ")).unwrap_or_else(|| panic!("no clock line: {log}"));
+    let field = |before: &str, after: &str| -> f64 {
+        let rest = line.rsplit_once(before).unwrap_or_else(|| panic!("{line}")).1;
+        rest.split(after).next().unwrap().trim().parse().unwrap_or_else(|e| panic!("{line}: {e}"))
+    };
+    let (offset_ms, t0, ppm) = (field("clock ", " ms at "), field(" ms at ", " ns"), field(" drifting ", " ppm"));
+    offset_ms + ppm * 1e-6 * (at_ns - t0) / 1e6
+}
+
+/// Every run with a tracker: a clock estimate in use is the true one (within 0.3 ms or 3σ) —
+/// never a wrong value held with confidence.
+fn check_tracker_clock(dir: &Path, tag: &str, report: &serde_json::Value) {
+    let c = &report["tracker_clock"];
+    if c["applied"] != true {
+        return;
+    }
+    let truth = tracker_clock_truth(dir, tag, c["at_ns"].as_f64().unwrap());
+    let (est, sigma) = (c["offset_ms"].as_f64().unwrap(), c["sigma_ms"].as_f64().unwrap());
+    assert!(
+        (est - truth).abs() <= (3.0 * sigma).max(0.3),
+        "run {tag}: tracker clock estimated {est} ms, true {truth} ms: {c}"
+    );
 }
 
 pub fn read_targets(path: &Path) -> Vec<[f64; 7]> {

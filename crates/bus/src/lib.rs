@@ -130,6 +130,9 @@ pub fn config(domain: &str) -> Result<Config, BusError> {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(format!("tp_{domain}_").as_bytes()).map_err(e("prefix"))?;
     cfg.global.set_root_path(&Path::new(b"/tmp/truepose-iox/").map_err(e("root path"))?);
+    // A service another process is creating is waited for this long (iceoryx2's 1 s was seen
+    // to expire on a loaded 2-core machine: `HangsInCreation` where both processes were alive).
+    cfg.global.creation_timeout = std::time::Duration::from_secs(10);
     Ok(cfg)
 }
 

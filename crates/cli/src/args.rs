@@ -47,6 +47,14 @@ impl TruthOptions {
 }
 
 /// `--branch shoulder,elbow,wrist`.
+/// A simulated tracker's sample rate (Hz): 0 < rate ≤ 1000.
+pub fn rate_hz(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 1000.0 => Ok(v),
+        _ => Err(format!("`{s}`: a sample rate in Hz, 0 < rate ≤ 1000")),
+    }
+}
+
 pub fn branch(s: &str) -> Result<Branch, String> {
     Branch::parse(s).ok_or_else(|| format!("`{s}`: expected shoulder,elbow,wrist as left|right,up|down,noflip|flip"))
 }

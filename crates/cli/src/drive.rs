@@ -231,6 +231,8 @@ impl<'a> Driver<'a> {
                 .map_err(|e| anyhow!("{e}"))?;
             let now = now_ns();
             while let Some(s) = self.tracker.try_recv()? {
+                // Received now (after it was published: the arrivals bound the tracker's clock).
+                let now = now_ns().max(now);
                 ctl.on_tracker(&s, now);
                 if let Some((_, from, mean, _)) = measuring.as_mut()
                     && validate::tracker_sample(&s, now, *from, MAX_SAMPLE_AGE_NS).is_ok()

@@ -215,6 +215,13 @@ pub struct TrackerClockReport {
     pub at_ns: u64,
     /// Whether it was estimated (`run --no-clock-estimate`: false).
     pub estimated: bool,
+    /// Blocks of motion refused as far from the estimate in use.
+    #[serde(default)]
+    pub refused_blocks: usize,
+    /// Times the estimate was dropped and learnt again (blocks refused in a row, or an arrival
+    /// proving it wrong: a tracker whose clock jumped).
+    #[serde(default)]
+    pub restarts: usize,
 }
 
 /// How a run ended and what it measured.

@@ -399,6 +399,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
                 applied: ctl.tracker_clock_sigma_ns().1,
                 at_ns: ended_ns,
                 estimated: ctl.config().estimate_clock,
+                refused_blocks: ctl.tracker_clock_estimator().refused_blocks(),
+                restarts: ctl.tracker_clock_estimator().restarts(),
             }
         },
         problems,

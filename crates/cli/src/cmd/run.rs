@@ -356,7 +356,7 @@ fn summary(report: &truepose_controller::RunReport, program_len: usize, hardenin
         s.push_str("  tracker clock: taken to agree with the robot's (--no-clock-estimate)\n");
     } else if c.blocks > 0 && !c.applied {
         s.push_str(&format!(
-            "  tracker clock: estimated from {} one-second blocks of motion but not precise enough to use (1σ {:.3} ms > 0.25 ms); taken to agree with the robot's\n",
+            "  tracker clock: estimated from {} one-second blocks of motion but not established (1σ {:.3} ms; used at 1σ ≤ 0.25 ms from 3 blocks); taken to agree with the robot's\n",
             c.blocks,
             c.sigma_ms.unwrap_or(f64::NAN)
         ));

@@ -23,6 +23,9 @@ pub struct PathArgs {
     /// Seed of the virtual robot and tracker (and of the calibration without --calibration).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The virtual tracker's sample rate (Hz, up to 1000); the virtual cell's (40) when absent.
+    #[arg(long, value_parser = crate::args::rate_hz)]
+    pub rate_hz: Option<f64>,
     /// Print one JSON document instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -55,7 +58,10 @@ fn length_mm(s: &str) -> Result<f64, String> {
 
 /// `truepose simulate path`.
 pub fn run(a: &PathArgs) -> Result<String> {
-    let spec = a.truth.load()?;
+    let mut spec = a.truth.load()?;
+    if let Some(r) = a.rate_hz {
+        spec.tracker.rate_hz = r;
+    }
     let (models, source) = super::iso9283::models_for(&spec, a.calibration.as_deref(), a.seed)?;
     let mut rows = Vec::new();
     for &v in &a.speeds.0 {
@@ -71,7 +77,7 @@ pub fn run(a: &PathArgs) -> Result<String> {
     if a.json {
         let doc = serde_json::json!({
             "cell": spec.origin, "preset": spec.preset, "calibration": source,
-            "length_mm": a.length_mm, "floor_mm": floor, "speeds": rows,
+            "length_mm": a.length_mm, "rate_hz": spec.tracker.rate_hz, "floor_mm": floor, "speeds": rows,
         });
         return Ok(serde_json::to_string_pretty(&doc)? + "\n");
     }
@@ -98,7 +104,11 @@ pub fn run(a: &PathArgs) -> Result<String> {
             r.clock_estimated_ms,
             r.clock_sigma_ms.map_or("—".to_owned(), |x| format!("{x:.3}")),
             r.clock_true_ms,
-            if r.clock_applied { "" } else { " (not precise enough: the clocks taken to agree)" }
+            if r.clock_applied {
+                ""
+            } else {
+                " (not established — 1σ ≤ 0.25 ms from 3 blocks of motion: the clocks taken to agree)"
+            }
         );
     }
     let _ = writeln!(

@@ -17,6 +17,12 @@ use truepose_model::Pose;
 
 /// Ground-truth states kept to match an exposure time (about 2 s at 500 Hz).
 const RING: usize = 1024;
+/// Exposures kept waiting for the robot's state of their instant (0.25 s at 1 kHz); the oldest
+/// is dropped beyond that (counted as a dropped frame).
+const WAITING: usize = 256;
+/// How long past the robot's newest state an exposure waits for the next one (ns): a robot
+/// silent for longer stands still (stopped, or gone), and its last state is what is seen.
+const WAIT_FOR_TRUTH_NS: u64 = 50_000_000;
 
 /// The simulated tracker as its own process: publishes marker samples of the virtual cell.
 #[derive(clap::Args, Debug, Clone)]
@@ -29,7 +35,7 @@ pub struct TrackerSimArgs {
     #[arg(long, default_value_t = 2)]
     pub seed: u64,
     /// Sample rate (Hz, up to 1000); the virtual cell's (40) when absent.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::rate_hz)]
     pub rate_hz: Option<f64>,
     /// Exposure-to-publish latency (ms); the virtual cell's (3) when absent.
     #[arg(long)]
@@ -235,6 +241,8 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
     let mut deadline = t0;
     let (mut seq, mut frozen, mut burst) = (0u64, None::<TrackerSample>, 0u32);
     let mut last_exposure = 0u64;
+    // Exposures taken and not yet published: waiting for the robot's state of their instant.
+    let mut waiting: VecDeque<u64> = VecDeque::with_capacity(WAITING);
     while !stop.load(Ordering::Relaxed) && within(args.duration_s, t0) {
         deadline += period;
         sleep_until(deadline);
@@ -253,58 +261,77 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
             out.send(&TrackerSample { publish_ns: now_ns(), ..f })?;
             continue;
         }
-        // The exposure happened `latency` (and some jitter) ago: take the truth nearest to it.
+        // The exposure happened `latency` (and some jitter) ago.
         let jitter = if jitter_ns > 0.0 { rng.random_range(0.0..jitter_ns) as u64 } else { 0 };
-        let exposure = now_ns().saturating_sub(latency + jitter);
-        // The marker at the exposure itself: the truth interpolated between the robot's states
-        // around it (a camera's exposure falls between two robot cycles), the nearest one where
-        // the exposure is outside the states received so far.
-        let Some(g) = truth_at(&ring, exposure) else { continue };
-        seq += 1;
-        if tracker.frame_drop > 0.0 && rng.random_bool(tracker.frame_drop.clamp(0.0, 1.0)) {
-            dropped += 1; // a frame lost on the way: its number is skipped
-            continue;
+        if waiting.len() == WAITING {
+            waiting.pop_front();
+            dropped += 1;
         }
-        let [w, x, y, z] = g.marker_quaternion;
-        let true_r = UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z));
-        // Seen through the field with noise by distance and angle; occluded when facing away.
-        let seen = tracker.observe(&Vector3::from(g.marker_mm), &true_r, &mut rng);
-        let valid = !rng.random_bool(dropout) && seen.is_some();
-        let (mut pos, noisy) = seen.unwrap_or((Vector3::from(g.marker_mm), true_r));
-        if (args.outlier_at_s.is_some_and(|t| elapsed >= t) || reached(args.outlier_at_target))
-            && burst < args.outlier_count
-        {
-            pos.x += args.outlier_mm;
-            burst += 1;
-        }
-        let mut sample = TrackerSample {
-            seq,
-            // Stamped by the tracker's own clock.
-            exposure_ns: tracker.clock.stamp(g.stamp_ns, t0).max(last_exposure + 1),
-            publish_ns: now_ns(),
-            position_mm: pos.into(),
-            quaternion: [noisy.w, noisy.i, noisy.j, noisy.k],
-            valid: u32::from(valid),
-            reserved: 0,
-        };
-        // Exposures increase (two samples may share a robot state); an injected one stays apart.
-        last_exposure = last_exposure.max(sample.exposure_ns);
-        if let Some(kind) = &args.inject
-            && reached(Some(args.inject_at_target))
-            && injected < args.inject_count
-        {
-            injected += 1;
-            sample.valid = 1;
-            match kind.as_str() {
-                "nan" => sample.position_mm[1] = f64::NAN,
-                "inf" => sample.position_mm[2] = f64::INFINITY,
-                "zero-quat" => sample.quaternion = [0.0; 4],
-                _ => sample.exposure_ns = now_ns() + 1_000_000_000, // "future": a second ahead
+        waiting.push_back(now_ns().saturating_sub(latency + jitter));
+        while let Some(&exposure) = waiting.front() {
+            // The marker at the exposure itself: the truth interpolated between the robot's states
+            // around it (a camera's exposure falls between two robot cycles). A robot whose state of
+            // that instant has not come yet (its process descheduled) is waited for: the picture is
+            // published late, as a real camera's would be, and shows the marker where it was — not
+            // where the last state put it. A robot silent for longer stands still (stopped or gone):
+            // its last state then.
+            let newest = ring.back().map_or(0, |g| g.stamp_ns);
+            if newest < exposure && exposure - newest <= WAIT_FOR_TRUTH_NS {
+                break;
             }
-        }
-        out.send(&sample)?;
-        if args.freeze_after_s.is_some_and(|t| elapsed >= t) || reached(args.freeze_at_target) {
-            frozen = Some(sample);
+            waiting.pop_front();
+            let Some(g) = truth_at(&ring, exposure) else { continue };
+            seq += 1;
+            if tracker.frame_drop > 0.0 && rng.random_bool(tracker.frame_drop.clamp(0.0, 1.0)) {
+                dropped += 1; // a frame lost on the way: its number is skipped
+                continue;
+            }
+            let [w, x, y, z] = g.marker_quaternion;
+            let true_r = UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z));
+            // Seen through the field with noise by distance and angle; occluded when facing away.
+            let seen = tracker.observe(&Vector3::from(g.marker_mm), &true_r, &mut rng);
+            let valid = !rng.random_bool(dropout) && seen.is_some();
+            let (mut pos, noisy) = seen.unwrap_or((Vector3::from(g.marker_mm), true_r));
+            if (args.outlier_at_s.is_some_and(|t| elapsed >= t) || reached(args.outlier_at_target))
+                && burst < args.outlier_count
+            {
+                pos.x += args.outlier_mm;
+                burst += 1;
+            }
+            let mut sample = TrackerSample {
+                seq,
+                // Stamped by the tracker's own clock.
+                exposure_ns: tracker.clock.stamp(g.stamp_ns, t0).max(last_exposure + 1),
+                publish_ns: now_ns(),
+                position_mm: pos.into(),
+                quaternion: [noisy.w, noisy.i, noisy.j, noisy.k],
+                valid: u32::from(valid),
+                reserved: 0,
+            };
+            // Exposures increase (two samples may share a robot state); an injected one stays apart.
+            last_exposure = last_exposure.max(sample.exposure_ns);
+            if let Some(kind) = &args.inject
+                && reached(Some(args.inject_at_target))
+                && injected < args.inject_count
+            {
+                injected += 1;
+                sample.valid = 1;
+                match kind.as_str() {
+                    "nan" => sample.position_mm[1] = f64::NAN,
+                    "inf" => sample.position_mm[2] = f64::INFINITY,
+                    "zero-quat" => sample.quaternion = [0.0; 4],
+                    _ => sample.exposure_ns = now_ns() + 1_000_000_000, // "future": a second ahead
+                }
+            }
+            out.send(&sample)?;
+            // A frozen tracker repeats its last good frame (an occluded one would be refused as
+            // such, not as the repeat it is).
+            if (args.freeze_after_s.is_some_and(|t| elapsed >= t) || reached(args.freeze_at_target))
+                && sample.valid == 1
+            {
+                frozen = Some(sample);
+                break;
+            }
         }
     }
     Ok(format!(

@@ -137,13 +137,20 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
         ))
     );
     let period = (1e9 / rate_hz) as u64;
-    let dt = 1.0 / rate_hz;
     let t0 = now_ns();
     let mut deadline = t0;
+    // The arm moves in real time whatever this process's scheduling: each cycle steps it by the
+    // time since the last (a cycle late after the process was descheduled steps further), so a
+    // state stamped `now` is the arm at `now`. Stepping a fixed period instead made a late
+    // process publish states bunched in time, each a period apart in motion: the motion jerked
+    // against the stamps, and the tracker, the states and the clock estimate with it.
+    let mut stepped = t0;
     let (mut seq, mut cmd_seq) = (0u64, 0u64);
     while !stop.load(Ordering::Relaxed) && within(args.duration_s, t0) {
         deadline += period;
         sleep_until(deadline);
+        // Late by more than a period (descheduled): no burst of cycles to catch up.
+        deadline = deadline.max(now_ns().saturating_sub(period));
         while let Some(c) = commands.try_recv()? {
             if ur.is_some() {
                 continue; // a UR takes its commands over RTDE only
@@ -159,11 +166,12 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
                 robot.command_sent_at(SVector::from(c.q_rad), sent as f64 * 1e-9);
             }
         }
-        robot.step(dt);
+        let stamp = now_ns();
+        robot.step(stamp.saturating_sub(stepped) as f64 * 1e-9);
+        stepped = stamp;
         if let Some(u) = ur.as_mut() {
             u.cycle(&mut robot);
         }
-        let stamp = now_ns();
         seq += 1;
         let mut state = JointState {
             seq,

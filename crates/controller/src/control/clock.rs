@@ -11,6 +11,9 @@
 //! encoders do not see). ε is estimated per block of [`BLOCK_NS`] by least squares, with its variance from the
 //! block's own residuals; blocks precise to [`BLOCK_SIGMA_NS`] are kept, and a weighted line
 //! through the last [`WINDOW_NS`] of them (the offset and its drift) gives δ̂ at any time.
+//! Once in use, a block far from the estimate is refused; [`RELEARN_AFTER`] of them in a row, or
+//! an arrival that proves the estimate too small, and it is learnt again: a wrong estimate (or a
+//! tracker whose clock jumped) does not hold for the rest of the run.
 //! Allocation-free, O(1) per sample and O([`BLOCKS`]) per block.
 
 use nalgebra::Vector3;
@@ -23,16 +26,25 @@ pub const BLOCKS: usize = 64;
 pub const WINDOW_NS: u64 = 60_000_000_000;
 /// A block whose 1σ is above this is not used (ns); the others are weighted by their variance.
 pub const BLOCK_SIGMA_NS: f64 = 2_000_000.0;
-/// The drift is fitted once the blocks span this long (ns); before, the offset is their mean.
-pub const DRIFT_SPAN_NS: f64 = 10e9;
+/// What is known of the drift before any data (1σ, dimensionless: 50 ppm — a quartz clock's
+/// tolerance is tens of ppm); the blocks' slope is drawn towards zero by it.
+pub const DRIFT_PRIOR: f64 = 50e-6;
 /// Before an estimate, a tracker proven ahead is looked up this much before the bound (ns).
 pub const LOOK_BACK_NS: f64 = 10_000_000.0;
 /// No block is taken as more precise than this (ns).
 pub const MIN_BLOCK_SIGMA_NS: f64 = 20_000.0;
 /// Once the estimate is in use, a block this far from it (plus 5σ) is refused (ns).
 pub const OUTLYING_NS: f64 = 1_000_000.0;
-/// The estimate is used once its 1σ is this or less (ns); until then the prior holds.
+/// This many blocks refused in a row, or an arrival proving the estimate [`OUTLYING_NS`] too
+/// small, and the estimate is dropped and learnt again from the prior (the tracker's clock
+/// jumped — a restart — or the estimate was wrong: it must not hold for the rest of the run).
+pub const RELEARN_AFTER: u32 = 5;
+/// The estimate is used once its 1σ is this or less (ns) from at least [`APPLY_BLOCKS`] blocks
+/// (a block's own variance is not proof: their scatter is); until then the prior holds. Once in
+/// use it stays in use (its 1σ may grow as it is extrapolated) until it is learnt again.
 pub const APPLY_SIGMA_NS: f64 = 250_000.0;
+/// Blocks needed before the estimate is used.
+pub const APPLY_BLOCKS: usize = 3;
 /// Largest drift believed (1000 ppm).
 pub const MAX_DRIFT: f64 = 1e-3;
 /// Every sample is paired with the newest one at least this much earlier (ns): a velocity
@@ -82,10 +94,15 @@ pub struct ClockEstimator {
     b: f64,
     t_ref_ns: f64,
     used_blocks: usize,
-    /// Blocks refused as far from the estimate in use.
+    /// Blocks refused as far from the estimate in use, in all and in a row.
     refused: usize,
+    refused_run: u32,
+    /// Times the estimate was dropped and learnt again.
+    restarts: usize,
     /// 1σ of the offset's estimate (ns; infinite before any block).
     sigma_ns: f64,
+    /// Whether the estimate is used instead of the prior.
+    in_use: bool,
     prior_ns: f64,
     /// What the arrivals prove: an exposure is never after its arrival, so the offset is at
     /// least the largest `stamp − arrival` seen (ns).
@@ -116,16 +133,19 @@ impl ClockEstimator {
             t_ref_ns: 0.0,
             used_blocks: 0,
             refused: 0,
+            refused_run: 0,
+            restarts: 0,
             sigma_ns: f64::INFINITY,
+            in_use: false,
             prior_ns: prior_ns.clamp(-max_ns, max_ns),
             lower_bound_ns: f64::NEG_INFINITY,
         }
     }
 
     /// The estimated offset (tracker − robot, ns) at robot time `t_ns`: the prior until the
-    /// estimate is precise to [`APPLY_SIGMA_NS`].
+    /// estimate is in use ([`APPLY_SIGMA_NS`], [`APPLY_BLOCKS`]).
     pub fn offset_ns(&self, t_ns: u64) -> f64 {
-        if !(self.sigma_ns <= APPLY_SIGMA_NS) {
+        if !self.in_use {
             // Not below what the arrivals prove: a tracker ahead of the prior by more than its
             // latency would be looked up in the robot's future, and never learnt from. Then look
             // a little further back than the bound (the latency is not known yet; the motion
@@ -139,12 +159,58 @@ impl ClockEstimator {
         self.a_ns + self.b * (t_ns as f64 - self.t_ref_ns)
     }
 
-    /// A valid sample stamped `stamp_ns` (tracker clock) arrived at `arrival_ns` (robot clock).
+    /// A valid sample stamped `stamp_ns` (tracker clock) was received at `arrival_ns` (robot
+    /// clock). `arrival_ns` must not be before the sample was published (read the clock after
+    /// taking the sample, not at the start of a poll: a sample published during the poll would
+    /// prove an offset larger than the truth, and the lookups would follow it).
     pub fn arrived(&mut self, stamp_ns: u64, arrival_ns: u64) {
         let d = stamp_ns as f64 - arrival_ns as f64;
-        if d > self.lower_bound_ns {
-            self.lower_bound_ns = d;
+        if !(d > self.lower_bound_ns) {
+            return;
         }
+        let before = self.offset_ns(arrival_ns);
+        self.lower_bound_ns = d;
+        if self.applied() {
+            // An exposure after its arrival by the estimate: the estimate is proven wrong.
+            if !(d <= before + OUTLYING_NS) {
+                self.relearn();
+                self.lower_bound_ns = d;
+            }
+        } else if self.offset_ns(arrival_ns) != before {
+            // The lookups moved: the block so far measured against the old ones is dropped.
+            self.restart_block();
+        }
+    }
+
+    /// Times the estimate was dropped and learnt again ([`RELEARN_AFTER`]).
+    pub fn restarts(&self) -> usize {
+        self.restarts
+    }
+
+    /// Drops the current block's sums; no pair spans the restart.
+    fn restart_block(&mut self) {
+        self.sxy = 0.0;
+        self.sxx = 0.0;
+        self.srr = 0.0;
+        self.n = 0;
+        self.block_start_ns = 0;
+        self.epoch += 1;
+    }
+
+    /// Drops the estimate: learnt again from the prior (and the arrivals' bound).
+    fn relearn(&mut self) {
+        self.len = 0;
+        self.head = 0;
+        self.used_blocks = 0;
+        self.sigma_ns = f64::INFINITY;
+        self.in_use = false;
+        self.a_ns = self.prior_ns;
+        self.b = 0.0;
+        self.refused_run = 0;
+        self.restarts += 1;
+        // The bound of a clock that jumped back no longer holds: the arrivals set it again.
+        self.lower_bound_ns = f64::NEG_INFINITY;
+        self.restart_block();
     }
 
     /// Blocks refused as far from the estimate in use.
@@ -154,7 +220,7 @@ impl ClockEstimator {
 
     /// Whether the estimate is in use (precise enough), not the prior.
     pub fn applied(&self) -> bool {
-        self.sigma_ns <= APPLY_SIGMA_NS
+        self.in_use
     }
 
     /// The estimated drift (ppm).
@@ -244,10 +310,16 @@ impl ClockEstimator {
                 self.head = (self.head + 1) % BLOCKS;
                 self.len = (self.len + 1).min(BLOCKS);
                 self.fit(t_ns as f64);
+                self.refused_run = 0;
                 // The lookups change with the fit: no pair spans the change.
                 self.epoch += 1;
             } else if outlying {
                 self.refused += 1;
+                self.refused_run += 1;
+                if self.refused_run >= RELEARN_AFTER {
+                    self.relearn();
+                    return;
+                }
             }
         }
         self.sxy = 0.0;
@@ -257,45 +329,46 @@ impl ClockEstimator {
         self.block_start_ns = t_ns;
     }
 
-    /// The weighted line through the recent blocks (their mean until they span long enough).
+    /// The weighted line through the recent blocks, its slope (the drift) drawn towards zero by
+    /// what is known of clocks before any data ([`DRIFT_PRIOR`]): a few precise blocks close
+    /// together give a slope on a short lever, which must not be carried for seconds as if it
+    /// were known, while blocks over a long time find the drift whatever it is. The 1σ is the
+    /// offset's at `now_ns`, the slope's uncertainty over the extrapolation included.
     fn fit(&mut self, now_ns: f64) {
         let recent = || self.blocks[..self.len].iter().filter(|b| now_ns - b.t_ns <= WINDOW_NS as f64);
         let (mut sw, mut st, mut sd, mut count) = (0.0, 0.0, 0.0, 0usize);
-        let (mut t_min, mut t_max) = (f64::INFINITY, f64::NEG_INFINITY);
         for b in recent() {
             sw += b.w;
             st += b.w * b.t_ns;
             sd += b.w * b.delta_ns;
             count += 1;
-            t_min = t_min.min(b.t_ns);
-            t_max = t_max.max(b.t_ns);
         }
         if !(sw > 0.0) {
             return;
         }
         let (t_bar, d_bar) = (st / sw, sd / sw);
-        let mut slope = self.b;
-        if t_max - t_min >= DRIFT_SPAN_NS && count >= 3 {
-            let (mut stt, mut std) = (0.0, 0.0);
-            for b in recent() {
-                stt += b.w * (b.t_ns - t_bar) * (b.t_ns - t_bar);
-                std += b.w * (b.t_ns - t_bar) * (b.delta_ns - d_bar);
-            }
-            if stt > 0.0 {
-                slope = (std / stt).clamp(-MAX_DRIFT, MAX_DRIFT);
-            }
+        let (mut stt, mut std) = (0.0, 0.0);
+        for b in recent() {
+            stt += b.w * (b.t_ns - t_bar) * (b.t_ns - t_bar);
+            std += b.w * (b.t_ns - t_bar) * (b.delta_ns - d_bar);
         }
         // The blocks' own scatter about the line, where it exceeds their stated variances
-        // (neighbouring pairs share samples: the stated variances are optimistic).
-        let fitted = if t_max - t_min >= DRIFT_SPAN_NS && count >= 3 { 2 } else { 1 };
-        let chi2: f64 = recent().map(|b| b.w * (b.delta_ns - d_bar - slope * (b.t_ns - t_bar)).powi(2)).sum();
+        // (neighbouring pairs share samples: the stated variances are optimistic); the free
+        // slope's line for the scatter, so a drift is not taken for scatter.
+        let free = if stt > 0.0 { std / stt } else { 0.0 };
+        let fitted = if count >= 3 { 2 } else { 1 };
+        let chi2: f64 = recent().map(|b| b.w * (b.delta_ns - d_bar - free * (b.t_ns - t_bar)).powi(2)).sum();
         let scale = if count > fitted { (chi2 / (count - fitted) as f64).max(1.0) } else { 1.0 };
+        // The slope with its prior: information stt/scale from the blocks, 1/prior² before.
+        let info = stt / scale + 1.0 / (DRIFT_PRIOR * DRIFT_PRIOR);
+        let slope = (std / scale / info).clamp(-MAX_DRIFT, MAX_DRIFT);
         // The offset now is bounded; its drift carries it on.
         self.a_ns = (d_bar + slope * (now_ns - t_bar)).clamp(-self.max_ns, self.max_ns) - slope * (now_ns - t_bar);
         self.b = slope;
         self.t_ref_ns = t_bar;
         self.used_blocks = count;
-        self.sigma_ns = (scale / sw).sqrt();
+        self.sigma_ns = (scale / sw + (now_ns - t_bar).powi(2) / info).sqrt();
+        self.in_use |= count >= APPLY_BLOCKS && self.sigma_ns <= APPLY_SIGMA_NS;
     }
 }
 
@@ -303,41 +376,132 @@ impl ClockEstimator {
 mod tests {
     use super::*;
 
-    /// A marker moving back and forth along x (velocity changing every 0.3 s), seen by a tracker
-    /// whose clock is 2 ms ahead and 50 ppm fast, with 0.02 mm noise: the estimate comes within
-    /// 0.1 ms of the true offset and finds the drift.
+    /// A marker moving back and forth along x (100 mm/s · sin(2π t / 0.6 s): the velocity
+    /// changing all the time) seen at 100 Hz with 0.02 mm noise by a tracker whose clock is
+    /// `offset(t)` ahead (ns, t in s since the start); a sample arrives `arrival(t)` after its
+    /// exposure (ns).
+    struct Motion {
+        t0: u64,
+        t: u64,
+        rng: u64,
+        /// Scale of the motion (1: 100 mm/s).
+        amp: f64,
+    }
+
+    impl Motion {
+        fn new() -> Self {
+            Motion { t0: 1_000_000_000, t: 1_000_000_000, rng: 12345, amp: 1.0 }
+        }
+
+        fn noise(&mut self) -> f64 {
+            self.rng ^= self.rng << 13;
+            self.rng ^= self.rng >> 7;
+            self.rng ^= self.rng << 17;
+            (self.rng as f64 / u64::MAX as f64 - 0.5) * 0.07 // ±0.035: σ ≈ 0.02 mm
+        }
+
+        /// Runs `seconds` more.
+        fn run(
+            &mut self,
+            est: &mut ClockEstimator,
+            seconds: f64,
+            offset: impl Fn(f64) -> f64,
+            mut arrival: impl FnMut(&mut Self) -> f64,
+        ) {
+            let amp = self.amp;
+            let x = move |t: f64| -amp * 100.0 * 0.6 / std::f64::consts::TAU * (std::f64::consts::TAU * t / 0.6).cos();
+            let vx = move |t: f64| amp * 100.0 * (std::f64::consts::TAU * t / 0.6).sin();
+            let end = self.t + (seconds * 1e9) as u64;
+            while self.t < end {
+                self.t += 10_000_000;
+                let t0 = self.t0;
+                let ts = move |u: u64| (u as f64 - t0 as f64) * 1e-9;
+                let stamp = (self.t as f64 + offset(ts(self.t))) as u64;
+                let arrived = self.t + arrival(self) as u64;
+                est.arrived(stamp, arrived);
+                let looked = est.robot_time(stamp);
+                // Measured at the true time; predicted at the looked-up one.
+                let (nx, ny, nz) = (self.noise(), self.noise(), self.noise());
+                let r = Vector3::new(x(ts(self.t)) - x(ts(looked)) + nx, ny, nz);
+                let v = Vector3::new(vx(ts(looked)), 0.0, 0.0);
+                est.observe(looked, r, v, [0.0; 6]);
+            }
+        }
+
+        fn elapsed_s(&self) -> f64 {
+            (self.t - self.t0) as f64 * 1e-9
+        }
+    }
+
+    /// A clock 2 ms ahead and 50 ppm fast, samples arriving 3 ms after their exposure: the
+    /// estimate comes within 0.1 ms of the true offset and finds the drift.
     #[test]
     fn offset_and_drift_are_found_from_the_motion() {
-        let (offset0, drift) = (2e6, 50e-6);
+        let offset = |t: f64| 2e6 + 50e-6 * t * 1e9;
         let mut est = ClockEstimator::new(0.0, 50e6);
-        let mut rng = 12345u64;
-        let mut noise = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng as f64 / u64::MAX as f64 - 0.5) * 0.07 // ±0.035: σ ≈ 0.02 mm
-        };
-        // Trajectory: x(t) smooth, speeds changing: 100 mm/s · sin(2π t / 0.6 s).
-        let x = |t: f64| -100.0 * 0.6 / std::f64::consts::TAU * (std::f64::consts::TAU * t / 0.6).cos();
-        let vx = |t: f64| 100.0 * (std::f64::consts::TAU * t / 0.6).sin();
-        let t0 = 1_000_000_000u64;
-        let mut t = t0;
-        while t < t0 + 40_000_000_000 {
-            t += 10_000_000; // 100 Hz
-            let true_offset = offset0 + drift * (t - t0) as f64;
-            let stamp = t as f64 + true_offset;
-            let looked = est.robot_time(stamp as u64);
-            let ts = |u: u64| (u as f64 - t0 as f64) * 1e-9;
-            // Measured at the true time; predicted at the looked-up one.
-            let r = Vector3::new(x(ts(t)) - x(ts(looked)) + noise(), noise(), noise());
-            let v = Vector3::new(vx(ts(looked)), 0.0, 0.0);
-            est.observe(looked, r, v, [0.0; 6]);
-        }
-        let truth = offset0 + drift * (t - t0) as f64;
-        let got = est.offset_ns(t);
+        let mut m = Motion::new();
+        m.run(&mut est, 40.0, offset, |_| 3e6);
+        let (truth, got) = (offset(m.elapsed_s()), est.offset_ns(m.t));
         assert!((got - truth).abs() < 0.1e6, "offset {got} ns, true {truth} ns");
         assert!((est.drift_ppm() - 50.0).abs() < 10.0, "drift {} ppm", est.drift_ppm());
         assert!(est.blocks() >= 30);
+        assert_eq!(est.restarts(), 0);
+    }
+
+    /// A tracker 8 ms ahead, its samples arriving 3 … 23 ms after their exposure (a loaded
+    /// machine): the arrivals' bound steps up as the quicker ones come, each step moving the
+    /// lookups (a block measured against two lookups is dropped); the estimate is still found.
+    #[test]
+    fn a_bound_that_creeps_up_under_load_does_not_mislead() {
+        let offset = |_: f64| 8e6;
+        let mut est = ClockEstimator::new(0.0, 50e6);
+        let mut m = Motion::new();
+        // Mostly 23 ms late; now and then (one in 200) one that came sooner.
+        m.run(&mut est, 30.0, offset, |m| {
+            let u = m.noise() / 0.07 + 0.5;
+            3e6 + if u < 0.005 { 20e6 * u / 0.005 } else { 20e6 }
+        });
+        let got = est.offset_ns(m.t);
+        assert!(est.applied() && (got - 8e6).abs() < 0.1e6, "offset {got} ns, true 8 ms");
+    }
+
+    /// A tracker whose clock jumps (restarted) after its offset was learnt — forward by 8 ms (the
+    /// arrivals prove the estimate wrong at once) or back by 8 ms (the motion's blocks are refused
+    /// until [`RELEARN_AFTER`] in a row): the estimate is dropped and the new offset learnt; it
+    /// does not hold the old one for the rest of the run.
+    #[test]
+    fn a_clock_that_jumps_is_learnt_again() {
+        for jump in [8e6, -8e6] {
+            let offset = move |t: f64| 1e6 + if t > 20.0 { jump } else { 0.0 };
+            let mut est = ClockEstimator::new(0.0, 50e6);
+            let mut m = Motion::new();
+            m.run(&mut est, 20.0, offset, |_| 3e6);
+            assert!(est.applied() && (est.offset_ns(m.t) - 1e6).abs() < 0.1e6, "{}", est.offset_ns(m.t));
+            // Forward: the first arrival after the jump proves it (the blocks would take 5 s).
+            m.run(&mut est, 1.0, offset, |_| 3e6);
+            assert_eq!(est.restarts(), usize::from(jump > 0.0), "jump {jump}");
+            m.run(&mut est, 24.0, offset, |_| 3e6);
+            let got = est.offset_ns(m.t);
+            assert!(est.restarts() >= 1, "jump {jump}: not learnt again");
+            assert!(est.applied() && (got - 1e6 - jump).abs() < 0.1e6, "jump {jump}: offset {got} ns");
+        }
+    }
+
+    /// A few seconds of brisk motion (precise blocks, whose apparent offset creeps by 40 µs a
+    /// second: the arm's lag behind its encoders changing) and then a slow one (vague blocks:
+    /// path mode on a straight line): the drift is not taken from the precise blocks' short
+    /// lever and carried over the slow part (it was: 0.8 ms off), and the 1σ is honest.
+    #[test]
+    fn precise_blocks_close_together_give_no_drift() {
+        let offset = |t: f64| 1e6 + if t < 3.5 { 40e3 * t } else { 0.0 };
+        let mut est = ClockEstimator::new(0.0, 50e6);
+        let mut m = Motion::new();
+        m.run(&mut est, 3.5, offset, |_| 3e6);
+        m.amp = 0.1;
+        m.run(&mut est, 20.0, offset, |_| 3e6);
+        let (got, sigma) = (est.offset_ns(m.t), est.sigma_ns());
+        assert!(est.applied() && (got - 1e6).abs() < 0.2e6, "offset {got} ns ± {sigma}, drift {} ppm", est.drift_ppm());
+        assert!((got - 1e6).abs() <= 3.0 * sigma, "offset {got} ns ± {sigma}: the 1σ claims too much");
     }
 
     /// At rest there is nothing to learn from: the prior stays.

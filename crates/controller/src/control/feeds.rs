@@ -30,7 +30,9 @@ impl Controller<'_> {
         self.tracker_dead = dead;
     }
 
-    /// Feeds a tracker sample received at `now_ns`.
+    /// Feeds a tracker sample received at `now_ns` (robot clock): read when the sample was
+    /// taken off the bus, never before it was published — the arrivals bound the tracker clock's
+    /// offset ([`super::ClockEstimator::arrived`]).
     ///
     /// # Real-time
     /// Allocation-free; O(history) for the exposure match.

@@ -25,6 +25,11 @@ impl Controller<'_> {
         (self.clock.sigma_ns(), self.clock.applied())
     }
 
+    /// The tracker clock's estimator (its refused blocks, its restarts).
+    pub fn tracker_clock_estimator(&self) -> &super::ClockEstimator {
+        &self.clock
+    }
+
     /// Path mode: how far along the current segment the reference is (0 … 1).
     pub fn path_progress(&self) -> f64 {
         self.along

@@ -57,13 +57,17 @@ impl Inputs<'_> {
         }
         // Every sample goes to the controller, which validates and counts it.
         while let Ok(Some(s)) = self.tracker.try_recv() {
-            ctl.on_tracker(&s, now);
+            // Received now, not at the poll's start `now`: a sample published in between (the
+            // robot link's poll, a descheduled process) would otherwise seem to arrive before it
+            // was published, and prove the tracker's clock further ahead than it is.
+            let received = truepose_bus::now_ns().max(now);
+            ctl.on_tracker(&s, received);
             self.newest_age_ns = now.saturating_sub(s.exposure_ns);
             // Stamps out of order (a forged or foreign clock) record nothing for that stage.
             let ordered = |a: u64, b: u64| if a > 0 && b >= a { b - a } else { 0 };
             // A sample published after `now` was taken (between the poll's start and here) is
             // stamped when it was taken: never dropped from the stage (the fastest deliveries).
-            let taken = if s.publish_ns > now { truepose_bus::now_ns() } else { now };
+            let taken = if s.publish_ns > now { received } else { now };
             let rec = (ordered(s.exposure_ns, s.publish_ns), ordered(s.publish_ns, taken));
             if self.pending_samples < self.sample_records.len() {
                 self.sample_records[self.pending_samples] = rec;
