@@ -47,21 +47,7 @@ fn cell(dir: &Path, tag: &str, base: u16, robot_extra: &[&str]) -> Cell {
     rargs.extend_from_slice(&["--truth-log", s(&truth)]);
     rargs.extend_from_slice(robot_extra);
     let robot = Proc::spawn(&rargs, &dir.join(format!("robot-{tag}.log")));
-    let tracker = Proc::spawn(
-        &[
-            "tracker-sim",
-            "--preset",
-            "ideal",
-            "--domain",
-            &domain,
-            "--rate-hz",
-            "1000",
-            "--natnet",
-            "--natnet-addr",
-            &natnet,
-        ],
-        &dir.join(format!("tracker-{tag}.log")),
-    );
+    let tracker = natnet_tracker(&domain, "1000", &natnet, &[], &dir.join(format!("tracker-{tag}.log")));
     std::thread::sleep(Duration::from_millis(300));
     let bridge = Proc::spawn(
         &["tracker-bridge", "--domain", &domain, "--natnet", &natnet],
@@ -356,23 +342,7 @@ fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
     let natnet = format!("127.0.0.1:{base}");
     let group = format!("239.255.42.99:{}", base + 1);
     let _robot = Proc::spawn(&["virtual-robot", "--preset", "ideal", "--domain", &domain], &dir.join("robot.log"));
-    let _tracker = Proc::spawn(
-        &[
-            "tracker-sim",
-            "--preset",
-            "ideal",
-            "--domain",
-            &domain,
-            "--rate-hz",
-            "500",
-            "--natnet",
-            "--natnet-addr",
-            &natnet,
-            "--multicast",
-            &group,
-        ],
-        &dir.join("tracker.log"),
-    );
+    let _tracker = natnet_tracker(&domain, "500", &natnet, &["--multicast", &group], &dir.join("tracker.log"));
     std::thread::sleep(Duration::from_millis(300));
     let bus = Bus::new(&domain, "test").unwrap();
     let samples = bus.subscriber::<TrackerSample>(Service::Tracker).unwrap();
@@ -566,4 +536,12 @@ fn latency_over_rtde_reports_state_to_command_and_lost_cycles() {
     assert!((0.0..3.0).contains(&servo), "{step}");
     let tracker = step["tracker_delay_ms"].as_f64().unwrap();
     assert!((2.5..4.5).contains(&tracker), "{step}");
+}
+
+/// `tracker-sim` on the kind cell serving NatNet on `natnet` at `rate_hz`, with `extra` flags.
+fn natnet_tracker(domain: &str, rate_hz: &str, natnet: &str, extra: &[&str], log: &Path) -> Proc {
+    let mut args = vec!["tracker-sim", "--preset", "ideal", "--domain", domain, "--rate-hz", rate_hz];
+    args.extend_from_slice(&["--natnet", "--natnet-addr", natnet]);
+    args.extend_from_slice(extra);
+    Proc::spawn(&args, log)
 }

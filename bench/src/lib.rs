@@ -53,16 +53,7 @@ pub fn calibrated_cell(dir: &std::path::Path) -> (std::path::PathBuf, truepose_m
     let meas = dir.join("meas.csv");
     std::fs::write(&meas, truepose_io::write_measurements(&data)).unwrap_or_else(|e| fail("write", &e));
     let cal = dir.join("cal.json");
-    calibrate(&CalibrateArgs {
-        robot,
-        cell,
-        data: meas,
-        out: cal.clone(),
-        no_robust: false,
-        accept_poor_fit: false,
-        tracker_accuracy_mm: None,
-    })
-    .unwrap_or_else(|e| fail("calibrate", &e));
+    calibrate(&CalibrateArgs::new(robot, cell, meas, cal.clone())).unwrap_or_else(|e| fail("calibrate", &e));
     let model =
         truepose_io::calfile::CalibrationFile::load(&cal).and_then(|f| f.model()).unwrap_or_else(|e| fail("load", &e));
     (cal, model)

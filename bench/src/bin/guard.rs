@@ -79,8 +79,8 @@ fn main() {
         let checked = run("validators + command guard", &mut |i, (q, a, b)| {
             let now = a.exposure_ns + 3_000_000;
             let mut ok = 0u64;
-            ok += u64::from(validate::tracker_sample(a, now, a.exposure_ns - 1, 100_000_000).is_ok());
-            ok += u64::from(validate::tracker_sample(b, now, a.exposure_ns, 100_000_000).is_ok());
+            ok += u64::from(validate::tracker_sample(a, now, a.exposure_ns - 1, 100_000_000, 0).is_ok());
+            ok += u64::from(validate::tracker_sample(b, now, a.exposure_ns, 100_000_000, 0).is_ok());
             ok += u64::from(validate::joint_state(&(*q).into(), &[0.0; 6], &limits).is_ok());
             let t = 1_000_000_000 + i as u64 * 2_000_000;
             ok += u64::from(guard.check(q, t, Some((t - 2_000_000, last.1)), Some((t, *q))).is_ok());

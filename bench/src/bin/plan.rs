@@ -44,6 +44,8 @@ fn main() {
     let mut plan_time = histogram();
     for n in [15usize, 30] {
         let (mut sum_p, mut sum_r, mut wins, mut fails) = (0.0, 0.0, 0, 0);
+        // The planner's own prediction of the mean position 1σ, for both sets.
+        let (mut pred_p, mut pred_r) = (0.0, 0.0);
         for seed in 0..seeds {
             let pool = poses::pool(&robot, &cell, pool_size, seed).expect("pool");
             let held = poses::pool(&robot, &cell, 300, seed ^ 0x00c0_ffee).expect("held-out pool");
@@ -56,6 +58,8 @@ fn main() {
             }
             let mut r = rng(seed ^ 0x5eed);
             let random = rand::seq::index::sample(&mut r, pool.configs.len(), n).into_vec();
+            pred_p += plan.quality.mean_position_sigma_mm;
+            pred_r += planner.quality(&random).map_or(f64::NAN, |q| q.mean_position_sigma_mm);
             let mut errs = [0.0; 2];
             for (k, set) in [&plan.chosen, &random].into_iter().enumerate() {
                 let data: Vec<_> = set.iter().map(|&i| truth.measure(&pool.configs[i], &mut r)).collect();
@@ -75,8 +79,11 @@ fn main() {
         }
         let (p, r) = (sum_p / seeds as f64, sum_r / seeds as f64);
         println!(
-            "  N = {n:>2}: held-out mean position error planned {p:.4} mm, random {r:.4} mm: {:.0} % lower; planned better in {wins}/{seeds} seeds; failed fits {fails}",
-            100.0 * (1.0 - p / r)
+            "  N = {n:>2}: held-out mean position error planned {p:.4} mm, random {r:.4} mm: {:.0} % lower; planned better in {wins}/{seeds} seeds; failed fits {fails}; predicted 1σ {:.4} / {:.4} mm ({:.0} % lower)",
+            100.0 * (1.0 - p / r),
+            pred_p / seeds as f64,
+            pred_r / seeds as f64,
+            100.0 * (1.0 - pred_p / pred_r)
         );
     }
     println!(

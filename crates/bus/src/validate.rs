@@ -147,14 +147,16 @@ fn pose_ok(position_mm: &[f64; 3], wxyz: &[f64; 4]) -> Result<(), TargetReject> 
     Ok(())
 }
 
-/// A tracker sample received at `now_ns`: valid, finite, a unit quaternion, exposed neither in
-/// the future (beyond [`CLOCK_SKEW_NS`]) nor at or before `last_exposure_ns` (the previous
-/// accepted sample's), nor more than `max_age_ns` ago.
+/// A tracker sample received at `now_ns` (in the tracker's clock): valid, finite, a unit
+/// quaternion, exposed neither in the future (beyond [`CLOCK_SKEW_NS`] and `ahead_ns` — the
+/// allowance for a tracker clock not known yet to be ahead) nor at or before `last_exposure_ns`
+/// (the previous accepted sample's), nor more than `max_age_ns` ago.
 pub fn tracker_sample(
     s: &TrackerSample,
     now_ns: u64,
     last_exposure_ns: u64,
     max_age_ns: u64,
+    ahead_ns: u64,
 ) -> Result<(), SampleReject> {
     if s.valid == 0 {
         return Err(SampleReject::Occluded);
@@ -164,7 +166,7 @@ pub fn tracker_sample(
         TargetReject::OutOfRange => SampleReject::OutOfRange,
         TargetReject::NotUnit => SampleReject::NotUnit,
     })?;
-    if s.exposure_ns > now_ns.saturating_add(CLOCK_SKEW_NS) {
+    if s.exposure_ns > now_ns.saturating_add(CLOCK_SKEW_NS).saturating_add(ahead_ns) {
         return Err(SampleReject::Future);
     }
     if s.exposure_ns <= last_exposure_ns {
@@ -222,7 +224,7 @@ mod tests {
     #[test]
     fn every_bad_sample_is_refused_with_its_reason() {
         let max_age = 100_000_000;
-        assert_eq!(tracker_sample(&good(), NOW, 0, max_age), Ok(()));
+        assert_eq!(tracker_sample(&good(), NOW, 0, max_age, 0), Ok(()));
         let cases: [(TrackerSample, SampleReject); 9] = [
             (TrackerSample { valid: 0, ..good() }, SampleReject::Occluded),
             (TrackerSample { position_mm: [f64::NAN, 0.0, 0.0], ..good() }, SampleReject::NonFinite),
@@ -235,11 +237,17 @@ mod tests {
             (TrackerSample { exposure_ns: NOW - 2 * max_age, ..good() }, SampleReject::Stale),
         ];
         for (s, why) in cases {
-            assert_eq!(tracker_sample(&s, NOW, 0, max_age), Err(why), "{s:?}");
+            assert_eq!(tracker_sample(&s, NOW, 0, max_age, 0), Err(why), "{s:?}");
         }
         let s = good();
-        assert_eq!(tracker_sample(&s, NOW, s.exposure_ns, max_age), Err(SampleReject::OutOfOrder));
-        assert_eq!(tracker_sample(&s, NOW, s.exposure_ns + 1, max_age), Err(SampleReject::OutOfOrder));
+        assert_eq!(tracker_sample(&s, NOW, s.exposure_ns, max_age, 0), Err(SampleReject::OutOfOrder));
+        assert_eq!(tracker_sample(&s, NOW, s.exposure_ns + 1, max_age, 0), Err(SampleReject::OutOfOrder));
+        // A tracker clock that may be ahead: its allowance widens the future, not the age.
+        let ahead = TrackerSample { exposure_ns: NOW + 2 * CLOCK_SKEW_NS, ..good() };
+        assert_eq!(tracker_sample(&ahead, NOW, 0, max_age, 3 * CLOCK_SKEW_NS), Ok(()));
+        assert_eq!(tracker_sample(&ahead, NOW, 0, max_age, CLOCK_SKEW_NS / 2), Err(SampleReject::Future));
+        let old = TrackerSample { exposure_ns: NOW - max_age - 1, ..good() };
+        assert_eq!(tracker_sample(&old, NOW, 0, max_age, 50 * max_age), Err(SampleReject::Stale));
         for (i, r) in SampleReject::ALL.iter().enumerate() {
             assert_eq!(r.index(), i);
         }
@@ -299,7 +307,7 @@ mod tests {
                     _ => g,
                 };
             }
-            if tracker_sample(&s, NOW, last.min(NOW), 100_000_000).is_ok() {
+            if tracker_sample(&s, NOW, last.min(NOW), 100_000_000, 0).is_ok() {
                 prop_assert!(s.position_mm.iter().chain(&s.quaternion).all(|v| v.is_finite()));
                 let n = s.quaternion.iter().map(|v| v * v).sum::<f64>().sqrt();
                 prop_assert!((n - 1.0).abs() <= QUATERNION_NORM_TOL);

@@ -177,7 +177,7 @@ impl<'a> Driver<'a> {
             while let Some(s) = self.tracker.try_recv()? {
                 // The controller's validator; a sample exposed before the robot settled counts
                 // as out of order.
-                if let Err(why) = validate::tracker_sample(&s, now_ns(), last_exposure, MAX_SAMPLE_AGE_NS) {
+                if let Err(why) = validate::tracker_sample(&s, now_ns(), last_exposure, MAX_SAMPLE_AGE_NS, 0) {
                     self.refused[why.index()] += 1;
                     continue;
                 }
@@ -235,7 +235,7 @@ impl<'a> Driver<'a> {
                 let now = now_ns().max(now);
                 ctl.on_tracker(&s, now);
                 if let Some((_, from, mean, _)) = measuring.as_mut()
-                    && validate::tracker_sample(&s, now, *from, MAX_SAMPLE_AGE_NS).is_ok()
+                    && validate::tracker_sample(&s, now, *from, MAX_SAMPLE_AGE_NS, 0).is_ok()
                 {
                     *from = s.exposure_ns + 1;
                     let [w, x, y, z] = s.quaternion;

@@ -240,15 +240,7 @@ pub fn virtual_cell_files(
     let meas = dir.join("meas.csv");
     write_atomic(&meas, truepose_io::write_measurements(&data).as_bytes())?;
     let cal = dir.join("cal.json");
-    crate::cmd::calibrate::run(&crate::cmd::calibrate::CalibrateArgs {
-        tracker_accuracy_mm: None,
-        robot,
-        cell,
-        data: meas,
-        out: cal.clone(),
-        no_robust: false,
-        accept_poor_fit: false,
-    })?;
+    crate::cmd::calibrate::run(&crate::cmd::calibrate::CalibrateArgs::new(robot, cell, meas, cal.clone()))?;
     let model: truepose_model::Kinematics<6> = truepose_io::calfile::CalibrationFile::load(&cal)?.model()?;
     let nominal = truepose_model::Kinematics::<6>::new(
         &sc.fit_robot,

@@ -66,6 +66,13 @@ pub struct CalibrateArgs {
     pub tracker_accuracy_mm: Option<f64>,
 }
 
+impl CalibrateArgs {
+    /// `calibrate --robot R --cell C --data D --out O` with every other flag at its default.
+    pub fn new(robot: PathBuf, cell: PathBuf, data: PathBuf, out: PathBuf) -> Self {
+        Self { robot, cell, data, out, no_robust: false, accept_poor_fit: false, tracker_accuracy_mm: None }
+    }
+}
+
 fn positive_mm(s: &str) -> Result<f64, String> {
     let v: f64 = s.trim().parse().map_err(|_| format!("`{s}`: a number (mm)"))?;
     if v > 0.0 && v <= 100.0 { Ok(v) } else { Err(format!("{v}: 0 < accuracy ≤ 100 mm")) }

@@ -92,13 +92,8 @@ pub fn run(args: &DemoArgs) -> Result<String> {
     let cal = dir.join("cal.json");
     s.push_str(&format!("1. measured {poses} poses on the virtual cell -> {}\n\n2. ", meas.display()));
     s.push_str(&super::calibrate::run(&super::calibrate::CalibrateArgs {
-        robot: robot_path,
-        cell: cell_path,
-        data: meas,
-        out: cal.clone(),
-        no_robust: false,
-        accept_poor_fit: false,
         tracker_accuracy_mm: truth.tracker.stated_accuracy_mm,
+        ..super::calibrate::CalibrateArgs::new(robot_path, cell_path, meas, cal.clone())
     })?);
     // Held-out configurations, predicted from the calibration file, compared with the truth.
     let mut r = truepose_sim::rng(seed ^ 0x5eed);

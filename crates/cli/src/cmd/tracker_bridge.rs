@@ -93,7 +93,7 @@ pub fn run(args: &TrackerBridgeArgs) -> Result<String> {
             valid: u32::from(rb.tracking_valid()),
             reserved: 0,
         };
-        let sample = match validate::tracker_sample(&raw, arrived, last_exposure, u64::MAX) {
+        let sample = match validate::tracker_sample(&raw, arrived, last_exposure, u64::MAX, 0) {
             Ok(()) => {
                 last_exposure = raw.exposure_ns;
                 let pose = tracker_from_natnet * pose_from_wxyz(raw.position_mm, raw.quaternion);

@@ -123,7 +123,7 @@ pub fn run(
         .map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut last = samples.last().map_or(0, |s| s.1);
         while let Some(s) = tracker.try_recv()? {
-            if validate::tracker_sample(&s, now_ns(), last, 100_000_000).is_ok() {
+            if validate::tracker_sample(&s, now_ns(), last, 100_000_000, 0).is_ok() {
                 last = s.exposure_ns;
                 samples.push((s.publish_ns, s.exposure_ns, Vector3::from(s.position_mm)));
             }

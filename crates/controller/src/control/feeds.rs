@@ -39,15 +39,12 @@ impl Controller<'_> {
     pub fn on_tracker(&mut self, s: &TrackerSample, now_ns: u64) {
         // The stamps are the tracker's clock: compare them with now in that clock. Until the
         // estimate is in use, an exposure up to the largest believed offset ahead is taken (else a
-        // tracker ahead of the robot would never be heard, nor learnt from), the age window kept.
+        // tracker ahead of the robot would never be heard, nor learnt from).
         let slack = if self.cfg.estimate_clock && !self.clock.applied() { self.cfg.max_clock_offset_ns } else { 0 };
         let now_tracker = (now_ns as f64 + self.clock.offset_ns(now_ns)).max(0.0) as u64;
-        if let Err(r) = validate::tracker_sample(
-            s,
-            now_tracker.saturating_add(slack),
-            self.seen_exposure_ns,
-            self.cfg.max_sample_age_ns.saturating_add(slack),
-        ) {
+        if let Err(r) =
+            validate::tracker_sample(s, now_tracker, self.seen_exposure_ns, self.cfg.max_sample_age_ns, slack)
+        {
             // Occluded, non-finite, not a unit quaternion, from the future, a repeat or stale:
             // counted, never used, and it keeps nothing fresh.
             self.rejected_samples[r.index()] += 1;
