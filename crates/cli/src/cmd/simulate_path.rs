@@ -107,7 +107,7 @@ pub fn run(a: &PathArgs) -> Result<String> {
             if r.clock_applied {
                 ""
             } else {
-                " (not established — 1σ ≤ 0.25 ms from 3 blocks of motion: the clocks taken to agree)"
+                " (not established: used at 1σ ≤ 0.25 ms from 3 blocks; the clocks taken to agree)"
             }
         );
     }
