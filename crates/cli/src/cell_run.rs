@@ -18,6 +18,9 @@ pub struct CellRun {
     pub truth: Vec<(u64, Pose)>,
     /// The controller's exit status (-1: killed by a signal).
     pub status: i32,
+    /// When `tracker-sim` was started (CLOCK_MONOTONIC ns; its clock's drift counts from about
+    /// then — it takes its own start a few ms later).
+    pub tracker_started_ns: u64,
 }
 
 /// Runs `program` on a fresh domain: starts `exe virtual-robot` and `exe tracker-sim` (1 kHz),
@@ -58,6 +61,7 @@ pub fn run_cell_with_progress(
         .stdout(quiet())
         .spawn()
         .context("starting virtual-robot")?;
+    let tracker_started_ns = truepose_bus::now_ns();
     let mut tracker = std::process::Command::new(exe)
         .args(["tracker-sim", "--domain", &domain, "--rate-hz", "1000"])
         .args(sim_extra)
@@ -96,7 +100,7 @@ pub fn run_cell_with_progress(
             (f.len() == 8).then(|| (f[0] as u64, pose_from_wxyz([f[1], f[2], f[3]], [f[4], f[5], f[6], f[7]])))
         })
         .collect();
-    Ok(CellRun { report, summary, truth, status: out.status.code().unwrap_or(-1) })
+    Ok(CellRun { report, summary, truth, status: out.status.code().unwrap_or(-1), tracker_started_ns })
 }
 
 impl CellRun {

@@ -156,8 +156,8 @@ pub fn run_speed(
                     lag_mean_mm: lag / n,
                     clock_estimated_ms: est * 1e-6,
                     clock_true_ms: t.clock.offset_ns(now, start_ns) * 1e-6,
-                    clock_sigma_ms: Some(ctl.tracker_clock_sigma_ns().0 * 1e-6).filter(|s| s.is_finite()),
-                    clock_applied: ctl.tracker_clock_sigma_ns().1,
+                    clock_sigma_ms: Some(ctl.tracker_clock_sigma_ns(now).0 * 1e-6).filter(|s| s.is_finite()),
+                    clock_applied: ctl.tracker_clock_sigma_ns(now).1,
                     cycles,
                 });
             }

@@ -80,7 +80,7 @@ fn run(
     max_cycles: usize,
     each: impl FnMut(usize, &mut Controller<'_>),
 ) -> Outcome {
-    run_clock(ctl, robot, program, max_cycles, truepose_sim::clock::TrackerClock::EXACT, 0, each)
+    run_clock(ctl, robot, program, max_cycles, &|t| t, 0, each)
 }
 
 /// [`run`] with the tracker stamping by its own clock (started with the run), each sample
@@ -90,7 +90,7 @@ fn run_clock(
     robot: &mut VirtualRobot,
     program: &[Pose],
     max_cycles: usize,
-    clock: truepose_sim::clock::TrackerClock,
+    stamp: &dyn Fn(u64) -> u64,
     latency_cycles: usize,
     mut each: impl FnMut(usize, &mut Controller<'_>),
 ) -> Outcome {
@@ -99,7 +99,6 @@ fn run_clock(
     let mut rng = truepose_sim::rng(7);
     let noise = rand_distr::Normal::new(0.0, 0.03).unwrap();
     let mut t = 1_000_000_000u64;
-    let t0 = t;
     let (mut track, mut reports, mut flags, mut done) = (Vec::new(), 0, 0, false);
     for c in 0..max_cycles {
         each(c, ctl);
@@ -111,7 +110,7 @@ fn run_clock(
         let n = Vector3::new(noise.sample(&mut rng), noise.sample(&mut rng), noise.sample(&mut rng));
         let s = TrackerSample {
             seq: c as u64 + 1,
-            exposure_ns: clock.stamp(t, t0),
+            exposure_ns: stamp(t),
             publish_ns: t + 1_000_000,
             position_mm: (m.translation.vector + n).into(),
             quaternion: [q.w, q.i, q.j, q.k],
@@ -327,7 +326,7 @@ fn the_consistent_approach_takes_up_the_backlash_the_same_way() {
 #[test]
 fn the_tracker_clock_offset_is_estimated_from_the_motion() {
     let clock = truepose_sim::clock::TrackerClock { offset_ms: 2.0, drift_ppm: 50.0 };
-    let zigzag = |run_clock_with: truepose_sim::clock::TrackerClock, estimate_clock: bool| {
+    let zigzag = |stamp: &dyn Fn(u64) -> u64, estimate_clock: bool, jumps: bool| {
         let Cell { model, mut robot, q0 } = cell();
         let start = model.tracker_from_tool(&q0);
         // Back and forth over 105 mm, zigzagging by 8 mm: about 30 s at 50 mm/s.
@@ -344,13 +343,16 @@ fn the_tracker_clock_offset_is_estimated_from_the_motion() {
         let mut ctl = Controller::new(cfg, solver, Some(BRANCH), &program, marker_from_tool);
         let mut end_t = 0u64;
         // Delivered 4 ms after the exposure (the mocap preset's latency is 4.4 ms).
-        let out = run_clock(&mut ctl, &mut robot, &program, 60_000, run_clock_with, 2, |c, _| {
+        let out = run_clock(&mut ctl, &mut robot, &program, 60_000, stamp, 2, |c, _| {
             end_t = 1_000_000_000 + 2_000_000 * (c as u64 + 1);
         });
         assert!(out.done);
+        let restarts = ctl.tracker_clock_estimator().restarts();
+        assert_eq!(restarts > 0, jumps, "{restarts} restarts (the clock jumps: {jumps})");
         (ctl.tracker_clock(end_t), end_t - 1_000_000_000, out.final_error_mm)
     };
-    let ((offset, drift, blocks), elapsed, err) = zigzag(clock, true);
+    let with = |c: truepose_sim::clock::TrackerClock| move |t: u64| c.stamp(t, 1_000_000_000);
+    let ((offset, drift, blocks), elapsed, err) = zigzag(&with(clock), true, false);
     let truth = clock.offset_ns(elapsed + 1_000_000_000, 1_000_000_000);
     println!(
         "estimated {:.3} ms ({drift:.1} ppm, {blocks} blocks), true {:.3} ms after {:.1} s; final error {err:.4} mm",
@@ -359,16 +361,24 @@ fn the_tracker_clock_offset_is_estimated_from_the_motion() {
         elapsed as f64 * 1e-9
     );
     assert!((offset - truth).abs() < 0.2e6, "estimated {offset} ns, true {truth} ns");
-    let (_, _, synced) = zigzag(truepose_sim::clock::TrackerClock::EXACT, true);
+    let (_, _, synced) = zigzag(&|t| t, true, false);
     assert!(err < synced + 0.01, "final error {err} mm with the offset, {synced} mm without");
-    let ((off, _, blocks), _, unestimated) = zigzag(clock, false);
+    let ((off, _, blocks), _, unestimated) = zigzag(&with(clock), false, false);
     println!("not estimated: offset {off} ns from {blocks} blocks; final error {unestimated:.4} mm");
     assert_eq!((off, blocks), (0.0, 0));
     // A tracker ahead by more than its latency (10 ms against 4 ms): the arrivals bound the
     // offset from below, the lookups start there, and the motion finds the rest.
     let ahead = truepose_sim::clock::TrackerClock { offset_ms: 10.0, drift_ppm: 0.0 };
-    let ((offset, _, blocks), _, err10) = zigzag(ahead, true);
+    let ((offset, _, blocks), _, err10) = zigzag(&with(ahead), true, false);
     println!("10 ms ahead: estimated {:.3} ms from {blocks} blocks; final error {err10:.4} mm", offset * 1e-6);
     assert!((offset - 10e6).abs() < 0.2e6, "{offset} ns");
     assert!(err10 < synced + 0.01, "final error {err10} mm");
+    // A tracker whose clock jumps 8 ms ahead after 12 s (restarted), once its offset is in use:
+    // its samples are refused as from the future, their arrivals prove the estimate wrong, and
+    // it is learnt again through the controller's own input (it stayed refused before).
+    let jump = |t: u64| t + 1_000_000 + if t > 13_000_000_000 { 8_000_000 } else { 0 };
+    let ((offset, _, blocks), _, errj) = zigzag(&jump, true, true);
+    println!("8 ms jump: estimated {:.3} ms from {blocks} blocks; final error {errj:.4} mm", offset * 1e-6);
+    assert!((offset - 9e6).abs() < 0.2e6, "{offset} ns after the jump");
+    assert!(errj < synced + 0.01, "final error {errj} mm");
 }

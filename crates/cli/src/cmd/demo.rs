@@ -309,6 +309,14 @@ pub fn run(args: &DemoArgs) -> Result<String> {
             }
         ));
         s.push_str(&format!("   {}", cell_run.summary));
+        let c = &cell_run.report.tracker_clock;
+        if c.applied {
+            // What the estimate is compared with: the virtual tracker's own clock then.
+            let true_ms = truth.tracker.clock.offset_ns(c.at_ns, cell_run.tracker_started_ns) * 1e-6;
+            s.push_str(&format!(
+                "  tracker clock, truth: {true_ms:+.3} ms (the virtual tracker's; the estimate also holds the arm's flexible lag behind its encoders, ~0.1 ms)\n"
+            ));
+        }
     }
     s.push_str(&format!(
         "\n   true tool error at hole entry and full depth, {} holes (virtual robot's ground truth):\n   {:<34} {:>7} {:>10} {:>10} {:>10}\n",

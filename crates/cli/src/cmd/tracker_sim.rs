@@ -246,12 +246,7 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
     while !stop.load(Ordering::Relaxed) && within(args.duration_s, t0) {
         deadline += period;
         sleep_until(deadline);
-        while let Some(g) = truth.try_recv()? {
-            if ring.len() == RING {
-                ring.pop_front();
-            }
-            ring.push_back(g);
-        }
+        take_truth(&truth, &mut ring)?;
         while let Some(st) = status.try_recv()? {
             at_target = Some(st.target_index);
         }
@@ -265,6 +260,7 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
         let jitter = if jitter_ns > 0.0 { rng.random_range(0.0..jitter_ns) as u64 } else { 0 };
         if waiting.len() == WAITING {
             waiting.pop_front();
+            seq += 1; // a frame lost: its number is skipped, as for a dropped one
             dropped += 1;
         }
         waiting.push_back(now_ns().saturating_sub(latency + jitter));
@@ -277,6 +273,13 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
             // its last state then.
             let newest = ring.back().map_or(0, |g| g.stamp_ns);
             if newest < exposure && exposure - newest <= WAIT_FOR_TRUTH_NS {
+                // Waited for within this period (until the next one it would add a whole period:
+                // 25 ms at 40 Hz).
+                if now_ns().saturating_add(300_000) < deadline.saturating_add(period) {
+                    std::thread::sleep(std::time::Duration::from_micros(200));
+                    take_truth(&truth, &mut ring)?;
+                    continue;
+                }
                 break;
             }
             waiting.pop_front();
@@ -338,6 +341,17 @@ pub fn run(args: &TrackerSimArgs) -> Result<String> {
         "tracker-sim: stopped after {seq} samples ({dropped} frames dropped, {injected} corrupt samples injected); clock {:+} ms at {t0} ns drifting {:+} ppm\n",
         tracker.clock.offset_ms, tracker.clock.drift_ppm
     ))
+}
+
+/// Moves the robot's true states that arrived into `ring` (the oldest dropped beyond [`RING`]).
+fn take_truth(truth: &truepose_bus::Subscriber<GroundTruth>, ring: &mut VecDeque<GroundTruth>) -> Result<()> {
+    while let Some(g) = truth.try_recv()? {
+        if ring.len() == RING {
+            ring.pop_front();
+        }
+        ring.push_back(g);
+    }
+    Ok(())
 }
 
 /// The true marker at `t`: interpolated (position linearly, orientation by slerp) between the two

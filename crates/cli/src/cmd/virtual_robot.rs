@@ -150,7 +150,7 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
         deadline += period;
         sleep_until(deadline);
         // Late by more than a period (descheduled): no burst of cycles to catch up.
-        deadline = deadline.max(now_ns().saturating_sub(period));
+        deadline = deadline.max(now_ns());
         while let Some(c) = commands.try_recv()? {
             if ur.is_some() {
                 continue; // a UR takes its commands over RTDE only
@@ -167,7 +167,14 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
             }
         }
         let stamp = now_ns();
-        robot.step(stamp.saturating_sub(stepped) as f64 * 1e-9);
+        // In steps of at most 0.1 s (after a long stop, SIGSTOP: the servo's integration stays
+        // stable).
+        let mut left = stamp.saturating_sub(stepped) as f64 * 1e-9;
+        while left > 0.0 {
+            let h = left.min(0.1);
+            robot.step(h);
+            left -= h;
+        }
         stepped = stamp;
         if let Some(u) = ur.as_mut() {
             u.cycle(&mut robot);

@@ -39,6 +39,11 @@ pub const OUTLYING_NS: f64 = 1_000_000.0;
 /// small, and the estimate is dropped and learnt again from the prior (the tracker's clock
 /// jumped — a restart — or the estimate was wrong: it must not hold for the rest of the run).
 pub const RELEARN_AFTER: u32 = 5;
+/// Arrivals in a row proving the estimate in use [`OUTLYING_NS`] too small before it is learnt
+/// again.
+pub const PROOFS: u32 = 5;
+/// A move of the lookups (before the estimate is in use) this small keeps the block (ns).
+pub const LOOKUP_MOVE_NS: f64 = 50_000.0;
 /// The estimate is used once its 1σ is this or less (ns) from at least [`APPLY_BLOCKS`] blocks
 /// (a block's own variance is not proof: their scatter is); until then the prior holds. Once in
 /// use it stays in use (its 1σ may grow as it is extrapolated) until it is learnt again.
@@ -97,12 +102,17 @@ pub struct ClockEstimator {
     /// Blocks refused as far from the estimate in use, in all and in a row.
     refused: usize,
     refused_run: u32,
+    /// Arrivals in a row proving the estimate in use wrong.
+    proofs: u32,
     /// Times the estimate was dropped and learnt again.
     restarts: usize,
     /// 1σ of the offset's estimate (ns; infinite before any block).
     sigma_ns: f64,
     /// Whether the estimate is used instead of the prior.
     in_use: bool,
+    /// The last fit's variance at its mean time (ns²) and the slope's information (1/σ²).
+    var0_ns2: f64,
+    info: f64,
     prior_ns: f64,
     /// What the arrivals prove: an exposure is never after its arrival, so the offset is at
     /// least the largest `stamp − arrival` seen (ns).
@@ -134,9 +144,12 @@ impl ClockEstimator {
             used_blocks: 0,
             refused: 0,
             refused_run: 0,
+            proofs: 0,
             restarts: 0,
             sigma_ns: f64::INFINITY,
             in_use: false,
+            var0_ns2: f64::INFINITY,
+            info: 1.0 / (DRIFT_PRIOR * DRIFT_PRIOR),
             prior_ns: prior_ns.clamp(-max_ns, max_ns),
             lower_bound_ns: f64::NEG_INFINITY,
         }
@@ -165,20 +178,30 @@ impl ClockEstimator {
     /// prove an offset larger than the truth, and the lookups would follow it).
     pub fn arrived(&mut self, stamp_ns: u64, arrival_ns: u64) {
         let d = stamp_ns as f64 - arrival_ns as f64;
-        if !(d > self.lower_bound_ns) {
+        // Beyond the believed bound it is not a clock (a broken or forged stamp): it proves nothing.
+        if !(d.abs() <= self.max_ns) {
             return;
         }
-        let before = self.offset_ns(arrival_ns);
-        self.lower_bound_ns = d;
-        if self.applied() {
-            // An exposure after its arrival by the estimate: the estimate is proven wrong.
-            if !(d <= before + OUTLYING_NS) {
-                self.relearn();
-                self.lower_bound_ns = d;
+        if self.in_use {
+            // An exposure after its arrival by the estimate proves the estimate wrong; PROOFS in
+            // a row (not one stray stamp), and it is learnt again.
+            if !(d <= self.offset_ns(arrival_ns) + OUTLYING_NS) {
+                self.proofs += 1;
+                if self.proofs >= PROOFS {
+                    self.relearn();
+                    self.lower_bound_ns = d;
+                }
+                return;
             }
-        } else if self.offset_ns(arrival_ns) != before {
-            // The lookups moved: the block so far measured against the old ones is dropped.
-            self.restart_block();
+            self.proofs = 0;
+        }
+        if d > self.lower_bound_ns {
+            let before = self.offset_ns(arrival_ns);
+            self.lower_bound_ns = d;
+            // The lookups moved: the block so far, measured against the old ones, is dropped.
+            if !self.in_use && !((self.offset_ns(arrival_ns) - before).abs() <= LOOKUP_MOVE_NS) {
+                self.restart_block();
+            }
         }
     }
 
@@ -203,10 +226,12 @@ impl ClockEstimator {
         self.head = 0;
         self.used_blocks = 0;
         self.sigma_ns = f64::INFINITY;
+        self.var0_ns2 = f64::INFINITY;
         self.in_use = false;
         self.a_ns = self.prior_ns;
         self.b = 0.0;
         self.refused_run = 0;
+        self.proofs = 0;
         self.restarts += 1;
         // The bound of a clock that jumped back no longer holds: the arrivals set it again.
         self.lower_bound_ns = f64::NEG_INFINITY;
@@ -237,6 +262,12 @@ impl ClockEstimator {
     /// scaled up by their scatter about the fitted line where that is larger.
     pub fn sigma_ns(&self) -> f64 {
         self.sigma_ns
+    }
+
+    /// 1σ of the offset's estimate at robot time `t_ns` (ns; infinite before any block): the
+    /// last fit's, its drift's uncertainty carried to `t_ns`.
+    pub fn sigma_at(&self, t_ns: u64) -> f64 {
+        (self.var0_ns2 + (t_ns as f64 - self.t_ref_ns).powi(2) / self.info).sqrt()
     }
 
     /// The robot time of a tracker stamp.
@@ -301,19 +332,26 @@ impl ClockEstimator {
             // A block is never more precise than 20 µs (its pairs share samples, the model is
             // not exact): no single block can dominate.
             let (eps_ns, sigma_ns) = (eps_s * 1e9, (var_s.sqrt() * 1e9).max(MIN_BLOCK_SIGMA_NS));
+            // A block too vague, beyond the bound or not finite teaches nothing, and counts for
+            // nothing below.
+            let usable = sigma_ns <= BLOCK_SIGMA_NS && eps_ns.abs() <= self.max_ns && var_s.is_finite();
             // Once the estimate is in use, a block far from it is refused (a jump, or a forged
-            // stream, does not move it).
+            // stream, does not move it); RELEARN_AFTER in a row and it is learnt again. Only a
+            // block that agrees with the estimate ends such a run (a vague one does not).
             let outlying = self.applied() && !(eps_ns.abs() <= OUTLYING_NS + 5.0 * sigma_ns);
-            if sigma_ns <= BLOCK_SIGMA_NS && eps_ns.abs() <= self.max_ns && !outlying {
+            let agrees = eps_ns.abs() <= 3.0 * (sigma_ns * sigma_ns + self.sigma_ns * self.sigma_ns).sqrt();
+            if usable && !outlying {
                 let delta = self.offset_ns(mid as u64) + eps_ns;
                 self.blocks[self.head] = Block { t_ns: mid, delta_ns: delta, w: 1.0 / (sigma_ns * sigma_ns).max(1.0) };
                 self.head = (self.head + 1) % BLOCKS;
                 self.len = (self.len + 1).min(BLOCKS);
                 self.fit(t_ns as f64);
-                self.refused_run = 0;
+                if agrees {
+                    self.refused_run = 0;
+                }
                 // The lookups change with the fit: no pair spans the change.
                 self.epoch += 1;
-            } else if outlying {
+            } else if usable {
                 self.refused += 1;
                 self.refused_run += 1;
                 if self.refused_run >= RELEARN_AFTER {
@@ -367,6 +405,7 @@ impl ClockEstimator {
         self.b = slope;
         self.t_ref_ns = t_bar;
         self.used_blocks = count;
+        (self.var0_ns2, self.info) = (scale / sw, info);
         self.sigma_ns = (scale / sw + (now_ns - t_bar).powi(2) / info).sqrt();
         self.in_use |= count >= APPLY_BLOCKS && self.sigma_ns <= APPLY_SIGMA_NS;
     }

@@ -48,6 +48,11 @@ impl Controller<'_> {
             // Occluded, non-finite, not a unit quaternion, from the future, a repeat or stale:
             // counted, never used, and it keeps nothing fresh.
             self.rejected_samples[r.index()] += 1;
+            // From the future by the estimate in use: a tracker whose clock jumped ahead. Its
+            // arrivals prove the estimate wrong (several in a row: it is learnt again).
+            if r == validate::SampleReject::Future && self.cfg.estimate_clock && self.clock.applied() {
+                self.clock.arrived(s.exposure_ns, now_ns);
+            }
             return;
         }
         if self.cfg.estimate_clock {

@@ -19,10 +19,10 @@ impl Controller<'_> {
         (self.clock.offset_ns(t_ns), self.clock.drift_ppm(), self.clock.blocks())
     }
 
-    /// 1σ of the tracker clock's offset estimate (ns; infinite before any block of motion), and
-    /// whether the estimate is precise enough to be used (else the clocks are taken to agree).
-    pub fn tracker_clock_sigma_ns(&self) -> (f64, bool) {
-        (self.clock.sigma_ns(), self.clock.applied())
+    /// 1σ of the tracker clock's offset estimate at robot time `t_ns` (ns; infinite before any
+    /// block of motion), and whether the estimate is in use (else the clocks are taken to agree).
+    pub fn tracker_clock_sigma_ns(&self, t_ns: u64) -> (f64, bool) {
+        (self.clock.sigma_at(t_ns), self.clock.applied())
     }
 
     /// The tracker clock's estimator (its refused blocks, its restarts).
