@@ -150,7 +150,8 @@ pub fn run(args: &VirtualRobotArgs) -> Result<String> {
         deadline += period;
         sleep_until(deadline);
         // Late by more than a period (descheduled): no burst of cycles to catch up.
-        deadline = deadline.max(now_ns());
+        // (Not `now`: the timer's usual overshoot would then slow every cycle, 500 Hz to ~470.)
+        deadline = deadline.max(now_ns().saturating_sub(period));
         while let Some(c) = commands.try_recv()? {
             if ur.is_some() {
                 continue; // a UR takes its commands over RTDE only
