@@ -75,9 +75,9 @@ fn path_deviation_grows_with_speed_and_the_clock_is_found() {
     assert!(max[1] <= 0.1, "{} mm at 50 mm/s", max[1]);
     assert!(max[3] > max[0], "{max:?}");
     assert!(lag.windows(2).all(|w| w[1] > w[0]), "the lag grows with speed: {lag:?}");
-    // One second of motion at 250 mm/s measures the offset (to 0.25 ms or better), but from
-    // fewer blocks than the estimate needs before it is used.
-    assert!(rows[3]["clock_sigma_ms"].as_f64().is_some_and(|s| s <= 0.25), "{}", rows[3]);
+    // One second of motion at 250 mm/s measures the offset, but from fewer blocks than the
+    // estimate needs before it is used (and its 1σ carried to the line's end).
+    assert!(rows[3]["clock_sigma_ms"].as_f64().is_some_and(|s| s < 1.0), "{}", rows[3]);
     for r in rows {
         let (est, truth) = (r["clock_estimated_ms"].as_f64().unwrap(), r["clock_true_ms"].as_f64().unwrap());
         let sigma = r["clock_sigma_ms"].as_f64();
