@@ -106,11 +106,49 @@ fn port_base() -> u16 {
     20000 + (std::process::id() % 120) as u16 * 100
 }
 
+/// Another process writing to the disk and syncing, as a build or another cell's logs do: an
+/// fsync then takes hundreds of milliseconds. While it runs, `collect`'s robot loop must not wait
+/// for its own file (it did: the next command was refused as based on a state 150 ms old).
+struct DiskLoad {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<u64>>,
+}
+
+impl DiskLoad {
+    fn start(dir: &Path) -> DiskLoad {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (flag, path) = (stop.clone(), dir.join("disk-load.bin"));
+        let thread = std::thread::spawn(move || {
+            use std::io::Write as _;
+            let chunk = vec![0x5au8; 1 << 20];
+            let mut synced = 0;
+            while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+                let mut f = std::fs::File::create(&path).unwrap();
+                for _ in 0..64 {
+                    f.write_all(&chunk).unwrap();
+                }
+                f.sync_all().unwrap();
+                synced += 1;
+            }
+            let _ = std::fs::remove_file(&path);
+            synced
+        });
+        DiskLoad { stop, thread: Some(thread) }
+    }
+
+    /// Stops the load; the 64 MiB files it wrote and synced.
+    fn stop(mut self) -> u64 {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread.take().map_or(0, |t| t.join().unwrap())
+    }
+}
+
 #[test]
 fn collect_calibrate_and_run_over_rtde_and_natnet() {
     let _turn = one_cell();
     let dir = scratch("chain");
     let mut c = cell(&dir, "chain", port_base(), &[]);
+    let load = DiskLoad::start(&dir);
     let meas = dir.join("meas.csv");
     // Collect, interrupted after a few rows, then resumed: nothing recorded is lost.
     let collect_args = |extra: &[&'static str]| -> Vec<String> {
@@ -130,7 +168,9 @@ fn collect_calibrate_and_run_over_rtde_and_natnet() {
         std::thread::sleep(Duration::from_millis(50));
     }
     collect.signal(rustix::process::Signal::INT);
-    assert!(!collect.wait(Duration::from_secs(10)));
+    assert_eq!(collect.wait_code(Duration::from_secs(10)), Some(130), "a user's interruption exits 130");
+    let log = std::fs::read_to_string(dir.join("collect-1.log")).unwrap();
+    assert!(log.contains("stopped by a signal") && log.contains("--resume"), "{log}");
     let first = std::fs::read_to_string(&meas).unwrap();
     let rows_first = first.lines().count() - 1;
     assert!(rows_first >= 5, "{first}");
@@ -144,6 +184,8 @@ fn collect_calibrate_and_run_over_rtde_and_natnet() {
     let all = std::fs::read_to_string(&meas).unwrap();
     assert_eq!(all.lines().count() - 1, 24);
     assert!(all.starts_with(&first), "the rows written before the interruption are kept as they were");
+    let synced = load.stop();
+    assert!(synced > 0, "the disk load synced nothing while collect ran");
 
     // Calibrate from the collected file.
     let cal = dir.join("cal.json");

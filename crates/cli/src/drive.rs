@@ -15,6 +15,13 @@ use truepose_model::{Pose, RobotDescription};
 /// Samples older than this when read are refused (ns), as the controller's default.
 const MAX_SAMPLE_AGE_NS: u64 = 100_000_000;
 
+/// A drive ended by the user's signal (SIGINT / SIGTERM); the robot holds. Every other error of
+/// a drive is a fault (a link, guard or tracker error) and says which. Commands tell the two apart
+/// with `anyhow::Error::is::<Stopped>()`: exit status 130 for this one, 1 for a fault.
+#[derive(Debug, Clone, Copy, thiserror::Error)]
+#[error("stopped by a signal; the robot holds")]
+pub struct Stopped;
+
 /// The refusal counts in words.
 pub fn refusals(counts: &[u64; 7]) -> String {
     let r: Vec<String> = SampleReject::ALL
@@ -116,14 +123,21 @@ impl<'a> Driver<'a> {
             .map_err(|e| anyhow!("{e}"))
     }
 
+    /// Holds the robot and returns [`Stopped`] when `stop` is raised.
+    fn check_stop(&mut self, stop: &AtomicBool) -> Result<()> {
+        if stop.load(Ordering::Relaxed) {
+            let _ = self.link.stop(&self.cmd);
+            return Err(Stopped.into());
+        }
+        Ok(())
+    }
+
     /// Joint-space straight line to `goal` at the speed limit, one step per robot cycle.
-    /// `Err` (the robot holds) when `stop` is raised.
+    /// `Err` (the robot holds): [`Stopped`] when `stop` is raised, else the link's or the guard's
+    /// error.
     pub fn move_to(&mut self, goal: &SVector<f64, 6>, stop: &AtomicBool) -> Result<()> {
         loop {
-            if stop.load(Ordering::Relaxed) {
-                let _ = self.link.stop(&self.cmd);
-                bail!("stopped");
-            }
+            self.check_stop(stop)?;
             let d = goal - self.cmd;
             let step = self.speed_rad_s * self.period_s;
             self.cmd += if d.amax() > step { d * (step / d.amax()) } else { d };
@@ -136,10 +150,11 @@ impl<'a> Driver<'a> {
     }
 
     /// Waits until the robot is near the command and still for 200 ms (at most 10 s).
-    pub fn settle(&mut self) -> Result<()> {
+    pub fn settle(&mut self, stop: &AtomicBool) -> Result<()> {
         let mut still_since = None;
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
         loop {
+            self.check_stop(stop)?;
             self.link.send(&self.cmd).map_err(|e| anyhow!("{e}"))?;
             self.poll()?;
             let q = self.q_now.unwrap_or(self.cmd);
@@ -160,7 +175,7 @@ impl<'a> Driver<'a> {
 
     /// Averages `samples` tracker samples exposed from now on, and the joints over the same time:
     /// `(marker pose, joints)`.
-    pub fn average(&mut self, samples: usize) -> Result<(Pose, SVector<f64, 6>)> {
+    pub fn average(&mut self, samples: usize, stop: &AtomicBool) -> Result<(Pose, SVector<f64, 6>)> {
         let from = now_ns();
         while self.tracker.try_recv()?.is_some() {}
         let mut mean = truepose_model::PoseMean::default();
@@ -168,6 +183,7 @@ impl<'a> Driver<'a> {
         let (mut sum_j, mut nj) = (SVector::<f64, 6>::zeros(), 0usize);
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
         while (mean.count() as usize) < samples {
+            self.check_stop(stop)?;
             self.link.send(&self.cmd).map_err(|e| anyhow!("{e}"))?;
             self.poll()?;
             if let Some(q) = self.q_now {
@@ -215,10 +231,7 @@ impl<'a> Driver<'a> {
         let mut measuring: Option<(usize, u64, truepose_model::PoseMean, std::time::Instant)> = None;
         let (mut done, mut program_done) = (0usize, false);
         loop {
-            if stop.load(Ordering::Relaxed) {
-                let _ = self.link.stop(&self.cmd);
-                bail!("stopped");
-            }
+            self.check_stop(stop)?;
             self.link.wait_state(10_000_000);
             let (limits, q_now, qd_now) = (&self.limits, &mut self.q_now, &mut self.qd_now);
             self.link

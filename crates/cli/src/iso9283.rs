@@ -21,7 +21,7 @@
 
 pub mod results;
 
-use anyhow::{Result, anyhow, bail};
+use anyhow::{Context as _, Result, anyhow, bail};
 use nalgebra::{SVector, UnitQuaternion, Vector3};
 use rand::RngExt;
 use serde::Serialize;
@@ -280,10 +280,10 @@ pub fn run_real(
         for cycle in 0..o.cycles {
             progress(name, cycle, o.cycles);
             for (k, q) in qs.iter().enumerate() {
-                driver.move_to(q, stop).map_err(|e| anyhow!("{name} cycle {} P{}: {e}", cycle + 1, k + 1))?;
-                driver.settle().map_err(|e| anyhow!("{name} cycle {} P{}: {e}", cycle + 1, k + 1))?;
-                let (marker, _) =
-                    driver.average(o.samples).map_err(|e| anyhow!("{name} cycle {} P{}: {e}", cycle + 1, k + 1))?;
+                let at = || format!("{name} cycle {} P{}", cycle + 1, k + 1);
+                driver.move_to(q, stop).with_context(at)?;
+                driver.settle(stop).with_context(at)?;
+                let (marker, _) = driver.average(o.samples, stop).with_context(at)?;
                 got[k].0.push(marker * marker_from_tool);
             }
         }
@@ -307,7 +307,7 @@ pub fn run_real(
         got[i % 5].0.push(marker * marker_from_tool);
     });
     driver.stop();
-    online.map_err(|e| anyhow!("online: {e}"))?;
+    online.context("online")?;
     let mut m = mode_figures("online", &got, &targets);
     for p in &mut m.poses {
         p.ap_true_mm = f64::NAN;

@@ -71,7 +71,7 @@ fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<(String, u8)> {
         Command::VirtualRobot(a) => ok(cmd::virtual_robot::run(&a)),
         Command::TrackerSim(a) => ok(cmd::tracker_sim::run(&a)),
         Command::TrackerBridge(a) => ok(cmd::tracker_bridge::run(&a)),
-        Command::Collect(a) => ok(cmd::collect::run(&a)),
+        Command::Collect(a) => cmd::collect::run(&a),
         Command::PlanPoses(a) => ok(cmd::plan_poses::run(&a)),
         Command::Iso9283(a) => ok(cmd::iso9283::run(&a)),
         Command::Report(a) => ok(cmd::report::run(&a)),
@@ -135,6 +135,11 @@ fn main() -> ExitCode {
             // A run that did not do what was asked: its summary goes to standard error.
             eprint!("{text}");
             ExitCode::from(code)
+        }
+        // A drive a signal ended (the robot holds) is the user's interruption, not a fault.
+        Err(e) if e.chain().any(|c| c.is::<truepose_cli::drive::Stopped>()) => {
+            eprintln!("truepose: {}", message(&e));
+            ExitCode::from(130)
         }
         Err(e) => {
             eprintln!("truepose: error: {}", message(&e));

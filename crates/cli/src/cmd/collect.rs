@@ -4,6 +4,15 @@
 //! has settled, averages tracker samples from the bus ([`crate::drive`]), and appends one row per pose to the measurement file
 //! with a flush and an fsync, so that a crash loses at most the pose in progress. `--resume`
 //! continues an interrupted collection on the same plan.
+//!
+//! The rows are written by a thread of their own ([`RowWriter`]): the robot's loop never waits
+//! for the disk. An fsync on a busy disk takes hundreds of milliseconds (measured here: p90
+//! 165 ms, max 304 ms beside another process writing); done on the loop, it left the robot
+//! without a command and the next one based on a state that old, which the command guard
+//! refuses (a UR's servo watchdog would stop the program too).
+//!
+//! Exit status: 0 done (or already complete), 1 a fault (the robot holds; the message says which:
+//! link, command guard, tracker, disk), 130 stopped by a signal.
 
 use crate::args::BusOptions;
 use anyhow::{Context, Result, anyhow, bail};
@@ -103,8 +112,69 @@ fn resume_file(path: &std::path::Path) -> Result<usize> {
     Ok(lines.count())
 }
 
-/// Runs the collection; returns a summary.
-pub fn run(args: &CollectArgs) -> Result<String> {
+/// Appends the measurement rows on a thread of its own, each flushed and fsynced before the next,
+/// in the order given; the robot's loop hands a row over without waiting for the disk.
+#[derive(Debug)]
+struct RowWriter {
+    tx: Option<crossbeam::channel::Sender<String>>,
+    thread: Option<std::thread::JoinHandle<Result<usize>>>,
+}
+
+impl RowWriter {
+    /// Takes `file` (opened for appending); at most `capacity` rows wait for the disk, which is
+    /// every row of the collection: handing one over never blocks.
+    fn new(mut file: std::fs::File, path: PathBuf, capacity: usize) -> Self {
+        let (tx, rx) = crossbeam::channel::bounded::<String>(capacity.max(1));
+        let thread = std::thread::spawn(move || -> Result<usize> {
+            let mut written = 0;
+            for row in rx {
+                file.write_all(row.as_bytes())
+                    .and_then(|()| file.flush())
+                    .and_then(|()| file.sync_data())
+                    .with_context(|| format!("{}: cannot append row {}", path.display(), written + 1))?;
+                written += 1;
+            }
+            Ok(written)
+        });
+        Self { tx: Some(tx), thread: Some(thread) }
+    }
+
+    /// Hands `row` to the writer; an error when the writer has failed (its error).
+    fn push(&mut self, row: String) -> Result<()> {
+        let sent = self.tx.as_ref().is_some_and(|tx| tx.try_send(row).is_ok());
+        if sent { Ok(()) } else { self.finish().and_then(|_| bail!("the row writer stopped")) }
+    }
+
+    /// Waits until every row handed over is on disk; the rows written.
+    fn finish(&mut self) -> Result<usize> {
+        self.tx = None;
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => bail!("the row writer panicked"),
+            None => bail!("the row writer stopped"),
+        }
+    }
+}
+
+/// One measurement row: joints (deg), marker position (mm) and orientation (quaternion w, x, y, z).
+fn row(pose: &truepose_model::Pose, j: &nalgebra::SVector<f64, 6>) -> String {
+    let (p, r) = (pose.translation.vector, nalgebra::UnitQuaternion::from_rotation_matrix(&pose.rotation));
+    format!(
+        "{},{:.6},{:.6},{:.6},{:.9},{:.9},{:.9},{:.9}\n",
+        j.iter().map(|v| format!("{:.9}", v.to_degrees())).collect::<Vec<_>>().join(","),
+        p.x,
+        p.y,
+        p.z,
+        r.w,
+        r.i,
+        r.j,
+        r.k
+    )
+}
+
+/// Runs the collection; returns a summary and the exit status (0 done, 130 stopped by a signal;
+/// a fault is an error).
+pub fn run(args: &CollectArgs) -> Result<(String, u8)> {
     // The measurement file is appended to (with --resume): it must be a regular file and no input.
     let inputs: Vec<&std::path::Path> = [args.description.as_ref(), args.cell.as_ref(), args.plan.as_ref()]
         .into_iter()
@@ -162,10 +232,10 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         0
     };
     if done_before >= poses {
-        return Ok(format!("collect: {} already holds {done_before} of {} poses\n", args.out.display(), poses));
+        let text = format!("collect: {} already holds {done_before} of {} poses\n", args.out.display(), poses);
+        return Ok((text, 0));
     }
-    let mut cell = crate::drive::Cell::connect(domain, "collect", &args.robot, &robot_description)?;
-    let mut driver = crate::drive::Driver::new(&mut cell, &robot_description, speed_rad_s)?;
+    // The file is ready (and its header on disk) before the robot moves.
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -175,6 +245,9 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         file.write_all(format!("{HEADER}\n").as_bytes())?;
         file.sync_all()?;
     }
+    let mut writer = RowWriter::new(file, args.out.clone(), poses - done_before);
+    let mut cell = crate::drive::Cell::connect(domain, "collect", &args.robot, &robot_description)?;
+    let mut driver = crate::drive::Driver::new(&mut cell, &robot_description, speed_rad_s)?;
     let bar = if !args.quiet {
         let b = indicatif::ProgressBar::new(poses as u64);
         b.set_style(
@@ -189,38 +262,54 @@ pub fn run(args: &CollectArgs) -> Result<String> {
         indicatif::ProgressBar::hidden()
     };
     let t0 = std::time::Instant::now();
-    for (i, goal) in plan.iter().enumerate().skip(done_before) {
-        if driver.move_to(goal, &stop).is_err() {
+    let measured = measure(&mut driver, &plan[done_before..], samples, &stop, &mut writer, &bar);
+    driver.stop();
+    // Every row measured is on disk before anything is said about it.
+    let written = writer.finish();
+    let rows = done_before + written.as_ref().map_or(0, |n| *n);
+    let at = format!("{rows} rows in {}", args.out.display());
+    match (measured, written) {
+        (Err(e), _) if e.is::<crate::drive::Stopped>() => {
             bar.abandon();
-            bail!("stopped; {} rows in {} (continue with --resume)", i, args.out.display());
+            Ok((format!("collect: stopped by a signal (the robot holds); {at} (continue with --resume)\n"), 130))
         }
-        driver.settle().map_err(|e| anyhow!("pose {}: {e}", i + 1))?;
-        let (pose, j) = driver.average(samples).map_err(|e| anyhow!("pose {}: {e}", i + 1))?;
-        let (p, r) = (pose.translation.vector, nalgebra::UnitQuaternion::from_rotation_matrix(&pose.rotation));
-        let row = format!(
-            "{},{:.6},{:.6},{:.6},{:.9},{:.9},{:.9},{:.9}\n",
-            j.iter().map(|v| format!("{:.9}", v.to_degrees())).collect::<Vec<_>>().join(","),
-            p.x,
-            p.y,
-            p.z,
-            r.w,
-            r.i,
-            r.j,
-            r.k
-        );
-        file.write_all(row.as_bytes())?;
-        file.flush()?;
-        file.sync_data().with_context(|| format!("{}: fsync", args.out.display()))?;
+        (Err(e), _) => {
+            bar.abandon();
+            Err(e.context(format!("collect: {at} (continue with --resume)")))
+        }
+        (Ok(()), Err(e)) => Err(e.context(format!("collect: {at} (continue with --resume)"))),
+        (Ok(()), Ok(_)) => {
+            bar.finish();
+            let text = format!(
+                "collect: {} poses in {} ({} new, {:.1} s); tracker samples refused: {}\n",
+                poses,
+                args.out.display(),
+                poses - done_before,
+                t0.elapsed().as_secs_f64(),
+                crate::drive::refusals(&driver.refused)
+            );
+            Ok((text, 0))
+        }
+    }
+}
+
+/// Drives to each configuration of `plan`, settles, averages the tracker there and hands the
+/// row to `writer`; the first error ends it (the robot holds).
+fn measure(
+    driver: &mut crate::drive::Driver<'_>,
+    plan: &[nalgebra::SVector<f64, 6>],
+    samples: usize,
+    stop: &std::sync::atomic::AtomicBool,
+    writer: &mut RowWriter,
+    bar: &indicatif::ProgressBar,
+) -> Result<()> {
+    for goal in plan {
+        let pose = bar.position() + 1;
+        driver.move_to(goal, stop).with_context(|| format!("pose {pose}: moving"))?;
+        driver.settle(stop).with_context(|| format!("pose {pose}: settling"))?;
+        let (marker, joints) = driver.average(samples, stop).with_context(|| format!("pose {pose}: measuring"))?;
+        writer.push(row(&marker, &joints))?;
         bar.inc(1);
     }
-    driver.stop();
-    bar.finish();
-    Ok(format!(
-        "collect: {} poses in {} ({} new, {:.1} s); tracker samples refused: {}\n",
-        poses,
-        args.out.display(),
-        poses - done_before,
-        t0.elapsed().as_secs_f64(),
-        crate::drive::refusals(&driver.refused)
-    ))
+    Ok(())
 }
