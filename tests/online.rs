@@ -11,7 +11,7 @@ mod cell;
 #[path = "support/proc.rs"]
 mod proc;
 use cell::{Act, At, Spec, flags, prepare, prepare_on, read_targets, run_cell, run_spec, truth_error, write_targets};
-use proc::s;
+use proc::{Proc, s};
 
 fn scratch(name: &str) -> PathBuf {
     proc::scratch("online", name)
@@ -294,4 +294,77 @@ fn streamed_programs_path_mode_and_a_dead_robot() {
     assert!(o.report["outcome"]["message"].as_str().unwrap().contains("no joint state"), "{}", o.report["outcome"]);
     assert_eq!(o.report["outcome"]["kind"], "robot_lost");
     assert!(flags(&o) & 128 != 0, "ROBOT_DEAD not raised: {}", o.report["flags_seen"]);
+}
+
+/// A process's resident memory (kB), threads and open file descriptors, from `/proc`.
+fn footprint(p: &Proc) -> (u64, u64, usize) {
+    let pid = p.0.id();
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let field = |name: &str| -> u64 {
+        let line = status.lines().find(|l| l.starts_with(name)).unwrap();
+        line.split_whitespace().nth(1).unwrap().parse().unwrap()
+    };
+    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).unwrap().count();
+    (field("VmRSS:"), field("Threads:"), fds)
+}
+
+/// The controller's status until its cycle count reaches `cycles`.
+fn until_cycle(status: &truepose_bus::Subscriber<truepose_bus::ControllerStatus>, ctl: &mut Proc, cycles: u64) {
+    loop {
+        while let Some(st) = status.try_recv().unwrap() {
+            if st.seq >= cycles {
+                return;
+            }
+        }
+        assert!(ctl.0.try_wait().unwrap().is_none(), "the controller ended before cycle {cycles}");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
+
+/// A long run at 500 Hz through the three processes: after the warm-up (the ground-truth ring
+/// full, 20 s) no process grows — `run` grew by 196 bytes a cycle (every ground-truth sample kept).
+#[test]
+fn a_long_run_keeps_its_memory_threads_and_files() {
+    let dir = scratch("soak");
+    prepare(&dir);
+    let holes = read_targets(&dir.join("holes.csv"));
+    let program = dir.join("long.csv");
+    write_targets(&program, &holes.iter().cycle().take(holes.len() * 8).copied().collect::<Vec<_>>());
+    let _slot = cell::Slot::take();
+    let domain = format!("e{}soak", std::process::id());
+    let robot = Proc::spawn(&["virtual-robot", "--domain", &domain], &dir.join("robot.log"));
+    let tracker = Proc::spawn(&["tracker-sim", "--domain", &domain, "--rate-hz", "1000"], &dir.join("tracker.log"));
+    let cal = dir.join("cal.json");
+    let mut ctl = Proc::spawn(
+        &[
+            "run",
+            "--quiet",
+            "--domain",
+            &domain,
+            "--calibration",
+            s(&cal),
+            "--program",
+            s(&program),
+            "--branch",
+            "right,up,noflip",
+            "--robot-timeout-ms",
+            "300",
+            "--duration-s",
+            "150",
+        ],
+        &dir.join("run.log"),
+    );
+    let bus = truepose_bus::Bus::new(&domain, "test-soak").unwrap();
+    let status = bus.subscriber::<truepose_bus::ControllerStatus>(truepose_bus::Service::Status).unwrap();
+    // 30 s and 145 s of cycles at 500 Hz.
+    until_cycle(&status, &mut ctl, 15_000);
+    let before = [footprint(&ctl), footprint(&robot), footprint(&tracker)];
+    until_cycle(&status, &mut ctl, 72_500);
+    let after = [footprint(&ctl), footprint(&robot), footprint(&tracker)];
+    assert_eq!(ctl.wait_code(std::time::Duration::from_secs(60)), Some(0), "the run ends at its duration");
+    for (name, (b, a)) in ["run", "virtual-robot", "tracker-sim"].iter().zip(before.iter().zip(&after)) {
+        eprintln!("{name}: RSS {} → {} kB, threads {} → {}, files {} → {}", b.0, a.0, b.1, a.1, b.2, a.2);
+        assert!(a.0 < b.0 + 1024, "{name} grew from {} to {} kB over 115 s", b.0, a.0);
+        assert_eq!((a.1, a.2), (b.1, b.2), "{name}: threads or file descriptors changed");
+    }
 }

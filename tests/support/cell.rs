@@ -120,10 +120,11 @@ static RUNNING: std::sync::Mutex<usize> = std::sync::Mutex::new(0);
 static FREED: std::sync::Condvar = std::sync::Condvar::new();
 
 /// A slot among [`CELLS_AT_ONCE`], held while a cell runs.
-struct Slot;
+pub struct Slot;
 
 impl Slot {
-    fn take() -> Slot {
+    /// Waits for a free slot (a test that starts its own cell holds one too).
+    pub fn take() -> Slot {
         let mut n = RUNNING.lock().unwrap_or_else(|p| p.into_inner());
         while *n >= CELLS_AT_ONCE {
             n = FREED.wait(n).unwrap_or_else(|p| p.into_inner());

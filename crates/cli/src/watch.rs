@@ -11,29 +11,96 @@ use std::thread::JoinHandle;
 use truepose_bus::{Bus, ControllerStatus, GroundTruth, Service};
 use truepose_model::Pose;
 
-/// Ground-truth samples kept (the newest), about ten minutes at 1 kHz.
-const TRUTH_KEEP: usize = 600_000;
+/// Ground-truth samples kept while targets finish (the newest): 10 s at 1 kHz. A target's truth is
+/// taken as soon as a sample after its end has arrived, so only a watcher starved this long
+/// misses one (counted).
+const TRUTH_RING: usize = 10_000;
 
-/// The virtual robot's ground truth recorded from the bus: `(stamp_ns, marker, tool)`.
-pub type TruthTrace = VecDeque<(u64, Pose, Pose)>;
+/// Finished targets waiting for their truth, at most (more are counted as missed).
+const PENDING_MAX: usize = 4096;
 
-/// A thread that records [`GroundTruth`] samples while it runs.
+/// The virtual robot's true marker and tool at the end of every finished target.
+#[derive(Debug, Default, Clone)]
+pub struct TruthAtTargets {
+    /// `(target index, marker, tool)`: the newest ground truth stamped at or before the target's
+    /// end, in the order the targets finished.
+    pub at: Vec<(usize, Pose, Pose)>,
+    /// Targets whose truth had already left the ring (a watcher starved for 10 s) or that
+    /// finished before any truth arrived.
+    pub missed: usize,
+    /// The newest tracker floor figures published with the truth
+    /// ([`truepose_bus::GroundTruth::tracker_floor`]).
+    pub floor: Option<[f64; 4]>,
+    /// Ground-truth samples seen.
+    pub samples: u64,
+}
+
+/// A thread that takes, for every target the controller finishes, the virtual robot's ground
+/// truth at that moment. Its memory is bounded whatever the run's length: a ring of the newest
+/// samples ([`TRUTH_RING`]) and one entry per finished target (it kept every sample before: 200 B
+/// per control cycle, 100 kB/s at 500 Hz).
 #[derive(Debug)]
 pub struct TruthWatch {
     stop: Arc<AtomicBool>,
-    handle: JoinHandle<(TruthTrace, Option<[f64; 4]>)>,
+    handle: JoinHandle<TruthAtTargets>,
+    targets: crossbeam::channel::Sender<truepose_controller::TargetReport>,
+}
+
+/// The ring and the targets waiting for a sample after their end.
+#[derive(Debug, Default)]
+struct Matcher {
+    ring: VecDeque<(u64, Pose, Pose)>,
+    pending: VecDeque<(usize, u64)>,
+    out: TruthAtTargets,
+}
+
+impl Matcher {
+    fn truth(&mut self, stamp_ns: u64, marker: Pose, tool: Pose) {
+        if self.ring.len() == TRUTH_RING {
+            self.ring.pop_front();
+        }
+        self.ring.push_back((stamp_ns, marker, tool));
+        self.out.samples += 1;
+    }
+
+    fn target(&mut self, index: usize, done_ns: u64) {
+        if self.pending.len() == PENDING_MAX {
+            self.out.missed += 1;
+        } else {
+            self.pending.push_back((index, done_ns));
+        }
+    }
+
+    /// Resolves the targets whose end a sample has passed (all of them when `last`).
+    fn resolve(&mut self, last: bool) {
+        let newest = self.ring.back().map_or(0, |s| s.0);
+        self.pending.make_contiguous().sort_by_key(|p| p.1);
+        while let Some(&(index, done)) = self.pending.front() {
+            if !last && done >= newest {
+                return;
+            }
+            self.pending.pop_front();
+            let k = self.ring.partition_point(|(t, _, _)| *t <= done);
+            // Every sample newer than the ring's oldest is in it: the one before `k` is the
+            // newest at or before the end. None before it: the truth then is gone (or never came).
+            match k.checked_sub(1).and_then(|k| self.ring.get(k)) {
+                Some(&(_, m, t)) => self.out.at.push((index, m, t)),
+                None => self.out.missed += 1,
+            }
+        }
+    }
 }
 
 impl TruthWatch {
-    /// Starts recording on `domain`.
+    /// Starts watching on `domain`.
     pub fn start(domain: &str) -> Result<Self> {
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         let name = domain.to_owned();
+        let (targets, finished) = crossbeam::channel::bounded(PENDING_MAX);
         let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
         let handle = std::thread::spawn(move || {
-            let mut trace = TruthTrace::new();
-            let mut floor = None;
+            let mut m = Matcher::default();
             let sub = Bus::new(&name, "truth-watch")
                 .and_then(|b| b.subscriber::<GroundTruth>(Service::Truth).map(|s| (b, s)));
             let (_bus, sub) = match sub {
@@ -43,58 +110,58 @@ impl TruthWatch {
                 }
                 Err(e) => {
                     let _ = ready_tx.send(Err(e.to_string()));
-                    return (trace, floor);
+                    return m.out;
                 }
             };
-            while !s.load(Ordering::Relaxed) {
+            loop {
+                // The flag first: what the controller finished before it was raised is drained.
+                let last = s.load(Ordering::Relaxed);
                 let mut got = false;
                 while let Ok(Some(g)) = sub.try_recv() {
                     got = true;
                     let marker = crate::inputs::pose_from_wxyz(g.marker_mm, g.marker_quaternion);
                     let tool = crate::inputs::pose_from_wxyz(g.tool_mm, g.tool_quaternion);
-                    if trace.len() == TRUTH_KEEP {
-                        trace.pop_front();
-                    }
-                    trace.push_back((g.stamp_ns, marker, tool));
-                    floor = Some(g.tracker_floor);
+                    m.truth(g.stamp_ns, marker, tool);
+                    m.out.floor = Some(g.tracker_floor);
+                }
+                for r in finished.try_iter() {
+                    let r: truepose_controller::TargetReport = r;
+                    m.target(r.index, r.done_ns);
+                }
+                m.resolve(last);
+                if last {
+                    return m.out;
                 }
                 if !got {
                     std::thread::sleep(std::time::Duration::from_millis(1));
                 }
             }
-            (trace, floor)
         });
         match ready_rx.recv() {
-            Ok(Ok(())) => Ok(Self { stop, handle }),
+            Ok(Ok(())) => Ok(Self { stop, handle, targets }),
             Ok(Err(e)) => anyhow::bail!("watching the ground truth on domain `{domain}`: {e}"),
             Err(_) => anyhow::bail!("watching the ground truth on domain `{domain}`: the thread ended"),
         }
     }
 
-    /// Stops and returns what was recorded, and the newest tracker floor figures published
-    /// with it ([`truepose_bus::GroundTruth::tracker_floor`]).
-    pub fn finish(self) -> (TruthTrace, Option<[f64; 4]>) {
+    /// Where the controller's finished targets go ([`truepose_controller::RunOptions::targets_out`]).
+    pub fn targets(&self) -> &crossbeam::channel::Sender<truepose_controller::TargetReport> {
+        &self.targets
+    }
+
+    /// Stops (after the controller has finished) and returns the truth at every target.
+    pub fn finish(self) -> TruthAtTargets {
         self.stop.store(true, Ordering::Relaxed);
         self.handle.join().unwrap_or_default()
     }
 }
 
-/// The true pose just before `stamp_ns` (`tool` or marker).
-pub fn truth_before(trace: &TruthTrace, stamp_ns: u64, tool: bool) -> Option<Pose> {
-    let k = trace.partition_point(|(t, _, _)| *t <= stamp_ns);
-    (k > 0).then(|| if tool { trace[k - 1].2 } else { trace[k - 1].1 })
-}
-
 /// How close the robot really came to every finished target: `(targets, mean mm, max mm, max deg)`.
-pub fn accuracy(
-    trace: &TruthTrace,
-    report: &truepose_controller::RunReport,
-    program: &[Pose],
-    tool: bool,
-) -> Option<(usize, f64, f64, f64)> {
+pub fn accuracy(truth: &TruthAtTargets, program: &[Pose], tool: bool) -> Option<(usize, f64, f64, f64)> {
     let (mut n, mut sum, mut max, mut max_deg) = (0usize, 0.0, 0.0f64, 0.0f64);
-    for t in &report.targets {
-        let (Some(goal), Some(truth)) = (program.get(t.index), truth_before(trace, t.done_ns, tool)) else { continue };
+    for (index, marker, at_tool) in &truth.at {
+        let Some(goal) = program.get(*index) else { continue };
+        let truth = if tool { at_tool } else { marker };
         let e = (truth.translation.vector - goal.translation.vector).norm();
         let a = crate::correct::angle_between(&truth.rotation, &goal.rotation).to_degrees();
         n += 1;
@@ -103,6 +170,46 @@ pub fn accuracy(
         max_deg = max_deg.max(a);
     }
     (n > 0).then(|| (n, sum / n as f64, max, max_deg))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(x: f64) -> Pose {
+        Pose::translation(x, 0.0, 0.0)
+    }
+
+    #[test]
+    fn a_target_takes_the_newest_truth_at_or_before_its_end() {
+        let mut m = Matcher::default();
+        for k in 0..10u64 {
+            m.truth(k * 10, at(k as f64), at(k as f64 + 100.0));
+        }
+        m.target(3, 35);
+        m.target(4, 40);
+        m.target(9, 95); // no sample after it yet
+        m.resolve(false);
+        let got: Vec<(usize, f64)> = m.out.at.iter().map(|(i, p, _)| (*i, p.translation.x)).collect();
+        assert_eq!(got, vec![(3, 3.0), (4, 4.0)]);
+        m.resolve(true);
+        assert_eq!(m.out.at.last().map(|(i, _, t)| (*i, t.translation.x)), Some((9, 109.0)));
+        assert_eq!(m.out.missed, 0);
+    }
+
+    #[test]
+    fn memory_is_bounded_and_a_truth_gone_from_the_ring_is_missed_not_guessed() {
+        let mut m = Matcher::default();
+        m.target(0, 5);
+        for k in 0..(3 * TRUTH_RING as u64) {
+            m.truth(10 + k, at(0.0), at(0.0));
+        }
+        assert_eq!(m.ring.len(), TRUTH_RING);
+        m.resolve(false);
+        assert!(m.out.at.is_empty());
+        assert_eq!(m.out.missed, 1, "a target before every sample kept has no truth");
+        assert_eq!(m.out.samples, 3 * TRUTH_RING as u64);
+    }
 }
 
 /// A thread that prints `label: target k/n` on standard error when the controller on `domain`

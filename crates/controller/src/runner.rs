@@ -43,6 +43,9 @@ pub struct RunOptions<'a> {
     pub guard: Option<CommandGuard>,
     /// Fault injection (tests of the guard): corrupt the command at a target.
     pub inject: Option<Inject>,
+    /// Every finished target's report is also offered here, as it finishes (from the telemetry
+    /// thread, never the loop; `try_send`: a full channel loses the copy, not the report's own).
+    pub targets_out: Option<&'a crossbeam::channel::Sender<crate::TargetReport>>,
 }
 
 /// Fault injection for tests: the command of the first cycle at `target` is corrupted, as a
@@ -91,6 +94,7 @@ impl Default for RunOptions<'_> {
             rt_cpu: None,
             guard: None,
             inject: None,
+            targets_out: None,
         }
     }
 }
@@ -148,7 +152,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     let progress = opts.progress.then_some(total);
     let rt_cpu = opts.rt_cpu;
     let logs = LogRequest { start: wall_start, tagged: opts.hdr_log.is_some(), per_stage: opts.hdr_dir.is_some() };
-    let consumer = std::thread::spawn(move || consume(rx, period_ns, progress, rt_cpu, logs));
+    let sink = opts.targets_out.cloned();
+    let consumer = std::thread::spawn(move || consume(rx, period_ns, progress, rt_cpu, logs, sink));
     let watching = Arc::new(AtomicBool::new(false));
     let tracker_dead = Arc::new(AtomicBool::new(false));
     let watcher = {

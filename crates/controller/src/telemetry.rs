@@ -208,6 +208,7 @@ pub(crate) fn consume(
     progress: Option<Option<usize>>,
     rt_cpu: Option<usize>,
     logs: LogRequest,
+    targets_out: Option<crossbeam::channel::Sender<TargetReport>>,
 ) -> Telemetry {
     unharden(rt_cpu);
     let mut t = Telemetry::empty();
@@ -297,6 +298,9 @@ pub(crate) fn consume(
             Record::Target(r) => {
                 if let Some(total) = progress {
                     eprintln!("{}", progress_line(&r, total));
+                }
+                if let Some(out) = &targets_out {
+                    let _ = out.try_send(r);
                 }
                 t.targets.push(r);
             }

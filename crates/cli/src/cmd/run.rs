@@ -281,6 +281,7 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
         rt_cpu: params.rt_priority.and(params.rt_cpu),
         guard: None,
         inject: args.inject_command,
+        targets_out: None,
     };
     let ports = truepose_controller::Ports {
         link: link.as_mut(),
@@ -293,10 +294,12 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
     // The virtual robot's ground truth, when one publishes it on this domain (a real cell has
     // none): recorded beside the loop, in a thread and a bus node of its own.
     let truth_watch = crate::watch::TruthWatch::start(domain).ok();
+    let opts = RunOptions { targets_out: truth_watch.as_ref().map(|w| w.targets()), ..opts };
     let report = truepose_controller::run(&mut ctl, ports, &opts);
     let truth_note = match (truth_watch.map(|w| w.finish()), &program, point) {
-        (Some((trace, floor)), Some(program), Point::Tool | Point::Marker) if !trace.is_empty() => {
-            match crate::watch::accuracy(&trace, &report, program, point == Point::Tool) {
+        (Some(truth), Some(program), Point::Tool | Point::Marker) if truth.samples > 0 => {
+            let floor = truth.floor;
+            match crate::watch::accuracy(&truth, program, point == Point::Tool) {
                 Some((n, mean, max, max_deg)) => {
                     let lever = marker_from_point.translation.vector.norm();
                     let (feedback, samples) = (config.feedback, config.samples_per_round);
@@ -311,8 +314,12 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
                         }
                         _ => String::new(),
                     };
+                    let missed = match truth.missed {
+                        0 => String::new(),
+                        m => format!(" ({m} finished targets without a ground-truth sample at their end)"),
+                    };
                     format!(
-                        "  accuracy against the virtual robot's ground truth (on the bus): {n} targets, true {} error mean {mean:.4} mm, max {max:.4} mm, max {max_deg:.4}°{bound}\n",
+                        "  accuracy against the virtual robot's ground truth (on the bus): {n} targets{missed}, true {} error mean {mean:.4} mm, max {max:.4} mm, max {max_deg:.4}°{bound}\n",
                         if point == Point::Tool { "tool" } else { "marker" }
                     )
                 }
