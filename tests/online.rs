@@ -368,3 +368,22 @@ fn a_long_run_keeps_its_memory_threads_and_files() {
         assert_eq!((a.1, a.2), (b.1, b.2), "{name}: threads or file descriptors changed");
     }
 }
+
+/// Static targets that use every round without reaching the tolerance are not `done`: with the
+/// correction clamped to nothing, the calibrated model's non-geometric error (≥ 0.2 mm at the
+/// holes) stays, and the run says so with its own outcome and exit status 4.
+#[test]
+fn targets_that_do_not_converge_end_the_run_as_not_converged() {
+    let dir = scratch("unconverged");
+    prepare(&dir);
+    let all = read_targets(&dir.join("holes.csv"));
+    let short = dir.join("short.csv");
+    write_targets(&short, &all[..6]);
+    let o = run_cell(&dir, "unconverged", &short, &["--rounds", "2", "--clamp-mm", "0"], &[]);
+    assert_eq!(o.code, Some(4), "{}", o.report["outcome"]);
+    assert_eq!(o.report["outcome"]["kind"], "done_not_converged", "{}", o.report["outcome"]);
+    let reports = o.report["targets"].as_array().unwrap();
+    assert_eq!(reports.len(), 6, "every target is still run and reported");
+    let unconverged = reports.iter().filter(|t| t["converged"] == false).count();
+    assert!(o.report["outcome"]["message"].as_str().unwrap().contains(&format!("{unconverged} targets not converged")));
+}

@@ -123,6 +123,116 @@ pub const DEFAULT_PROGRAM_CAPACITY: usize = 100_000;
 /// The loop rate when the robot does not set one (Hz): an e-Series UR's.
 pub const DEFAULT_RATE_HZ: f64 = 500.0;
 
+/// A setting outside the range that keeps it a limit. `key` is the user's name of the setting,
+/// in the user's units (`truepose run`'s flag and `config/controller.toml` key, without `--`).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("{key} {}: {allowed}", shown(*.value))]
+pub struct ConfigError {
+    /// The setting (`max_joint_speed_deg_s`, `rounds`, …).
+    pub key: &'static str,
+    /// Its value, in the key's units.
+    pub value: f64,
+    /// What is allowed, in words.
+    pub allowed: &'static str,
+}
+
+/// A value as a user wrote it: at most six decimals, no trailing zeros (a unit conversion's last
+/// bit is not shown: 10⁹ °/s, not 1000000000.0000001).
+fn shown(v: f64) -> String {
+    let t = format!("{v:.6}");
+    let t = if t.contains('.') { t.trim_end_matches('0').trim_end_matches('.') } else { &t };
+    t.to_owned()
+}
+
+/// The ranges of [`Config::validate`]: `(key, lowest, lowest allowed itself, highest, words)`, in
+/// the keys' units. Each keeps its setting a limit: a value past the top switches the check off
+/// (a 10⁹ °/s speed limit, a robot timeout of hours), one at or below the bottom stops everything.
+pub const RANGES: [(&str, f64, bool, f64, &str); 16] = [
+    ("max_joint_speed_deg_s", 0.0, false, 180.0, "0 < speed ≤ 180 deg/s (a UR's fastest joint)"),
+    ("clamp_mm", 0.0, true, 10.0, "0 … 10 mm (a larger correction is a calibration gone wrong)"),
+    ("clamp_deg", 0.0, true, 2.0, "0 … 2°"),
+    ("max_sample_age_ms", 0.0, false, 500.0, "0 < age ≤ 500 ms"),
+    ("robot_timeout_ms", 0.0, false, 1000.0, "0 < timeout ≤ 1000 ms"),
+    ("tracker_wait_ms", 0.0, false, 60_000.0, "0 < wait ≤ 60 000 ms"),
+    ("measure_timeout_ms", 0.0, false, 60_000.0, "0 < timeout ≤ 60 000 ms"),
+    ("path_speed_mm_s", 0.0, false, 1000.0, "0 < speed ≤ 1000 mm/s (a UR's tool speed limit)"),
+    ("path_speed_deg_s", 0.0, false, 180.0, "0 < speed ≤ 180 deg/s"),
+    ("path_tau_ms", 0.0, false, 10_000.0, "0 < time constant ≤ 10 000 ms"),
+    ("rounds", 1.0, true, 100.0, "1 … 100 rounds"),
+    ("samples", 1.0, true, 10_000.0, "1 … 10 000 samples"),
+    ("approach_deg", 0.0, true, 0.5, "0 … 0.5°"),
+    ("max_clock_offset_ms", 0.0, true, 1000.0, "0 … 1000 ms"),
+    ("converge_mm", 0.0, false, 10.0, "0 < tolerance ≤ 10 mm"),
+    ("converge_deg", 0.0, false, 2.0, "0 < tolerance ≤ 2°"),
+];
+
+impl Config {
+    /// Every setting within [`RANGES`] (NaN is outside every range), the gain in (0, 1] and the
+    /// outlier gate positive. The first one outside is the error.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let ms = |ns: u64| ns as f64 / 1e6;
+        let values = [
+            self.max_joint_speed_rad_s.to_degrees(),
+            self.clamp_mm,
+            self.clamp_deg,
+            ms(self.max_sample_age_ns),
+            ms(self.robot_timeout_ns),
+            ms(self.tracker_wait_ns),
+            ms(self.measure_timeout_ns),
+            self.path_speed_mm_s,
+            self.path_speed_deg_s,
+            ms(self.path_tau_ns),
+            f64::from(self.max_rounds),
+            f64::from(self.samples_per_round),
+            self.approach_rad.to_degrees(),
+            ms(self.max_clock_offset_ns),
+            self.converge_mm,
+            self.converge_deg,
+        ];
+        for ((key, lo, lo_in, hi, allowed), value) in RANGES.into_iter().zip(values) {
+            let above = if lo_in { value >= lo } else { value > lo };
+            if !(above && value <= hi) {
+                return Err(ConfigError { key, value, allowed });
+            }
+        }
+        for (key, value, hi, allowed) in [
+            ("gain", self.gain, 1.0, "0 < gain ≤ 1"),
+            ("outlier_mm", self.outlier_mm, 100.0, "0 < gate ≤ 100 mm"),
+            ("max_lead_deg", self.max_lead_rad.to_degrees(), 90.0, "0 < lead ≤ 90°"),
+        ] {
+            if !(value > 0.0 && value <= hi) {
+                return Err(ConfigError { key, value, allowed });
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_are_valid_and_a_switched_off_limit_is_refused_by_name() {
+        assert_eq!(Config::default().validate(), Ok(()));
+        let refused = |c: Config| c.validate().map_err(|e| e.key);
+        let d = Config::default();
+        assert_eq!(refused(Config { max_joint_speed_rad_s: 1e9, ..d }), Err("max_joint_speed_deg_s"));
+        assert_eq!(refused(Config { max_joint_speed_rad_s: f64::NAN, ..d }), Err("max_joint_speed_deg_s"));
+        assert_eq!(refused(Config { clamp_mm: 1e9, ..d }), Err("clamp_mm"));
+        assert_eq!(refused(Config { robot_timeout_ns: 1_000_000_000_000_000, ..d }), Err("robot_timeout_ms"));
+        assert_eq!(refused(Config { max_sample_age_ns: 1_000_000_000_000_000, ..d }), Err("max_sample_age_ms"));
+        assert_eq!(refused(Config { tracker_wait_ns: u64::MAX, ..d }), Err("tracker_wait_ms"));
+        assert_eq!(refused(Config { path_speed_mm_s: 1e9, ..d }), Err("path_speed_mm_s"));
+        assert_eq!(refused(Config { max_rounds: 1_000_000, ..d }), Err("rounds"));
+        assert_eq!(refused(Config { samples_per_round: 0, ..d }), Err("samples"));
+        assert_eq!(refused(Config { gain: 0.0, ..d }), Err("gain"));
+        // The edges themselves are limits.
+        assert_eq!(refused(Config { clamp_mm: 0.0, max_rounds: 100, ..d }), Ok(()));
+        assert_eq!(refused(Config { max_joint_speed_rad_s: 180f64.to_radians(), ..d }), Ok(()));
+    }
+}
+
 impl Config {
     /// The same settings for a loop at `rate_hz`: the joint step per cycle follows from the speed
     /// limit.

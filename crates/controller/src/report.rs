@@ -19,6 +19,12 @@ pub enum Outcome {
         /// Targets finished without a measurement.
         unrefined: usize,
     },
+    /// Every target done, but some static targets used every correction round without reaching
+    /// the tolerance (`converge_mm`, `converge_deg`): the robot is not where it was asked to be.
+    DoneNotConverged {
+        /// Targets finished outside the tolerance.
+        not_converged: usize,
+    },
     /// Stopped by a signal (SIGINT, SIGTERM).
     Stopped,
     /// Ran for the duration asked for (`run --duration-s`); the robot holds.
@@ -83,6 +89,7 @@ impl Outcome {
         match self {
             Outcome::Done => "done",
             Outcome::DoneUnrefined { .. } => "done_unrefined",
+            Outcome::DoneNotConverged { .. } => "done_not_converged",
             Outcome::Stopped => "stopped",
             Outcome::DurationReached { .. } => "duration_reached",
             Outcome::Fault(Fault::Ik { .. }) => "ik_failed",
@@ -100,11 +107,13 @@ impl Outcome {
     /// `truepose run`'s exit status: 0 done (every target refined, or feedback off) or ran for
     /// the duration asked for, 1 a fault of
     /// any kind (the robot holds), 3 done but some targets unrefined (only with feedback
-    /// optional), 130 stopped by a signal.
+    /// optional), 4 done but some static targets not converged within the rounds, 130 stopped by
+    /// a signal.
     pub fn exit_code(&self) -> u8 {
         match self {
             Outcome::Done | Outcome::DurationReached { .. } => 0,
             Outcome::DoneUnrefined { .. } => 3,
+            Outcome::DoneNotConverged { .. } => 4,
             Outcome::Stopped => 130,
             _ => 1,
         }
@@ -137,6 +146,10 @@ impl std::fmt::Display for Outcome {
             Outcome::DoneUnrefined { unrefined } => {
                 write!(f, "done, {unrefined} targets unrefined (feedback was optional and the tracker was lost)")
             }
+            Outcome::DoneNotConverged { not_converged } => write!(
+                f,
+                "done, {not_converged} targets not converged within the rounds (outside the tolerance at the end)"
+            ),
             Outcome::Stopped => write!(f, "stopped"),
             Outcome::DurationReached { ms } => write!(f, "ran for the {:.1} s asked for", *ms as f64 / 1e3),
             Outcome::Fault(x) => write!(f, "fault: {x}"),
@@ -153,7 +166,7 @@ impl std::fmt::Display for Outcome {
 /// [`Outcome`] as the report writes it: a stable name, the message, the target, the exit status.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct OutcomeRecord {
-    /// `done`, `done_unrefined`, `stopped`, `duration_reached`, `ik_failed`, `not_settling`, `tracker_absent`,
+    /// `done`, `done_unrefined`, `done_not_converged`, `stopped`, `duration_reached`, `ik_failed`, `not_settling`, `tracker_absent`,
     /// `tracker_lost`, `measure_timeout`, `command_refused`, `robot_lost`, `robot_link`,
     /// `targets_stream`.
     pub kind: String,

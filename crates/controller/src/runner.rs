@@ -143,7 +143,7 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
     let mut injected = false;
     // Targets finished without a measurement (counted here, not from the telemetry, which may
     // drop records).
-    let mut unrefined = 0usize;
+    let (mut unrefined, mut not_converged) = (0usize, 0usize);
     let wall_start = std::time::SystemTime::now();
     let period_ns = (1e9 / opts.rate_hz) as u64;
     let (tx, rx) = bounded::<Record>(4096);
@@ -262,6 +262,8 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         // The target finished in this tick is on record whatever becomes of the command.
         if let Some(r) = tick.finished {
             unrefined += usize::from(r.frozen);
+            // Measured, refined round after round, and still outside the tolerance.
+            not_converged += usize::from(r.rounds > 0 && !r.frozen && !r.converged);
             if let Err(TrySendError::Full(_)) = tx.try_send(Record::Target(r)) {
                 dropped += 1;
             }
@@ -379,9 +381,13 @@ pub fn run(ctl: &mut Controller<'_>, ports: Ports<'_>, opts: &RunOptions<'_>) ->
         }
     }
     // Feedback optional: the targets finished without a measurement make the run "unrefined".
+    // Static targets that used every round without converging are not done as asked.
     let outcome = match outcome {
         Outcome::Done if ctl.config().feedback && !ctl.config().feedback_required && unrefined > 0 => {
             Outcome::DoneUnrefined { unrefined }
+        }
+        Outcome::Done if ctl.config().mode == crate::Mode::Static && not_converged > 0 => {
+            Outcome::DoneNotConverged { not_converged }
         }
         o => o,
     };

@@ -35,19 +35,20 @@ pub struct RunParams {
     /// correcting continuously.
     #[arg(long, value_enum, default_value = "static")]
     pub mode: RunMode,
-    /// Path mode: speed along the path (mm/s).
+    /// Path mode: speed along the path (mm/s; 0 < speed ≤ 1000).
     #[arg(long, default_value_t = defaults().path_speed_mm_s)]
     pub path_speed_mm_s: f64,
-    /// Path mode: rotation speed along the path (deg/s).
+    /// Path mode: rotation speed along the path (deg/s; 0 < speed ≤ 180).
     #[arg(long, default_value_t = defaults().path_speed_deg_s)]
     pub path_speed_deg_s: f64,
-    /// Path mode: time constant of the correction filter (ms).
+    /// Path mode: time constant of the correction filter (ms; 0 < τ ≤ 10 000).
     #[arg(long, default_value_t = ms(defaults().path_tau_ns))]
     pub path_tau_ms: f64,
-    /// No joint state for this long stops the program (ms).
+    /// No joint state for this long stops the program (ms; 0 < timeout ≤ 1000).
     #[arg(long, default_value_t = ms(defaults().robot_timeout_ns))]
     pub robot_timeout_ms: f64,
-    /// Largest joint speed commanded (deg/s); the joint step per cycle is this over the rate.
+    /// Largest joint speed commanded (deg/s; 0 < speed ≤ 180, a UR's fastest joint); the joint
+    /// step per cycle is this over the rate.
     #[arg(long, default_value_t = defaults().max_joint_speed_rad_s.to_degrees().round())]
     pub max_joint_speed_deg_s: f64,
     /// Loop rate (Hz): 125, 500 or 1000 (a UR sets its own).
@@ -61,10 +62,11 @@ pub struct RunParams {
     #[arg(long, conflicts_with = "no_feedback")]
     pub feedback_optional: bool,
     /// With feedback, wait this long before the start for a valid tracker sample (ms); none is a
-    /// fault, and the robot is not moved.
+    /// fault, and the robot is not moved (0 < wait ≤ 60 000).
     #[arg(long, default_value_t = ms(defaults().tracker_wait_ns))]
     pub tracker_wait_ms: f64,
-    /// A static target (or the path) that gets no accepted tracker sample for this long faults (ms).
+    /// A static target (or the path) that gets no accepted tracker sample for this long faults
+    /// (ms; 0 < timeout ≤ 60 000).
     #[arg(long, default_value_t = ms(defaults().measure_timeout_ns))]
     pub measure_timeout_ms: f64,
     /// Static targets: reach every goal by the same final move, from a via point this far off it
@@ -80,19 +82,21 @@ pub struct RunParams {
     /// an exposure may lie before the offset has been estimated.
     #[arg(long, default_value_t = ms(defaults().max_clock_offset_ns))]
     pub max_clock_offset_ms: f64,
-    /// Correction rounds per target, at most.
+    /// Correction rounds per target, at most (1 … 100); a static target still outside the
+    /// tolerance after them ends the run with exit status 4.
     #[arg(long, default_value_t = defaults().max_rounds)]
     pub rounds: u32,
-    /// Tracker samples averaged per round.
+    /// Tracker samples averaged per round (1 … 10 000).
     #[arg(long, default_value_t = defaults().samples_per_round)]
     pub samples: u32,
-    /// Largest correction, translation (mm).
+    /// Largest correction, translation (mm; 0 … 10).
     #[arg(long, default_value_t = defaults().clamp_mm)]
     pub clamp_mm: f64,
-    /// Largest correction, rotation (deg).
+    /// Largest correction, rotation (deg; 0 … 2).
     #[arg(long, default_value_t = defaults().clamp_deg)]
     pub clamp_deg: f64,
-    /// Samples older than this are not used (ms); the tracker counts as stale after 3×.
+    /// Samples older than this are not used (ms; 0 < age ≤ 500); the tracker counts as stale
+    /// after 3×.
     #[arg(long, default_value_t = ms(defaults().max_sample_age_ns))]
     pub max_sample_age_ms: f64,
     /// Spin this long before each cycle's deadline instead of sleeping, taking the inputs as
@@ -223,30 +227,10 @@ impl RunParams {
         if !(1.0..=1000.0).contains(&self.rate_hz) {
             bail!("--rate-hz {}: 1 … 1000 Hz (the robot's rate: 125, 500 or 1000)", self.rate_hz);
         }
-        for (name, v) in [
-            ("--path-speed-mm-s", self.path_speed_mm_s),
-            ("--path-speed-deg-s", self.path_speed_deg_s),
-            ("--path-tau-ms", self.path_tau_ms),
-            ("--robot-timeout-ms", self.robot_timeout_ms),
-            ("--max-sample-age-ms", self.max_sample_age_ms),
-            ("--max-joint-speed-deg-s", self.max_joint_speed_deg_s),
-            ("--tracker-wait-ms", self.tracker_wait_ms),
-            ("--measure-timeout-ms", self.measure_timeout_ms),
-        ] {
-            if !(v > 0.0 && v.is_finite()) {
-                bail!("{name} {v}: must be positive");
-            }
-        }
-        for (name, v) in [("--clamp-mm", self.clamp_mm), ("--clamp-deg", self.clamp_deg)] {
-            if !(v >= 0.0 && v.is_finite()) {
-                bail!("{name} {v}: must be finite and not negative");
-            }
-        }
-        if !(0.0..=0.5).contains(&self.approach_deg) {
-            bail!("--approach-deg {}: 0 … 0.5°", self.approach_deg);
-        }
-        if !(0.0..=1000.0).contains(&self.max_clock_offset_ms) {
-            bail!("--max-clock-offset-ms {}: 0 … 1000 ms", self.max_clock_offset_ms);
+        // Every limit's range, in one place: the controller's own validator.
+        if let Err(e) = self.config().validate() {
+            let text = e.to_string();
+            bail!("--{}{}", e.key.replace('_', "-"), &text[e.key.len()..]);
         }
         if self.no_feedback && self.feedback_optional {
             bail!("--no-feedback and --feedback-optional: choose one");
@@ -269,8 +253,8 @@ impl RunParams {
             feedback_required: !self.feedback_optional,
             tracker_wait_ns: (self.tracker_wait_ms * 1e6) as u64,
             measure_timeout_ns: (self.measure_timeout_ms * 1e6) as u64,
-            max_rounds: self.rounds.max(1),
-            samples_per_round: self.samples.max(1),
+            max_rounds: self.rounds,
+            samples_per_round: self.samples,
             clamp_mm: self.clamp_mm,
             clamp_deg: self.clamp_deg,
             max_sample_age_ns: (self.max_sample_age_ms * 1e6) as u64,
