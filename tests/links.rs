@@ -394,32 +394,39 @@ fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
         &dir.join("bridge.log"),
     );
     // An attacker on another local address replays frames with fresh timestamps and a marker
-    // far away, to the bridge's data port: never believed, never on the bus.
+    // far away, to the bridge's data port; a second one on the server's own address, from another
+    // socket, once the server's frames flow (a relay on the server's host): neither believed,
+    // neither on the bus.
     const FORGED: u64 = 200;
     let data_port = base + 1;
-    let forger = std::thread::spawn(move || {
-        let sock = std::net::UdpSocket::bind("127.0.0.2:0").expect("bind 127.0.0.2");
-        for k in 0..FORGED {
-            let now = truepose_bus::now_ns();
-            let f = truepose_natnet::Frame {
-                frame_number: 1_000_000 + k as i32,
-                rigid_bodies: vec![truepose_natnet::RigidBody {
-                    id: 1,
-                    position_m: [9.0, 9.0, 9.0],
-                    quaternion_xyzw: [0.0, 0.0, 0.0, 1.0],
-                    mean_error_m: 0.0001,
-                    params: 1,
-                }],
-                mid_exposure_ticks: now,
-                data_received_ticks: now,
-                transmit_ticks: now,
-                ..Default::default()
-            };
-            let bytes = truepose_natnet::Message::Frame(truepose_natnet::codec::encode_frame(&f, 4, 1)).to_bytes();
-            let _ = sock.send_to(&bytes, ("127.0.0.1", data_port));
-            std::thread::sleep(Duration::from_millis(5));
+    let forge = move |from: &'static str| {
+        move || {
+            let sock = std::net::UdpSocket::bind(from).expect("bind the forger");
+            for k in 0..FORGED {
+                let now = truepose_bus::now_ns();
+                let f = truepose_natnet::Frame {
+                    frame_number: 1_000_000 + k as i32,
+                    rigid_bodies: vec![truepose_natnet::RigidBody {
+                        id: 1,
+                        position_m: [9.0, 9.0, 9.0],
+                        quaternion_xyzw: [0.0, 0.0, 0.0, 1.0],
+                        mean_error_m: 0.0001,
+                        params: 1,
+                    }],
+                    mid_exposure_ticks: now,
+                    data_received_ticks: now,
+                    transmit_ticks: now,
+                    ..Default::default()
+                };
+                let frame = truepose_natnet::codec::encode_frame(&f, 4, 1);
+                let bytes = truepose_natnet::Message::Frame(frame).to_bytes();
+                let _ = sock.send_to(&bytes, ("127.0.0.1", data_port));
+                std::thread::sleep(Duration::from_millis(5));
+            }
         }
-    });
+    };
+    let forger = std::thread::spawn(forge("127.0.0.2:0"));
+    let mut same_host = None;
     let mut truths: Vec<GroundTruth> = Vec::new();
     let mut got: Vec<TrackerSample> = Vec::new();
     let t = Instant::now();
@@ -430,19 +437,23 @@ fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
         while let Some(s) = samples.try_recv().unwrap() {
             got.push(s);
         }
+        if !got.is_empty() && same_host.is_none() {
+            same_host = Some(std::thread::spawn(forge("127.0.0.1:0")));
+        }
         std::thread::sleep(Duration::from_millis(5));
     }
     assert!(bridge.wait(Duration::from_secs(10)), "{}", std::fs::read_to_string(dir.join("bridge.log")).unwrap());
     let log = std::fs::read_to_string(dir.join("bridge.log")).unwrap();
     assert!(log.contains("samples published"), "{log}");
     forger.join().unwrap();
+    same_host.expect("the server's frames reached the bus").join().unwrap();
     let dropped: u64 = log
-        .split(" packets from other addresses")
+        .split(" packets from other sockets")
         .next()
         .and_then(|head| head.rsplit(", ").next())
         .and_then(|n| n.trim().parse().ok())
         .unwrap_or_else(|| panic!("no count of foreign packets: {log}"));
-    assert!(dropped >= FORGED / 2, "{dropped} of {FORGED} forged frames counted as foreign: {log}");
+    assert!(dropped >= FORGED, "{dropped} of 2 × {FORGED} forged frames counted as foreign: {log}");
     assert!(
         got.iter().all(|s| s.seq < 1_000_000 && s.position_mm.iter().all(|v| v.abs() < 8000.0)),
         "a forged frame reached the bus"

@@ -49,6 +49,46 @@ pub enum SampleReject {
     Stale,
 }
 
+/// Freshness by a tracker source's own counters: a frame whose number or exposure stamp does not
+/// advance past the last one accepted is a repeat or a replay, whatever its arrival time (which a
+/// bridge would otherwise turn into a fresh exposure). A source that restarted (its counters
+/// reset) is followed again after [`SourceOrder::RESTART_AFTER`] frames in a row that advance
+/// among themselves but not past the old ones.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SourceOrder {
+    last: Option<(u64, u64)>,
+    behind: Option<(u64, u64)>,
+    behind_run: u32,
+    /// Frames refused as not advancing.
+    pub refused: u64,
+    /// Restarts followed.
+    pub restarts: u64,
+}
+
+impl SourceOrder {
+    /// Frames in a row, advancing among themselves, that make a restart believed.
+    pub const RESTART_AFTER: u32 = 100;
+
+    /// Whether the frame `(number, exposure)` (the source's own counter and clock) is new.
+    pub fn accept(&mut self, number: u64, exposure: u64) -> bool {
+        let advances = |from: Option<(u64, u64)>| from.is_none_or(|(n, e)| number > n && exposure > e);
+        if advances(self.last) {
+            self.last = Some((number, exposure));
+            (self.behind, self.behind_run) = (None, 0);
+            return true;
+        }
+        self.refused += 1;
+        self.behind_run = if advances(self.behind) { self.behind_run + 1 } else { 1 };
+        self.behind = Some((number, exposure));
+        if self.behind_run >= Self::RESTART_AFTER {
+            self.restarts += 1;
+            self.last = Some((number, exposure));
+            (self.behind, self.behind_run) = (None, 0);
+        }
+        false
+    }
+}
+
 impl SampleReject {
     /// Every reason, in the order of [`SampleReject::index`].
     pub const ALL: [SampleReject; 7] = [
@@ -205,6 +245,25 @@ pub fn target(t: &Target) -> Result<(), TargetReject> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_replayed_or_repeated_frame_is_refused_and_a_restarted_source_followed() {
+        let mut o = SourceOrder::default();
+        assert!(o.accept(10, 1000) && o.accept(11, 1010));
+        assert!(!o.accept(11, 1010), "a repeat");
+        assert!(!o.accept(5, 950), "a replay of an older frame");
+        assert!(!o.accept(12, 1005), "a number that advances with a stamp that does not");
+        assert!(o.accept(12, 1020));
+        assert_eq!(o.refused, 3);
+        // The source restarts: its counters begin again; after RESTART_AFTER in a row it is followed.
+        let run = SourceOrder::RESTART_AFTER as u64;
+        for k in 0..run - 1 {
+            assert!(!o.accept(k, 10 + k));
+        }
+        assert!(!o.accept(run - 1, 10 + run - 1));
+        assert_eq!(o.restarts, 1);
+        assert!(o.accept(run, 10 + run), "followed after the restart");
+    }
     use proptest::prelude::*;
 
     const NOW: u64 = 10_000_000_000;

@@ -72,6 +72,10 @@ pub struct Client {
     pub foreign: u64,
     /// The server's address, as its server-info reply came from it.
     server_ip: std::net::IpAddr,
+    /// The socket (address and port) the server's frames come from: the first that sends a
+    /// decodable frame from the server's address; frames from any other socket are foreign
+    /// (a relay or a forger on the server's host, or a spoofed address with another port).
+    data_source: Option<SocketAddr>,
 }
 
 impl Client {
@@ -118,12 +122,28 @@ impl Client {
         if !(major == 3 || major == 4) {
             return Err(DecodeError::Version(major, minor).into());
         }
-        Ok(Self { cmd, data, server, info, last_keepalive: Instant::now(), buf, malformed: 0, foreign: 0, server_ip })
+        Ok(Self {
+            cmd,
+            data,
+            server,
+            info,
+            last_keepalive: Instant::now(),
+            buf,
+            malformed: 0,
+            foreign: 0,
+            server_ip,
+            data_source: None,
+        })
     }
 
     /// The server's description.
     pub fn info(&self) -> &ServerInfo {
         &self.info
+    }
+
+    /// The socket the server's frames are believed from (known after the first frame).
+    pub fn data_source(&self) -> Option<SocketAddr> {
+        self.data_source
     }
 
     /// The local address unicast frames arrive at.
@@ -145,10 +165,11 @@ impl Client {
             }
             let sock = self.data.as_ref().unwrap_or(&self.cmd);
             sock.set_read_timeout(Some(left)).map_err(io("socket"))?;
-            let n = match sock.recv_from(&mut self.buf) {
+            let (n, from) = match sock.recv_from(&mut self.buf) {
                 // Unicast and multicast alike: data counts only from the server's address (the one
-                // connected to, whose server-info reply it sent); anything else is dropped.
-                Ok((n, from)) if from.ip() == self.server_ip => n,
+                // connected to, whose server-info reply it sent) and, once a frame came, only from
+                // that frame's socket; anything else is dropped.
+                Ok((n, from)) if from.ip() == self.server_ip && self.data_source.is_none_or(|d| d == from) => (n, from),
                 Ok(_) => {
                     self.foreign += 1;
                     continue;
@@ -159,7 +180,10 @@ impl Client {
             let [major, minor, ..] = self.info.natnet_version;
             match codec::decode(&self.buf[..n]) {
                 Ok(Message::Frame(p)) => match codec::decode_frame(&p, major, minor) {
-                    Ok(f) => return Ok(f),
+                    Ok(f) => {
+                        self.data_source.get_or_insert(from);
+                        return Ok(f);
+                    }
                     Err(_) => self.malformed += 1,
                 },
                 Ok(_) => {}

@@ -1,6 +1,6 @@
 //! The RTDE client: handshake, recipes, data packages. Blocking, with a timeout on every read.
 
-use crate::codec::{self, DecodeError, Framer, Level, Recipe, Reply, Request, kind};
+use crate::codec::{self, DecodeError, Framer, Recipe, Reply, Request, kind};
 use crate::types::{Type, Value};
 use std::io::{Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
@@ -56,16 +56,7 @@ fn io(what: &str) -> impl FnOnce(std::io::Error) -> ClientError + '_ {
     move |source| ClientError::Io { what: what.to_owned(), source }
 }
 
-/// A text message from the controller.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TextMessage {
-    /// Level.
-    pub level: Level,
-    /// Source.
-    pub source: String,
-    /// Message.
-    pub message: String,
-}
+pub use crate::messages::{Messages, TextMessage};
 
 /// Reads packages from a stream, with text messages set aside.
 #[derive(Debug)]
@@ -73,13 +64,14 @@ pub struct Reader {
     stream: TcpStream,
     framer: Framer,
     chunk: Box<[u8; 4096]>,
-    /// Text messages received so far (interleaved anywhere; never a reply).
-    pub messages: Vec<TextMessage>,
+    /// Text messages received (interleaved anywhere; never a reply): the newest, kept without
+    /// allocating.
+    pub messages: Box<Messages>,
 }
 
 impl Reader {
     fn new(stream: TcpStream) -> Self {
-        Self { stream, framer: Framer::new(), chunk: Box::new([0; 4096]), messages: Vec::new() }
+        Self { stream, framer: Framer::new(), chunk: Box::new([0; 4096]), messages: Box::default() }
     }
 
     /// The next package that is not a text message, within `timeout`, passed to `f` as
@@ -94,9 +86,8 @@ impl Reader {
         loop {
             while let Some((k, p)) = self.framer.next_package()? {
                 if k == kind::TEXT_MESSAGE {
-                    if let Reply::Text { message, source, level } = codec::decode_reply_parts(k, p)? {
-                        self.messages.push(TextMessage { level, source, message });
-                    }
+                    let (message, source, level) = codec::text_parts(p)?;
+                    self.messages.push(level, source, message);
                     continue;
                 }
                 return f(k, p);
@@ -145,9 +136,8 @@ impl Reader {
         while let Some((k, p)) = self.framer.next_package()? {
             match k {
                 kind::TEXT_MESSAGE => {
-                    if let Reply::Text { message, source, level } = codec::decode_reply_parts(k, p)? {
-                        self.messages.push(TextMessage { level, source, message });
-                    }
+                    let (message, source, level) = codec::text_parts(p)?;
+                    self.messages.push(level, source, message);
                 }
                 kind::DATA => {
                     let (_, fields) = p.split_first().ok_or(ClientError::Decode(DecodeError::BadPayload {
@@ -325,8 +315,8 @@ impl Client {
         self.writer.send_inputs(recipe, values)
     }
 
-    /// Text messages received so far.
-    pub fn messages(&self) -> &[TextMessage] {
+    /// Text messages received: the newest [`crate::messages::RING`], and the counts.
+    pub fn messages(&self) -> &Messages {
         &self.reader.messages
     }
 

@@ -320,7 +320,14 @@ fn list(k: u8, p: &[u8]) -> Result<Vec<String>, DecodeError> {
     Ok(string(k, p)?.split(',').map(str::trim).filter(|s| !s.is_empty()).map(str::to_owned).collect())
 }
 
-fn text(k: u8, p: &[u8]) -> Result<(String, String, Level), DecodeError> {
+fn text(p: &[u8]) -> Result<(String, String, Level), DecodeError> {
+    let (m, s, level) = text_parts(p)?;
+    Ok((String::from_utf8_lossy(m).into_owned(), String::from_utf8_lossy(s).into_owned(), level))
+}
+
+/// A text message's payload as (message, source, level), borrowed: no allocation.
+pub fn text_parts(p: &[u8]) -> Result<(&[u8], &[u8], Level), DecodeError> {
+    let k = kind::TEXT_MESSAGE;
     let n = *p.first().ok_or_else(|| bad(k, "empty text message"))? as usize;
     let m = p.get(1..1 + n).ok_or_else(|| bad(k, "message longer than the package"))?;
     let s_len = *p.get(1 + n).ok_or_else(|| bad(k, "no source length"))? as usize;
@@ -329,7 +336,7 @@ fn text(k: u8, p: &[u8]) -> Result<(String, String, Level), DecodeError> {
     if p.len() != 3 + n + s_len {
         return Err(bad(k, "bytes after the warning level"));
     }
-    Ok((String::from_utf8_lossy(m).into_owned(), String::from_utf8_lossy(s).into_owned(), Level::from_u8(level)))
+    Ok((m, s, Level::from_u8(level)))
 }
 
 fn exact<const N: usize>(k: u8, p: &[u8]) -> Result<[u8; N], DecodeError> {
@@ -369,7 +376,7 @@ pub fn decode_request_parts(k: u8, p: &[u8]) -> Result<Request, DecodeError> {
             Request::Data { recipe, payload: rest.to_vec() }
         }
         kind::TEXT_MESSAGE => {
-            let (message, source, level) = text(k, p)?;
+            let (message, source, level) = text(p)?;
             Request::Text { message, source, level }
         }
         other => return Err(DecodeError::UnknownType(other)),
@@ -412,7 +419,7 @@ pub fn decode_reply_parts(k: u8, p: &[u8]) -> Result<Reply, DecodeError> {
             Reply::Data { recipe, payload: rest.to_vec() }
         }
         kind::TEXT_MESSAGE => {
-            let (message, source, level) = text(k, p)?;
+            let (message, source, level) = text(p)?;
             Reply::Text { message, source, level }
         }
         other => return Err(DecodeError::UnknownType(other)),

@@ -14,6 +14,7 @@
 pub mod client;
 pub mod codec;
 pub mod dashboard;
+pub mod messages;
 pub mod primary;
 pub mod recipe;
 pub mod server;

@@ -200,6 +200,6 @@ fn text_messages_interleaved_anywhere_are_set_aside() {
     ]);
     let c = Client::connect(addr, Duration::from_secs(2)).unwrap();
     assert_eq!(c.controller_version(), [3, 15, 7, 1]);
-    let m: Vec<&str> = c.messages().iter().map(|m| m.message.as_str()).collect();
+    let m: Vec<&str> = c.messages().iter().map(|m| m.message()).collect();
     assert_eq!(m, ["booting", "ready", "again"]);
 }

@@ -57,6 +57,8 @@ pub fn run(args: &TrackerBridgeArgs) -> Result<String> {
     let t0 = now_ns();
     let (mut published, mut missing) = (0u64, 0u64);
     let (mut last_exposure, mut refused) = (0u64, [0u64; 7]);
+    // Fresh by the server's own frame number and exposure clock, not by arrival.
+    let mut order = validate::SourceOrder::default();
     eprintln!(
         "tracker-bridge: NatNet {} ({}), rigid body {} -> domain `{}`; frames only from {}",
         args.natnet,
@@ -72,6 +74,9 @@ pub fn run(args: &TrackerBridgeArgs) -> Result<String> {
             Err(e) => return Err(e.into()),
         };
         let arrived = now_ns();
+        if !order.accept(u64::from(f.frame_number as u32), f.mid_exposure_ticks) {
+            continue;
+        }
         let Some(rb) = f.rigid_bodies.iter().find(|b| b.id == m.rigid_body_id) else {
             missing += 1;
             continue;
@@ -126,11 +131,13 @@ pub fn run(args: &TrackerBridgeArgs) -> Result<String> {
         .map(|w| format!("{} {}", w.name(), refused[w.index()]))
         .collect();
     Ok(format!(
-        "tracker-bridge: {published} samples published, {missing} frames without rigid body {}, {} malformed packets skipped, {} packets from other addresses than the server {} dropped, frames refused: {}\n",
+        "tracker-bridge: {published} samples published, {missing} frames without rigid body {}, {} malformed packets skipped, {} packets from other sockets than the server's {} dropped, {} frames refused as repeated or replayed (frame number or exposure not advancing; {} restarts of the server followed), frames refused: {}\n",
         m.rigid_body_id,
         client.malformed,
         client.foreign,
-        args.natnet.ip(),
+        client.data_source().map_or_else(|| args.natnet.ip().to_string(), |d| d.to_string()),
+        order.refused,
+        order.restarts,
         if refused.is_empty() { "none".to_owned() } else { refused.join(", ") }
     ))
 }
