@@ -208,31 +208,6 @@ impl Config {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_defaults_are_valid_and_a_switched_off_limit_is_refused_by_name() {
-        assert_eq!(Config::default().validate(), Ok(()));
-        let refused = |c: Config| c.validate().map_err(|e| e.key);
-        let d = Config::default();
-        assert_eq!(refused(Config { max_joint_speed_rad_s: 1e9, ..d }), Err("max_joint_speed_deg_s"));
-        assert_eq!(refused(Config { max_joint_speed_rad_s: f64::NAN, ..d }), Err("max_joint_speed_deg_s"));
-        assert_eq!(refused(Config { clamp_mm: 1e9, ..d }), Err("clamp_mm"));
-        assert_eq!(refused(Config { robot_timeout_ns: 1_000_000_000_000_000, ..d }), Err("robot_timeout_ms"));
-        assert_eq!(refused(Config { max_sample_age_ns: 1_000_000_000_000_000, ..d }), Err("max_sample_age_ms"));
-        assert_eq!(refused(Config { tracker_wait_ns: u64::MAX, ..d }), Err("tracker_wait_ms"));
-        assert_eq!(refused(Config { path_speed_mm_s: 1e9, ..d }), Err("path_speed_mm_s"));
-        assert_eq!(refused(Config { max_rounds: 1_000_000, ..d }), Err("rounds"));
-        assert_eq!(refused(Config { samples_per_round: 0, ..d }), Err("samples"));
-        assert_eq!(refused(Config { gain: 0.0, ..d }), Err("gain"));
-        // The edges themselves are limits.
-        assert_eq!(refused(Config { clamp_mm: 0.0, max_rounds: 100, ..d }), Ok(()));
-        assert_eq!(refused(Config { max_joint_speed_rad_s: 180f64.to_radians(), ..d }), Ok(()));
-    }
-}
-
 impl Config {
     /// The same settings for a loop at `rate_hz`: the joint step per cycle follows from the speed
     /// limit.
@@ -260,5 +235,30 @@ impl Config {
             max_state_age_ns: self.robot_timeout_ns + 2 * (1e9 / rate_hz) as u64 + 10_000_000,
             max_lead_rad: self.max_lead_rad,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_are_valid_and_a_switched_off_limit_is_refused_by_name() {
+        assert_eq!(Config::default().validate(), Ok(()));
+        let refused = |c: Config| c.validate().map_err(|e| e.key);
+        let d = Config::default();
+        assert_eq!(refused(Config { max_joint_speed_rad_s: 1e9, ..d }), Err("max_joint_speed_deg_s"));
+        assert_eq!(refused(Config { max_joint_speed_rad_s: f64::NAN, ..d }), Err("max_joint_speed_deg_s"));
+        assert_eq!(refused(Config { clamp_mm: 1e9, ..d }), Err("clamp_mm"));
+        assert_eq!(refused(Config { robot_timeout_ns: 1_000_000_000_000_000, ..d }), Err("robot_timeout_ms"));
+        assert_eq!(refused(Config { max_sample_age_ns: 1_000_000_000_000_000, ..d }), Err("max_sample_age_ms"));
+        assert_eq!(refused(Config { tracker_wait_ns: u64::MAX, ..d }), Err("tracker_wait_ms"));
+        assert_eq!(refused(Config { path_speed_mm_s: 1e9, ..d }), Err("path_speed_mm_s"));
+        assert_eq!(refused(Config { max_rounds: 1_000_000, ..d }), Err("rounds"));
+        assert_eq!(refused(Config { samples_per_round: 0, ..d }), Err("samples"));
+        assert_eq!(refused(Config { gain: 0.0, ..d }), Err("gain"));
+        // The edges themselves are limits.
+        assert_eq!(refused(Config { clamp_mm: 0.0, max_rounds: 100, ..d }), Ok(()));
+        assert_eq!(refused(Config { max_joint_speed_rad_s: 180f64.to_radians(), ..d }), Ok(()));
     }
 }
