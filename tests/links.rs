@@ -143,6 +143,16 @@ impl DiskLoad {
     }
 }
 
+impl Drop for DiskLoad {
+    /// A failed test stops its load too (the next tests of the binary run without it).
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 #[test]
 fn collect_calibrate_and_run_over_rtde_and_natnet() {
     let _turn = one_cell();
@@ -453,7 +463,8 @@ fn natnet_multicast_through_the_bridge_lands_in_the_tracker_frame() {
         .and_then(|head| head.rsplit(", ").next())
         .and_then(|n| n.trim().parse().ok())
         .unwrap_or_else(|| panic!("no count of foreign packets: {log}"));
-    assert!(dropped >= FORGED, "{dropped} of 2 × {FORGED} forged frames counted as foreign: {log}");
+    // Both forgers' frames are counted (the one on the server's address too), a few lost at most.
+    assert!(dropped >= 3 * FORGED / 2, "{dropped} of 2 × {FORGED} forged frames counted as foreign: {log}");
     assert!(
         got.iter().all(|s| s.seq < 1_000_000 && s.position_mm.iter().all(|v| v.abs() < 8000.0)),
         "a forged frame reached the bus"

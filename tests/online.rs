@@ -356,12 +356,13 @@ fn a_long_run_keeps_its_memory_threads_and_files() {
     );
     let bus = truepose_bus::Bus::new(&domain, "test-soak").unwrap();
     let status = bus.subscriber::<truepose_bus::ControllerStatus>(truepose_bus::Service::Status).unwrap();
-    // 30 s and 145 s of cycles at 500 Hz.
+    // 30 s and 145 s of cycles at 500 Hz (the program lasts longer: eight times the holes).
     until_cycle(&status, &mut ctl, 15_000);
     let before = [footprint(&ctl), footprint(&robot), footprint(&tracker)];
     until_cycle(&status, &mut ctl, 72_500);
     let after = [footprint(&ctl), footprint(&robot), footprint(&tracker)];
-    assert_eq!(ctl.wait_code(std::time::Duration::from_secs(60)), Some(0), "the run ends at its duration");
+    ctl.signal(rustix::process::Signal::TERM);
+    assert_eq!(ctl.wait_code(std::time::Duration::from_secs(60)), Some(130), "the run ends on the signal");
     for (name, (b, a)) in ["run", "virtual-robot", "tracker-sim"].iter().zip(before.iter().zip(&after)) {
         eprintln!("{name}: RSS {} → {} kB, threads {} → {}, files {} → {}", b.0, a.0, b.1, a.1, b.2, a.2);
         assert!(a.0 < b.0 + 1024, "{name} grew from {} to {} kB over 115 s", b.0, a.0);

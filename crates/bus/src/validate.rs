@@ -53,7 +53,7 @@ pub enum SampleReject {
 /// advance past the last one accepted is a repeat or a replay, whatever its arrival time (which a
 /// bridge would otherwise turn into a fresh exposure). A source that restarted (its counters
 /// reset) is followed again after [`SourceOrder::RESTART_AFTER`] frames in a row that advance
-/// among themselves but not past the old ones.
+/// among themselves but not past the old ones (so is a source after one frame stamped far ahead).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SourceOrder {
     last: Option<(u64, u64)>,
@@ -66,8 +66,10 @@ pub struct SourceOrder {
 }
 
 impl SourceOrder {
-    /// Frames in a row, advancing among themselves, that make a restart believed.
-    pub const RESTART_AFTER: u32 = 100;
+    /// Frames in a row, advancing among themselves, that make a restart believed (or a glitch of
+    /// the source's clock forgotten): 20, a sixth of a second at 120 Hz, inside the controller's
+    /// 300 ms stale limit.
+    pub const RESTART_AFTER: u32 = 20;
 
     /// Whether the frame `(number, exposure)` (the source's own counter and clock) is new.
     pub fn accept(&mut self, number: u64, exposure: u64) -> bool {

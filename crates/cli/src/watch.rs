@@ -115,7 +115,7 @@ impl TruthWatch {
             };
             loop {
                 // The flag first: what the controller finished before it was raised is drained.
-                let last = s.load(Ordering::Relaxed);
+                let last = s.load(Ordering::Acquire);
                 let mut got = false;
                 while let Ok(Some(g)) = sub.try_recv() {
                     got = true;
@@ -151,7 +151,7 @@ impl TruthWatch {
 
     /// Stops (after the controller has finished) and returns the truth at every target.
     pub fn finish(self) -> TruthAtTargets {
-        self.stop.store(true, Ordering::Relaxed);
+        self.stop.store(true, Ordering::Release);
         self.handle.join().unwrap_or_default()
     }
 }

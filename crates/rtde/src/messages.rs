@@ -20,16 +20,29 @@ pub struct FixedText {
 impl FixedText {
     const EMPTY: Self = Self { len: 0, bytes: [0; TEXT_MAX] };
 
-    /// The valid UTF-8 prefix of `raw` (a message cut inside a character keeps what came before).
+    /// `raw` as UTF-8, each invalid byte sequence (a Latin-1 `°` from a controller) shown as `?`,
+    /// cut at [`TEXT_MAX`] bytes on a character boundary.
     fn from_raw(raw: &[u8]) -> Self {
-        let raw = &raw[..raw.len().min(TEXT_MAX)];
-        let valid = match std::str::from_utf8(raw) {
-            Ok(s) => s.len(),
-            Err(e) => e.valid_up_to(),
-        };
         let mut t = Self::EMPTY;
-        t.bytes[..valid].copy_from_slice(&raw[..valid]);
-        t.len = valid as u8;
+        let mut n = 0;
+        'chunks: for chunk in raw.utf8_chunks() {
+            for c in chunk.valid().chars() {
+                let w = c.len_utf8();
+                if n + w > TEXT_MAX {
+                    break 'chunks;
+                }
+                c.encode_utf8(&mut t.bytes[n..n + w]);
+                n += w;
+            }
+            if !chunk.invalid().is_empty() {
+                if n == TEXT_MAX {
+                    break;
+                }
+                t.bytes[n] = b'?';
+                n += 1;
+            }
+        }
+        t.len = n as u8;
         t
     }
 
@@ -127,13 +140,12 @@ mod tests {
     }
 
     #[test]
-    fn a_text_cut_inside_a_character_keeps_the_valid_prefix() {
+    fn a_long_text_is_cut_on_a_character_and_invalid_bytes_shown_as_question_marks() {
         let mut m = Messages::default();
-        let mut long = "é".repeat(200).into_bytes(); // 400 bytes: cut at 255, inside an `é`
-        long.push(0xff);
-        m.push(Level::Info, &[0xff, b'a'], &long);
+        let long = "é".repeat(200).into_bytes(); // 400 bytes: cut at 255, inside an `é`
+        m.push(Level::Info, b"j\xb0 5", &long);
         let t = m.iter().next().unwrap();
         assert_eq!(t.message(), "é".repeat(127));
-        assert_eq!(t.source(), "");
+        assert_eq!(t.source(), "j? 5", "a Latin-1 degree sign");
     }
 }

@@ -75,6 +75,9 @@ pub struct Controller {
     /// When the last input package arrived (ns since `epoch`; 0: never).
     last_input_ns: AtomicU64,
     epoch: std::time::Instant,
+    /// Fault injection: a text message to every started session before each output package (a
+    /// controller logging every cycle; the client must not allocate per message).
+    text_every_cycle: AtomicBool,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -96,7 +99,14 @@ impl Controller {
             sent: AtomicU64::new(0),
             last_input_ns: AtomicU64::new(0),
             epoch: std::time::Instant::now(),
+            text_every_cycle: AtomicBool::new(false),
         })
+    }
+
+    /// From now on (or no longer), every started session gets a text message before each output
+    /// package: what a controller that logs every cycle sends.
+    pub fn set_text_every_cycle(&self, on: bool) {
+        self.text_every_cycle.store(on, Ordering::Relaxed);
     }
 
     /// The control rate (Hz).
@@ -143,6 +153,14 @@ impl Controller {
                 continue;
             }
             buf.clear();
+            if self.text_every_cycle.load(Ordering::Relaxed) {
+                let text = Reply::Text {
+                    message: format!("cycle {counter}: joint temperatures nominal"),
+                    source: "truepose-sim".to_owned(),
+                    level: codec::Level::Info,
+                };
+                text.encode(buf);
+            }
             codec::encode_data_with(r.id, buf, |out| {
                 for (n, t) in r.names.iter().zip(&r.types) {
                     fields.get(n, *t).encode(out);

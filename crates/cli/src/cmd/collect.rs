@@ -2,7 +2,8 @@
 //! `plan-poses` does (a candidate pool the cell allows, chosen by an observability index; see
 //! [`crate::poses`]) or reads a plan file, drives the robot to each over its link, waits until it
 //! has settled, averages tracker samples from the bus ([`crate::drive`]), and appends one row per pose to the measurement file
-//! with a flush and an fsync, so that a crash loses at most the pose in progress. `--resume`
+//! with a flush and an fsync, so that a crash loses at most the poses not yet on disk (the pose in
+//! progress, and on a slow disk the few rows waiting for their fsync). `--resume`
 //! continues an interrupted collection on the same plan.
 //!
 //! The rows are written by a thread of their own ([`RowWriter`]): the robot's loop never waits
@@ -113,11 +114,12 @@ fn resume_file(path: &std::path::Path) -> Result<usize> {
 }
 
 /// Appends the measurement rows on a thread of its own, each flushed and fsynced before the next,
-/// in the order given; the robot's loop hands a row over without waiting for the disk.
+/// in the order given; the robot's loop hands a row over without waiting for the disk. Dropped
+/// (a panic), it still waits for the rows handed over.
 #[derive(Debug)]
 struct RowWriter {
     tx: Option<crossbeam::channel::Sender<String>>,
-    thread: Option<std::thread::JoinHandle<Result<usize>>>,
+    thread: Option<std::thread::JoinHandle<(usize, Option<anyhow::Error>)>>,
 }
 
 impl RowWriter {
@@ -125,33 +127,43 @@ impl RowWriter {
     /// every row of the collection: handing one over never blocks.
     fn new(mut file: std::fs::File, path: PathBuf, capacity: usize) -> Self {
         let (tx, rx) = crossbeam::channel::bounded::<String>(capacity.max(1));
-        let thread = std::thread::spawn(move || -> Result<usize> {
+        let thread = std::thread::spawn(move || {
             let mut written = 0;
             for row in rx {
-                file.write_all(row.as_bytes())
-                    .and_then(|()| file.flush())
-                    .and_then(|()| file.sync_data())
-                    .with_context(|| format!("{}: cannot append row {}", path.display(), written + 1))?;
+                let done = file.write_all(row.as_bytes()).and_then(|()| file.flush()).and_then(|()| file.sync_data());
+                if let Err(e) = done {
+                    let e =
+                        anyhow::Error::new(e).context(format!("{}: cannot append row {}", path.display(), written + 1));
+                    return (written, Some(e));
+                }
                 written += 1;
             }
-            Ok(written)
+            (written, None)
         });
         Self { tx: Some(tx), thread: Some(thread) }
     }
 
-    /// Hands `row` to the writer; an error when the writer has failed (its error).
-    fn push(&mut self, row: String) -> Result<()> {
-        let sent = self.tx.as_ref().is_some_and(|tx| tx.try_send(row).is_ok());
-        if sent { Ok(()) } else { self.finish().and_then(|_| bail!("the row writer stopped")) }
+    /// Hands `row` to the writer; `false` when the writer has stopped (its error comes with
+    /// [`RowWriter::finish`]).
+    fn push(&mut self, row: String) -> bool {
+        self.tx.as_ref().is_some_and(|tx| tx.try_send(row).is_ok())
     }
 
-    /// Waits until every row handed over is on disk; the rows written.
-    fn finish(&mut self) -> Result<usize> {
+    /// Waits until every row handed over is on disk: the rows written, and the writer's error.
+    fn finish(&mut self) -> (usize, Option<anyhow::Error>) {
         self.tx = None;
         match self.thread.take().map(std::thread::JoinHandle::join) {
             Some(Ok(r)) => r,
-            Some(Err(_)) => bail!("the row writer panicked"),
-            None => bail!("the row writer stopped"),
+            Some(Err(_)) => (0, Some(anyhow!("the row writer panicked"))),
+            None => (0, Some(anyhow!("the row writer had already stopped"))),
+        }
+    }
+}
+
+impl Drop for RowWriter {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.finish();
         }
     }
 }
@@ -241,7 +253,8 @@ pub fn run(args: &CollectArgs) -> Result<(String, u8)> {
         .append(true)
         .open(&args.out)
         .with_context(|| format!("{}: cannot open for appending", args.out.display()))?;
-    if done_before == 0 {
+    // An empty file gets the header (a run that failed before its first row left one already).
+    if file.metadata().with_context(|| format!("{}: cannot read", args.out.display()))?.len() == 0 {
         file.write_all(format!("{HEADER}\n").as_bytes())?;
         file.sync_all()?;
     }
@@ -256,29 +269,33 @@ pub fn run(args: &CollectArgs) -> Result<(String, u8)> {
             )
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
-        b.set_position(done_before as u64);
         b
     } else {
         indicatif::ProgressBar::hidden()
     };
+    // Also when hidden: the poses are numbered by it.
+    bar.set_position(done_before as u64);
     let t0 = std::time::Instant::now();
     let measured = measure(&mut driver, &plan[done_before..], samples, &stop, &mut writer, &bar);
     driver.stop();
     // Every row measured is on disk before anything is said about it.
-    let written = writer.finish();
-    let rows = done_before + written.as_ref().map_or(0, |n| *n);
-    let at = format!("{rows} rows in {}", args.out.display());
-    match (measured, written) {
-        (Err(e), _) if e.is::<crate::drive::Stopped>() => {
-            bar.abandon();
-            Ok((format!("collect: stopped by a signal (the robot holds); {at} (continue with --resume)\n"), 130))
-        }
-        (Err(e), _) => {
+    let (written, disk) = writer.finish();
+    let at = format!("{} rows in {}", done_before + written, args.out.display());
+    // A fault (the disk's, the robot's) wins over a signal: it is what the user must know.
+    match (measured, disk) {
+        (_, Some(e)) => {
             bar.abandon();
             Err(e.context(format!("collect: {at} (continue with --resume)")))
         }
-        (Ok(()), Err(e)) => Err(e.context(format!("collect: {at} (continue with --resume)"))),
-        (Ok(()), Ok(_)) => {
+        (Err(e), None) if e.is::<crate::drive::Stopped>() => {
+            bar.abandon();
+            Ok((format!("collect: stopped by a signal (the robot holds); {at} (continue with --resume)\n"), 130))
+        }
+        (Err(e), None) => {
+            bar.abandon();
+            Err(e.context(format!("collect: {at} (continue with --resume)")))
+        }
+        (Ok(()), None) => {
             bar.finish();
             let text = format!(
                 "collect: {} poses in {} ({} new, {:.1} s); tracker samples refused: {}\n",
@@ -308,7 +325,9 @@ fn measure(
         driver.move_to(goal, stop).with_context(|| format!("pose {pose}: moving"))?;
         driver.settle(stop).with_context(|| format!("pose {pose}: settling"))?;
         let (marker, joints) = driver.average(samples, stop).with_context(|| format!("pose {pose}: measuring"))?;
-        writer.push(row(&marker, &joints))?;
+        if !writer.push(row(&marker, &joints)) {
+            bail!("pose {pose}: the measurement file's writer stopped");
+        }
         bar.inc(1);
     }
     Ok(())

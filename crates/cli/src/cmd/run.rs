@@ -314,7 +314,9 @@ pub fn run(args: &RunArgs, matches: Option<&clap::ArgMatches>) -> Result<(String
                         }
                         _ => String::new(),
                     };
-                    let missed = match truth.missed {
+                    // Targets whose copy never reached the watcher count too (a full channel).
+                    let missed = truth.missed.max(report.targets.len().saturating_sub(truth.at.len()));
+                    let missed = match missed {
                         0 => String::new(),
                         m => format!(" ({m} finished targets without a ground-truth sample at their end)"),
                     };

@@ -228,14 +228,43 @@ impl RunParams {
             bail!("--rate-hz {}: 1 … 1000 Hz (the robot's rate: 125, 500 or 1000)", self.rate_hz);
         }
         // Every limit's range, in one place: the controller's own validator.
+        // Every limit's range, in one place: the controller's own validator, after the user's
+        // values are known to be numbers that survive the unit conversion (NaN and negative
+        // milliseconds would become 0 ns; the message shows what the user gave).
         if let Err(e) = self.config().validate() {
-            let text = e.to_string();
-            bail!("--{}{}", e.key.replace('_', "-"), &text[e.key.len()..]);
+            let value = self.user_value(e.key).unwrap_or(e.value);
+            bail!("--{} {value}: {}", e.key.replace('_', "-"), e.allowed);
+        }
+        for (key, v) in [("max_clock_offset_ms", self.max_clock_offset_ms), ("approach_deg", self.approach_deg)] {
+            if !(v >= 0.0) {
+                bail!("--{} {v}: not a number ≥ 0", key.replace('_', "-"));
+            }
         }
         if self.no_feedback && self.feedback_optional {
             bail!("--no-feedback and --feedback-optional: choose one");
         }
         Ok(())
+    }
+
+    /// The value of a [`Config::validate`] key as the user gave it (flag or file).
+    fn user_value(&self, key: &str) -> Option<f64> {
+        Some(match key {
+            "max_joint_speed_deg_s" => self.max_joint_speed_deg_s,
+            "clamp_mm" => self.clamp_mm,
+            "clamp_deg" => self.clamp_deg,
+            "max_sample_age_ms" => self.max_sample_age_ms,
+            "robot_timeout_ms" => self.robot_timeout_ms,
+            "tracker_wait_ms" => self.tracker_wait_ms,
+            "measure_timeout_ms" => self.measure_timeout_ms,
+            "path_speed_mm_s" => self.path_speed_mm_s,
+            "path_speed_deg_s" => self.path_speed_deg_s,
+            "path_tau_ms" => self.path_tau_ms,
+            "rounds" => f64::from(self.rounds),
+            "samples" => f64::from(self.samples),
+            "approach_deg" => self.approach_deg,
+            "max_clock_offset_ms" => self.max_clock_offset_ms,
+            _ => return None,
+        })
     }
 
     /// The controller's settings (the loop rate sets the joint step later).

@@ -131,7 +131,7 @@ pub fn run(args: &TrackerBridgeArgs) -> Result<String> {
         .map(|w| format!("{} {}", w.name(), refused[w.index()]))
         .collect();
     Ok(format!(
-        "tracker-bridge: {published} samples published, {missing} frames without rigid body {}, {} malformed packets skipped, {} packets from other sockets than the server's {} dropped, {} frames refused as repeated or replayed (frame number or exposure not advancing; {} restarts of the server followed), frames refused: {}\n",
+        "tracker-bridge: {published} samples published, {missing} frames without rigid body {}, {} malformed packets skipped, {} packets from other sockets than the server's {} dropped, {} frames refused as repeated or replayed (frame number or exposure not advancing; {} restarts of the server's counters followed), frames refused: {}\n",
         m.rigid_body_id,
         client.malformed,
         client.foreign,
