@@ -434,18 +434,30 @@ pub struct Framer {
 }
 
 impl Framer {
-    /// An empty framer.
+    /// Bytes one read may push (the readers' chunk).
+    pub const CHUNK: usize = 4096;
+
+    /// An empty framer, with room for one read beside the largest package left partly read: a
+    /// reader that takes every whole package before it reads again never makes it grow (no
+    /// allocation once running).
     pub fn new() -> Self {
-        Self { buf: Vec::with_capacity(4096), start: 0 }
+        Self { buf: Vec::with_capacity(Self::CHUNK + MAX_PACKAGE), start: 0 }
     }
 
-    /// Appends bytes read from the stream.
+    /// Appends bytes read from the stream. The bytes already taken are dropped first when the
+    /// new ones would not fit (a move within the buffer, never a reallocation for a reader that
+    /// takes every whole package and reads at most [`Framer::CHUNK`] bytes at a time).
     pub fn push(&mut self, bytes: &[u8]) {
-        if self.start > 0 && self.start == self.buf.len() {
-            self.buf.clear();
+        if self.start > 0 && (self.start == self.buf.len() || self.buf.len() + bytes.len() > self.buf.capacity()) {
+            self.buf.drain(..self.start);
             self.start = 0;
         }
         self.buf.extend_from_slice(bytes);
+    }
+
+    /// The buffer's capacity (bytes): constant for a reader as above.
+    pub fn capacity(&self) -> usize {
+        self.buf.capacity()
     }
 
     /// The next whole package (type letter, payload), if one is buffered.

@@ -117,6 +117,33 @@ fn the_framer_cuts_packages_split_and_joined_arbitrarily() {
     }
 }
 
+/// A reader that takes every whole package before it reads again, in reads of at most a chunk,
+/// never makes the framer grow, wherever the reads cut the packages (the real-time loop reads so;
+/// the allocation test over the RTDE link found one reallocation when a read left a package
+/// partly read at the buffer's end).
+#[test]
+fn the_framer_never_grows_for_a_reader_that_takes_every_package() {
+    let mut stream = Vec::new();
+    for k in 0..2000u32 {
+        let text = Reply::Text { message: format!("cycle {k}: all well"), source: "sim".into(), level: Level::Info };
+        text.encode(&mut stream);
+        codec::encode_data(1, &[7u8; 173], &mut stream);
+    }
+    for read in [1000usize, 2999, Framer::CHUNK] {
+        let mut f = Framer::new();
+        let capacity = f.capacity();
+        let mut packages = 0;
+        for part in stream.chunks(read) {
+            f.push(part);
+            while f.next_package().unwrap().is_some() {
+                packages += 1;
+            }
+            assert_eq!(f.capacity(), capacity, "reads of {read} bytes");
+        }
+        assert_eq!(packages, 4000, "reads of {read} bytes");
+    }
+}
+
 fn value_strategy() -> impl Strategy<Value = Value> {
     prop_oneof![
         any::<bool>().prop_map(Value::Bool),
