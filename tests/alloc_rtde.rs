@@ -16,6 +16,9 @@ use truepose_ik::{Branch, Elbow, Shoulder, Solver, UrGeometry, Wrist};
 use truepose_model::{Kinematics, NominalFrames, Point, Pose, builtin};
 use truepose_sim::robot::VirtualRobot;
 
+#[path = "support/stopper.rs"]
+mod stopper;
+
 #[global_allocator]
 static GLOBAL: truepose_controller::RtPool = truepose_controller::RtPool;
 
@@ -69,31 +72,6 @@ fn cell(
     })
 }
 
-/// Raises `stop` once the controller's status says it ran `cycles` (or after a minute).
-fn stopper(domain: &str, cycles: u64, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
-    let (ready_tx, ready) = std::sync::mpsc::channel();
-    let domain = domain.to_owned();
-    let h = std::thread::spawn(move || {
-        let bus = Bus::new(&domain, "stopper").unwrap();
-        let status = bus.subscriber::<ControllerStatus>(Service::Status).unwrap();
-        ready_tx.send(()).unwrap();
-        let t0 = std::time::Instant::now();
-        while t0.elapsed() < std::time::Duration::from_secs(60) {
-            let mut last = 0;
-            while let Some(s) = status.try_recv().unwrap() {
-                last = s.seq;
-            }
-            if last >= cycles {
-                break;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(10));
-        }
-        stop.store(true, Ordering::Relaxed);
-    });
-    ready.recv().unwrap();
-    h
-}
-
 fn rtde_loop(tag: &str, rtde_port: u16, texts: bool, cycles: u64) -> (truepose_controller::RunReport, u64) {
     let domain = format!("art{}{tag}", std::process::id());
     let robot = builtin::ur10();
@@ -119,7 +97,7 @@ fn rtde_loop(tag: &str, rtde_port: u16, texts: bool, cycles: u64) -> (truepose_c
     let cfg = Config { samples_per_round: 5, max_step_rad: 0.000_4, ..Config::default() };
     let mut ctl = Controller::new(cfg, solver, Some(branch), &program, marker_from_tool);
     let stop = Arc::new(AtomicBool::new(false));
-    let timer = stopper(&domain, cycles, stop.clone());
+    let timer = stopper::stop_after_cycles(&domain, cycles, stop.clone());
     let opts = truepose_controller::RunOptions { progress: false, ..Default::default() };
     let ports = truepose_controller::Ports {
         link: &mut link,

@@ -137,8 +137,13 @@ pub struct ConfigError {
 }
 
 /// A value as a user wrote it: at most six decimals, no trailing zeros (a unit conversion's last
-/// bit is not shown: 10⁹ °/s, not 1000000000.0000001).
-fn shown(v: f64) -> String {
+/// bit is not shown: 10⁹ °/s, not 1000000000.0000001); a huge or tiny one in exponent form
+/// (`1e308`, not 309 digits; `1e-300`, not 0).
+pub fn shown(v: f64) -> String {
+    let a = v.abs();
+    if a.is_finite() && (a >= 1e9 || (a > 0.0 && a < 1e-4)) {
+        return format!("{v:e}");
+    }
     let t = format!("{v:.6}");
     let t = if t.contains('.') { t.trim_end_matches('0').trim_end_matches('.') } else { &t };
     t.to_owned()
@@ -260,5 +265,6 @@ mod tests {
         // The edges themselves are limits.
         assert_eq!(refused(Config { clamp_mm: 0.0, max_rounds: 100, ..d }), Ok(()));
         assert_eq!(refused(Config { max_joint_speed_rad_s: 180f64.to_radians(), ..d }), Ok(()));
+        assert_eq!([shown(1e308), shown(1e-300), shown(2.5), shown(f64::NAN)], ["1e308", "1e-300", "2.5", "NaN"]);
     }
 }

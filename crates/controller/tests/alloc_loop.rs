@@ -12,6 +12,9 @@ use truepose_ik::{Branch, Elbow, Shoulder, Solver, UrGeometry, Wrist};
 use truepose_model::{Kinematics, NominalFrames, Point, Pose, builtin};
 use truepose_sim::robot::VirtualRobot;
 
+#[path = "../../../tests/support/stopper.rs"]
+mod stopper;
+
 #[global_allocator]
 static GLOBAL: truepose_controller::RtPool = truepose_controller::RtPool;
 
@@ -86,31 +89,7 @@ fn real_loop(domain: &str, cycles: u64, busy: bool) -> truepose_controller::RunR
     let cfg = Config { samples_per_round: 5, max_step_rad: 0.000_4, ..Config::default() };
     let mut ctl = Controller::new(cfg, solver, Some(branch), &program, marker_from_tool);
     let stop = Arc::new(AtomicBool::new(false));
-    // Stops the loop once its status says it ran `cycles` (or after a minute, whatever the load).
-    // (Its subscriber exists before the loop starts: one joining mid-run is connected by the loop,
-    // which allocates.)
-    let (ready_tx, ready) = std::sync::mpsc::channel();
-    let timer = {
-        let (stop, domain) = (stop.clone(), domain.to_owned());
-        std::thread::spawn(move || {
-            let bus = Bus::new(&domain, "stopper").unwrap();
-            let status = bus.subscriber::<ControllerStatus>(Service::Status).unwrap();
-            ready_tx.send(()).unwrap();
-            let t0 = std::time::Instant::now();
-            while t0.elapsed() < std::time::Duration::from_secs(60) {
-                let mut last = 0;
-                while let Some(s) = status.try_recv().unwrap() {
-                    last = s.seq;
-                }
-                if last >= cycles {
-                    break;
-                }
-                std::thread::sleep(std::time::Duration::from_millis(10));
-            }
-            stop.store(true, Ordering::Relaxed);
-        })
-    };
-    ready.recv().unwrap();
+    let timer = stopper::stop_after_cycles(domain, cycles, stop.clone());
     let opts = truepose_controller::RunOptions {
         rate_hz: 5_000.0,
         spin_us: 50,

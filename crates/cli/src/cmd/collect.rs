@@ -168,6 +168,22 @@ impl Drop for RowWriter {
     }
 }
 
+/// Removes, when dropped, a measurement file this run created and left holding only its header (a
+/// robot that could not be reached, a fault before the first pose): nothing is lost, and the next
+/// run needs no `--resume`. A file with a row is never touched.
+#[derive(Debug)]
+struct RemoveIfEmpty(Option<PathBuf>);
+
+impl Drop for RemoveIfEmpty {
+    fn drop(&mut self) {
+        if let Some(p) = self.0.take()
+            && std::fs::metadata(&p).is_ok_and(|m| m.len() <= HEADER.len() as u64 + 1)
+        {
+            let _ = std::fs::remove_file(&p);
+        }
+    }
+}
+
 /// One measurement row: joints (deg), marker position (mm) and orientation (quaternion w, x, y, z).
 fn row(pose: &truepose_model::Pose, j: &nalgebra::SVector<f64, 6>) -> String {
     let (p, r) = (pose.translation.vector, nalgebra::UnitQuaternion::from_rotation_matrix(&pose.rotation));
@@ -232,7 +248,8 @@ pub fn run(args: &CollectArgs) -> Result<(String, u8)> {
     if poses == 0 {
         bail!("--poses must be at least 1");
     }
-    let done_before = if args.out.exists() {
+    let created = !args.out.exists();
+    let done_before = if !created {
         if !args.resume {
             bail!("{}: exists; pass --resume to continue it, or choose another --out", args.out.display());
         }
@@ -247,7 +264,9 @@ pub fn run(args: &CollectArgs) -> Result<(String, u8)> {
         let text = format!("collect: {} already holds {done_before} of {} poses\n", args.out.display(), poses);
         return Ok((text, 0));
     }
-    // The file is ready (and its header on disk) before the robot moves.
+    // The file is ready (and its header on disk) before the robot moves; one this run creates
+    // goes again if no row reaches it (declared before the writer: dropped after it).
+    let _empty = RemoveIfEmpty(created.then(|| args.out.clone()));
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)

@@ -232,12 +232,12 @@ impl RunParams {
         // values are known to be numbers that survive the unit conversion (NaN and negative
         // milliseconds would become 0 ns; the message shows what the user gave).
         if let Err(e) = self.config().validate() {
-            let value = self.user_value(e.key).unwrap_or(e.value);
+            let value = truepose_controller::config::shown(self.user_value(e.key).unwrap_or(e.value));
             bail!("--{} {value}: {}", e.key.replace('_', "-"), e.allowed);
         }
         for (key, v) in [("max_clock_offset_ms", self.max_clock_offset_ms), ("approach_deg", self.approach_deg)] {
             if !(v >= 0.0) {
-                bail!("--{} {v}: not a number ≥ 0", key.replace('_', "-"));
+                bail!("--{} {}: not a number ≥ 0", key.replace('_', "-"), truepose_controller::config::shown(v));
             }
         }
         if self.no_feedback && self.feedback_optional {
